@@ -77,6 +77,8 @@ class DesignSpec:
         Residue poles are chosen in ``[gamma - band_width, gamma - band_margin]``, rad/s.
     convention : str
         The b convention of :meth:`Airframe.b`.
+    structure : GainStructure
+        Layout of K; pole retention supports the decoupled (9) (the default).
     """
 
     airframe: Airframe

@@ -12,6 +12,7 @@ fall back to LAPACK); other blocks go to ``numpy.linalg.eigvals`` at their own s
 from __future__ import annotations
 
 import itertools
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,7 +35,7 @@ __all__ = [
 ]
 
 #: Newton steps that polish the closed-form quartic roots.
-_NEWTON_POLISH = 2
+_NEWTON_POLISH = 1
 #: A root is accepted when |p(z)| <= this x sum |c_k||z|^k (a backward-error test);
 #: members that fail it are recomputed by LAPACK.
 _ROOT_RESIDUAL = 1e-10
@@ -75,23 +76,44 @@ def _quadratic_roots(c1: NDArray[np.float64], c0: NDArray[np.float64]) -> NDArra
     return out
 
 
+@lru_cache(maxsize=64)
+def _leibniz_terms(pattern_bits: bytes, d: int
+                   ) -> tuple[tuple[tuple[int, int, tuple[tuple[int, int], ...]], ...], ...]:
+    """Signed non-zero Leibniz terms of every principal minor, per order 1..d.
+
+    Each term is ``(order, sign, ((i, j), ...))``; cached per sparsity pattern.
+    """
+    pat = np.frombuffer(pattern_bits, dtype=bool).reshape(d, d)
+    per_order = []
+    for order in range(1, d + 1):
+        terms = []
+        for subset in itertools.combinations(range(d), order):
+            for perm in itertools.permutations(subset):
+                pairs = tuple(zip(subset, perm, strict=True))
+                if not all(pat[i, j] for i, j in pairs):
+                    continue
+                inversions = sum(1 for a, b in itertools.combinations(perm, 2) if a > b)
+                terms.append((order, -1 if inversions % 2 else 1, pairs))
+        per_order.append(tuple(terms))
+    return tuple(per_order)
+
+
 def _charpoly_sparse(blk: NDArray[np.float64], pat: NDArray[np.bool_]) -> NDArray[np.float64]:
     """Monic characteristic polynomial coefficients of (m, d, d) blocks, shape (m, d + 1)."""
     m, d, _ = blk.shape
     coeffs = np.zeros((m, d + 1))
     coeffs[:, 0] = 1.0
-    for order in range(1, d + 1):
+    for k, terms in enumerate(_leibniz_terms(np.ascontiguousarray(pat).tobytes(), d), start=1):
         total = np.zeros(m)
-        for subset in itertools.combinations(range(d), order):
-            for perm in itertools.permutations(subset):
-                if not all(pat[i, j] for i, j in zip(subset, perm, strict=True)):
-                    continue
-                inversions = sum(1 for a, b in itertools.combinations(perm, 2) if a > b)
-                term = np.ones(m)
-                for i, j in zip(subset, perm, strict=True):
-                    term = term * blk[:, i, j]
-                total += -term if inversions % 2 else term
-        coeffs[:, order] = (-1) ** order * total
+        for _order, sign, pairs in terms:
+            term = blk[:, pairs[0][0], pairs[0][1]].copy()
+            for i, j in pairs[1:]:
+                term *= blk[:, i, j]
+            if sign > 0:
+                total += term
+            else:
+                total -= term
+        coeffs[:, k] = (-1) ** k * total
     return coeffs
 
 
@@ -102,8 +124,8 @@ def _horner(coeffs: NDArray[np.float64], z: NDArray[np.complex128]) -> NDArray[n
     return acc
 
 
-def _cubic_largest_root(a2: NDArray[np.complex128], a1: NDArray[np.complex128],
-                        a0: NDArray[np.complex128]) -> NDArray[np.complex128]:
+def _cubic_largest_root(a2: NDArray[np.complexfloating], a1: NDArray[np.complexfloating],
+                        a0: NDArray[np.complexfloating]) -> NDArray[np.complex128]:
     """The root of largest magnitude of ``t^3 + a2 t^2 + a1 t + a0`` (Cardano, complex)."""
     p = a1 - a2 * a2 / 3.0
     q = 2.0 * a2**3 / 27.0 - a2 * a1 / 3.0 + a0
@@ -121,11 +143,12 @@ def _cubic_largest_root(a2: NDArray[np.complex128], a1: NDArray[np.complex128],
 
 def _quartic_roots(coeffs: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.bool_]]:
     """Roots of monic quartics (m, 5) by Ferrari, polished by Newton; also an accuracy mask."""
-    a, b, c, d = (coeffs[:, i].astype(complex) for i in range(1, 5))
-    p = b - 3.0 * a * a / 8.0
-    q = c - a * b / 2.0 + a**3 / 8.0
-    r = d - a * c / 4.0 + a * a * b / 16.0 - 3.0 * a**4 / 256.0
-    m = _cubic_largest_root(p, (p * p - 4.0 * r) / 4.0, -q * q / 8.0)
+    a, b, c, d = (coeffs[:, i] for i in range(1, 5))
+    a2 = a * a
+    p = b - 3.0 * a2 / 8.0  # depressed quartic y^4 + p y^2 + q y + r, real coefficients
+    q = c - a * b / 2.0 + a2 * a / 8.0
+    r = d - a * c / 4.0 + a2 * b / 16.0 - 3.0 * a2 * a2 / 256.0
+    m = _cubic_largest_root((p + 0j), (p * p - 4.0 * r) / 4.0 + 0j, -q * q / 8.0 + 0j)
     s = np.sqrt(2.0 * m)
     t = np.where(s == 0, 0.0, q / (2.0 * np.where(s == 0, 1.0, s)))
     z = np.empty((coeffs.shape[0], 4), dtype=complex)
@@ -204,20 +227,59 @@ def batched_poles(acl: ArrayLike, *, sort: bool = True) -> NDArray[np.complex128
 
 
 def sort_poles(poles: ArrayLike) -> NDArray[np.complex128]:
-    """Sort each row of poles by real part (to 1e-9 relative), then imaginary part.
+    """Sort each row of poles by real part (ties within 1e-9 relative), then imaginary part.
 
-    Rounding the real part first keeps a conjugate pair in (-, +) imaginary order even
-    when the two real parts differ in their last bits.
+    The tolerance keeps a conjugate pair in (-, +) imaginary order even when the two real
+    parts differ in their last bits. Lexicographic ``numpy.sort`` first, then bubble passes
+    that swap neighbours whose real parts tie and whose imaginary parts are out of order.
     """
     p = np.asarray(poles, dtype=complex)
     single = p.ndim == 1
-    pb = np.atleast_2d(p)
-    scale = np.max(np.abs(pb), axis=1, keepdims=True) + 1e-300
-    key_re = np.round(pb.real / scale, 9)
-    rows = np.broadcast_to(np.arange(pb.shape[0])[:, None], pb.shape)
-    order = np.lexsort((pb.imag.ravel(), key_re.ravel(), rows.ravel()))
-    out = pb.ravel()[order].reshape(pb.shape)
+    out = np.sort(np.atleast_2d(p), axis=1)
+    tol = 1e-9 * (np.max(np.abs(out), axis=1) + 1e-300)
+    n = out.shape[1]
+    for _ in range(n - 1):
+        swapped = False
+        for j in range(n - 1):
+            a, b = out[:, j], out[:, j + 1]
+            swap = (np.abs(b.real - a.real) <= tol) & (a.imag > b.imag)
+            if np.any(swap):
+                swapped = True
+                tmp = a[swap].copy()
+                out[swap, j] = b[swap]
+                out[swap, j + 1] = tmp
+        if not swapped:
+            break
     return out[0] if single else out
+
+
+_Entries = dict[tuple[int, int], NDArray[np.float64]]
+
+
+def _structured_blocks(structure: GainStructure, b_matrix: NDArray[np.float64],
+                       gains: NDArray[np.float64], uncertainty: UncertaintySet | None,
+                       q: NDArray[np.float64] | None) -> tuple[int, NDArray[np.bool_], _Entries]:
+    """Structural non-zero entries of ``A(q) - B K`` as (m,) arrays, without dense matrices."""
+    a0 = nominal_a()
+    m = max(gains.shape[0], 0 if q is None else q.shape[0])
+    entries: _Entries = {}
+
+    def add(i: int, j: int, value: NDArray[np.float64] | float) -> None:
+        entries[(i, j)] = entries.get((i, j), np.zeros(m)) + value
+
+    for i, j in zip(*np.nonzero(a0), strict=True):
+        add(int(i), int(j), float(a0[i, j]))
+    if uncertainty is not None and q is not None:
+        for k, (i, j) in enumerate(uncertainty.positions):
+            add(i, j, np.broadcast_to(q[:, k], (m,)))
+    for col, name in enumerate(structure.names):
+        r, c = structure.position(name)
+        for i in np.flatnonzero(b_matrix[:, r]):
+            add(int(i), c, -b_matrix[i, r] * np.broadcast_to(gains[:, col], (m,)))
+    pattern = np.zeros(a0.shape, dtype=bool)
+    for (i, j), v in entries.items():
+        pattern[i, j] = bool(np.any(v != 0))
+    return m, pattern, entries
 
 
 def pole_spread(
@@ -226,8 +288,14 @@ def pole_spread(
     gains: ArrayLike,
     uncertainty: UncertaintySet | None = None,
     q: ArrayLike | None = None,
+    *,
+    sort: bool = True,
 ) -> NDArray[np.complex128]:
     """Closed-loop poles for every (gain, q) sample, one vectorised computation.
+
+    The closed-loop matrices are never formed densely: their structural non-zero entries
+    are computed as arrays, split into strongly connected blocks, and each block solved
+    at its own size (see the module docstring).
 
     Parameters
     ----------
@@ -241,28 +309,35 @@ def pole_spread(
         Where q enters A(q); ``None`` uses the nominal A (7).
     q : array_like, shape (m, 2), optional
         q samples (broadcast against the gain samples when one of them has one row).
+    sort : bool
+        Sort each row with :func:`sort_poles`.
 
     Returns
     -------
     numpy.ndarray, shape (m, 6), complex
-        Poles, rad/s, each row sorted.
+        Poles, rad/s.
     """
     g = np.atleast_2d(np.asarray(gains, dtype=float))
-    k = structure.matrix(g)
-    if uncertainty is None or q is None:
-        a = nominal_a()
-    else:
-        qa = np.atleast_2d(np.asarray(q, dtype=float))
-        a = uncertainty.a_of_q(qa)
-        if a.shape[0] != k.shape[0]:
-            if k.shape[0] == 1:
-                k = np.broadcast_to(k, a.shape[:1] + k.shape[1:])
-            elif a.shape[0] != 1:
-                raise ValueError(f"{k.shape[0]} gain samples but {a.shape[0]} q samples")
-    acl = closed_loop_matrices(a, b_matrix, k)
-    if acl.ndim == 2:
-        acl = acl[None]
-    return batched_poles(acl)
+    g = as_matrix(g, "gains", (None, len(structure.names)))
+    bm = as_matrix(b_matrix, "B", (6, 3))
+    qa = None
+    if uncertainty is not None and q is not None:
+        qa = as_matrix(np.atleast_2d(np.asarray(q, dtype=float)), "q", (None, 2))
+        if g.shape[0] != qa.shape[0] and 1 not in (g.shape[0], qa.shape[0]):
+            raise ValueError(f"{g.shape[0]} gain samples but {qa.shape[0]} q samples")
+    m, pattern, entries = _structured_blocks(structure, bm, g, uncertainty, qa)
+    out = np.empty((m, 6), dtype=complex)
+    col = 0
+    for idx in diagonal_blocks(pattern):
+        d = len(idx)
+        blk = np.zeros((m, d, d))
+        for a_, i in enumerate(idx):
+            for b_, j in enumerate(idx):
+                if pattern[i, j]:
+                    blk[:, a_, b_] = entries[(int(i), int(j))]
+        out[:, col : col + d] = _block_roots(blk, pattern[np.ix_(idx, idx)])
+        col += d
+    return sort_poles(out) if sort else out
 
 
 def box_vertices(lo: ArrayLike, hi: ArrayLike) -> NDArray[np.float64]:

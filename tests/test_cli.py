@@ -1,0 +1,116 @@
+"""The `mavquad` command as a user runs it: real processes, real files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavquad.plots import FIGURES
+
+TABLE_I = ("ixx_kg_m2 = 6.12233e-5\niyy_kg_m2 = 6.12233e-5\nizz_kg_m2 = 8.11858e-5\n"
+           "mass_kg = 0.5\narm_m = 0.235\nomega_r_rad_s = 0.125\njr_kg_m2 = 6e-5\n")
+
+
+def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mavquad.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300, check=False)
+
+
+@pytest.fixture(scope="module")
+def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("cli")
+    out = run("design", "--samples", "2000", "-o", "design.json", cwd=d)
+    assert out.returncode == 0, out.stderr
+    assert "certificate: PASSED" in out.stdout
+    return d / "design.json"
+
+
+def test_design_writes_a_versioned_document(design_file: Path) -> None:
+    doc = json.loads(design_file.read_text())
+    assert doc["schema"] == "mavquad.design/1"
+    assert doc["certificate"]["passed"] is True
+
+
+def _bad_toml(tmp: Path, text: str) -> str:
+    p = tmp / "af.toml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize(("args", "culprit"), [
+    (("--airframe", "@neg"), "ixx_kg_m2 must be positive"),
+    (("--airframe", "@missing"), "missing airframe key 'izz_kg_m2'"),
+    (("--desired", "1+2i,1-2i,-3"), "desired pole 1+2i is not in the open left half plane"),
+    (("--desired", "-2+2i,-2-2i,-3", "--gamma", "-1"), "gamma line -1 is right of desired pole"),
+    (("--fix", "k9=0.1"), "unknown gain 'k9'"),
+    (("--fix", "k1"), "is not NAME=VALUE"),
+    (("--desired", "-2+xi"), "is not a number like -2+2i"),
+    (("--uncertainty", "wind"), "invalid choice: 'wind'"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: tuple[str, ...],
+                                                  culprit: str) -> None:
+    resolved = []
+    for a in args:
+        if a == "@neg":
+            a = _bad_toml(tmp_path, TABLE_I.replace("ixx_kg_m2 = 6.12233e-5", "ixx_kg_m2 = -1"))
+        elif a == "@missing":
+            a = _bad_toml(tmp_path, TABLE_I.replace("izz_kg_m2 = 8.11858e-5\n", ""))
+        resolved.append(a)
+    out = run("design", *resolved, "-o", "d.json", cwd=tmp_path)
+    assert out.returncode != 0
+    assert culprit in out.stderr
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()[-1:]) == 1
+    assert not any(line.startswith("  File ") for line in out.stderr.splitlines())
+    assert not (tmp_path / "d.json").exists()
+
+
+def test_infeasible_design_exits_2_naming_axis_and_pole(tmp_path: Path) -> None:
+    out = run("design", "--fix", "k1=0.005,k2=0.003", "-o", "d.json", cwd=tmp_path)
+    assert out.returncode == 2
+    assert "roll axis" in out.stderr
+    assert "-2.0216" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "d.json").exists()
+
+
+def test_audit_json(tmp_path: Path) -> None:
+    out = run("audit", "--json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    ids = {c["id"] for c in doc["claims"]}
+    assert {"kharitonov_box_eq16", "robust_stability_eq24_25", "dominant_radius_fig6"} <= ids
+    for c in doc["claims"]:
+        assert set(c) == {"id", "where", "claim", "computed", "holds", "detail"}
+
+
+def test_plots_and_spread(design_file: Path, tmp_path: Path) -> None:
+    out = run("plots", "--design", str(design_file), "--out", str(tmp_path / "figs"),
+              cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    for name in FIGURES:
+        png = tmp_path / "figs" / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    sp = run("spread", "--design", str(design_file), "--samples", "5000", "--json", cwd=tmp_path)
+    assert sp.returncode == 0, sp.stderr
+    assert json.loads(sp.stdout)["violations"] == 0
+
+
+@pytest.mark.parametrize(("content", "culprit"), [
+    ("{not json", "not valid JSON"),
+    ('{"schema": "mavquad.design/7"}', "unknown design schema 'mavquad.design/7'"),
+])
+def test_bad_design_file(tmp_path: Path, content: str, culprit: str) -> None:
+    p = tmp_path / "design.json"
+    p.write_text(content)
+    out = run("plots", "--design", str(p), "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert out.returncode == 2
+    assert culprit in out.stderr
+    assert "Traceback" not in out.stderr
+    missing = run("plots", "--design", str(tmp_path / "nope.json"), cwd=tmp_path)
+    assert missing.returncode == 2
+    assert "cannot read design" in missing.stderr
