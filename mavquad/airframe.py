@@ -9,6 +9,7 @@ default input gains are ``b_i = l / I_ii`` in 1/(kg m). The literal reading
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import asdict, dataclass, fields
@@ -54,6 +55,14 @@ class Airframe:
         Overall residual propeller angular speed, rad/s (``Omega_r``). Finite.
     jr_kg_m2 : float
         Rotor moment of inertia, kg m^2 (``J_r``). Finite and >= 0.
+    max_torque_roll_nm, max_torque_pitch_nm, max_torque_yaw_nm : float
+        Torque authority per axis, N m: the saturation of the simulated vehicle and the
+        scale of normalized torque (1.0 = this torque). The paper gives none; the defaults
+        (0.05, 0.05, 0.02) are those of a micro quadrotor with Table I's inertias
+        (Crazyflie-class, 6e-5 kg m^2), an assumption to replace with the vehicle's own.
+    actuator_tau_s : float
+        First-order lag of the torque actuators, s (0 = none). Default 0.02 s, a typical
+        small-motor time constant (assumption; the paper neglects actuator dynamics).
     name : str
         Free label carried into design documents.
 
@@ -71,10 +80,15 @@ class Airframe:
     arm_m: float
     omega_r_rad_s: float
     jr_kg_m2: float
+    max_torque_roll_nm: float = 0.05
+    max_torque_pitch_nm: float = 0.05
+    max_torque_yaw_nm: float = 0.02
+    actuator_tau_s: float = 0.02
     name: str = "airframe"
 
     def __post_init__(self) -> None:
-        positive = ("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "mass_kg", "arm_m")
+        positive = ("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "mass_kg", "arm_m",
+                    "max_torque_roll_nm", "max_torque_pitch_nm", "max_torque_yaw_nm")
         for f in fields(self):
             if f.name == "name":
                 if not isinstance(self.name, str):
@@ -87,8 +101,8 @@ class Airframe:
                 raise AirframeError(f"airframe {f.name} must be finite, got {value!r}")
             if f.name in positive and value <= 0:
                 raise AirframeError(f"airframe {f.name} must be positive, got {value!r}")
-            if f.name == "jr_kg_m2" and value < 0:
-                raise AirframeError(f"airframe jr_kg_m2 must be >= 0, got {value!r}")
+            if f.name in ("jr_kg_m2", "actuator_tau_s") and value < 0:
+                raise AirframeError(f"airframe {f.name} must be >= 0, got {value!r}")
 
     @classmethod
     def paper(cls) -> Airframe:
@@ -128,6 +142,11 @@ class Airframe:
             "a5": (ixx - iyy) / izz,
         }
 
+    @property
+    def max_torque_nm(self) -> tuple[float, float, float]:
+        """Torque authority (roll, pitch, yaw), N m."""
+        return (self.max_torque_roll_nm, self.max_torque_pitch_nm, self.max_torque_yaw_nm)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain mapping of every field, for design documents."""
         return asdict(self)
@@ -149,7 +168,8 @@ def airframe_from_mapping(data: dict[str, Any], *, source: str = "airframe") -> 
         raise AirframeError(
             f"{source}: unknown airframe key {unknown[0]!r}; known keys: {', '.join(sorted(known))}"
         )
-    required = [f.name for f in fields(Airframe) if f.name != "name"]
+    required = [f.name for f in fields(Airframe)
+                if f.name != "name" and f.default is dataclasses.MISSING]
     missing = [k for k in required if k not in data]
     if missing:
         raise AirframeError(f"{source}: missing airframe key {missing[0]!r}")

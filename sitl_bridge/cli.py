@@ -1,16 +1,199 @@
-"""The ``sitl-bridge`` command (thin: parsing and printing only)."""
+"""The ``sitl-bridge`` command: sim and fly (params, upload, check-log, demo to come).
+
+Thin: parsing, printing and exit codes. Exit codes: 0 done; 2 bad input (one line naming
+the culprit); 3 no vehicle heartbeat; 4 the link failed mid-flight; 5 the vehicle refused a
+command or parameter; 130 interrupted.
+"""
 
 from __future__ import annotations
 
+import argparse
+import csv
+import json
+import signal
 import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .errors import BridgeError, LinkError, LinkTimeout, VehicleRefused
+
+EXIT_OK, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_LINK, EXIT_REFUSED = 0, 2, 3, 4, 5
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``sitl-bridge``; the bridge is not built yet."""
-    args = sys.argv[1:] if argv is None else argv
-    what = args[0] if args else "(no command)"
-    print(f"sitl-bridge: {what}: not built yet (see the issue tracker)", file=sys.stderr)
-    return 2
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> Any:
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class _Stop:
+    """SIGINT/SIGTERM set a flag the loops poll; the process then ends cleanly."""
+
+    def __init__(self) -> None:
+        self.flag = False
+        signal.signal(signal.SIGINT, self._set)
+        signal.signal(signal.SIGTERM, self._set)
+
+    def _set(self, _signum: int, _frame: Any) -> None:
+        self.flag = True
+
+    def __call__(self) -> bool:
+        return self.flag
+
+
+def _load_design(path: str) -> Any:
+    from mavquad.design import design_from_dict
+    from mavquad.errors import MavquadError
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        return design_from_dict(doc, source=str(p))
+    except OSError as exc:
+        raise LinkError(f"{p}: cannot read design: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise LinkError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except MavquadError as exc:
+        raise LinkError(str(exc)) from None
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from mavquad.airframe import Airframe, load_airframe
+    from mavquad.errors import MavquadError
+
+    from .link import open_link
+    from .vehicle import Vehicle, VehicleConfig
+
+    try:
+        af = Airframe.paper() if args.airframe is None else load_airframe(args.airframe)
+    except MavquadError as exc:
+        raise LinkError(str(exc)) from None
+    if args.physics_hz < 50 or args.physics_hz > 20000:
+        raise LinkError(f"--physics-hz {args.physics_hz} is outside 50-20000")
+    link = open_link(args.listen, source_system=1, source_component=1)
+    cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
+                        args.noise == "default")
+    veh = Vehicle(cfg, link)
+    stop = _Stop()
+    print(f"sitl-bridge sim: {args.flavor} quadrotor on {args.listen} "
+          f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics)",
+          file=sys.stderr, flush=True)
+    try:
+        veh.run(stop)
+    finally:
+        if args.stats:
+            lat = sorted(veh.stats.latency_us)
+            Path(args.stats).write_text(json.dumps({
+                "sim_s": veh.t_s, "steps": veh.stats.steps, "setpoints": veh.stats.setpoints,
+                "latency_us": lat}) + "\n")
+        print(veh.summary(), flush=True)
+        link.close()
+    return EXIT_OK
+
+
+def _parse_init(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise LinkError(f"--init {text!r}: give roll,pitch,yaw in rad, e.g. 0.3,-0.2,0.1") from None
+    if len(vals) != 3:
+        raise LinkError(f"--init {text!r}: give exactly three angles roll,pitch,yaw (rad)")
+    return vals  # type: ignore[return-value]
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from .fly import fly
+    from .link import open_link
+
+    design = _load_design(args.design)
+    init = _parse_init(args.init)
+    if not (0 < args.rate_hz <= 2000):
+        raise LinkError(f"--rate-hz {args.rate_hz} is outside (0, 2000]")
+    if args.duration <= 0:
+        raise LinkError(f"--duration {args.duration} must be positive")
+    if args.record:
+        print(f"sitl-bridge fly: --record {args.record}: recording is not built yet; flying "
+              "without it", file=sys.stderr)
+    link = open_link(args.connect)
+    try:
+        res = fly(design, link, mode=args.mode, duration_s=args.duration, init=init,
+                  rate_hz=args.rate_hz, heartbeat_timeout_s=args.heartbeat_timeout,
+                  progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    finally:
+        link.close()
+    print(res.summary())
+    if args.trace:
+        with open(args.trace, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t_s", "phi_rad", "phi_dot_rad_s", "theta_rad", "theta_dot_rad_s",
+                        "psi_rad", "psi_dot_rad_s"])
+            for t, x in zip(res.t_s, res.x, strict=True):
+                w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in x)])
+        print(f"trace written to {args.trace}")
+    return EXIT_OK
+
+
+def _not_built(args: argparse.Namespace) -> int:
+    print(f"sitl-bridge {args.command}: not built yet (see the issue tracker)", file=sys.stderr)
+    return EXIT_INPUT
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``sitl-bridge``."""
+    p = _Parser(prog="sitl-bridge", description="Carry a mavquad design into MAVLink stacks")
+    p.add_argument("--version", action="version", version=f"sitl-bridge {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("sim", help="run the simulated MAVLink quadrotor")
+    s.add_argument("--listen", default="udpin:127.0.0.1:14560")
+    s.add_argument("--airframe", help="airframe TOML (default: Table I)")
+    s.add_argument("--physics-hz", type=int, default=1000)
+    s.add_argument("--lockstep", action="store_true",
+                   help="advance one control period per received setpoint")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--noise", choices=("default", "none"), default="default")
+    s.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
+    s.add_argument("--stats", help="write run statistics (JSON) here at exit")
+    s.set_defaults(func=_cmd_sim)
+    f = sub.add_parser("fly", help="fly a design against a MAVLink vehicle")
+    f.add_argument("--design", required=True)
+    f.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    f.add_argument("--mode", choices=("offboard", "onboard"), default="offboard")
+    f.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
+    f.add_argument("--init", default="0.3,-0.2,0.1", help="initial roll,pitch,yaw (rad)")
+    f.add_argument("--rate-hz", type=float, default=250.0)
+    f.add_argument("--record", help="MCAP file (not built yet)")
+    f.add_argument("--trace", help="write the received states to this CSV")
+    f.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    f.set_defaults(func=_cmd_fly)
+    for name in ("params", "check-log", "log", "demo"):
+        n = sub.add_parser(name, help="not built yet")
+        n.add_argument("rest", nargs="*")
+        n.set_defaults(func=_not_built)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sitl-bridge``; returns the exit code."""
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return int(args.func(args))
+    except LinkError as exc:
+        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except LinkTimeout as exc:
+        no_vehicle = "no heartbeat" in str(exc)
+        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_NO_VEHICLE if no_vehicle else EXIT_LINK
+    except VehicleRefused as exc:
+        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    except BridgeError as exc:
+        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"sitl-bridge {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -24,3 +24,15 @@ def default_design(paper_airframe: Airframe) -> DesignResult:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def design_json(default_design: DesignResult, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """The default design written to a design.json file."""
+    import json
+
+    from mavquad.design import design_to_dict
+
+    path = tmp_path_factory.mktemp("design") / "design.json"
+    path.write_text(json.dumps(design_to_dict(default_design)))
+    return path

@@ -1,0 +1,21 @@
+"""Exceptions raised by the bridge; each is a subclass of a standard exception."""
+
+from __future__ import annotations
+
+__all__ = ["BridgeError", "LinkError", "LinkTimeout", "VehicleRefused"]
+
+
+class BridgeError(Exception):
+    """Base class of every error the bridge raises on purpose."""
+
+
+class LinkError(BridgeError, ValueError):
+    """A connection URL is malformed or its socket cannot be opened."""
+
+
+class LinkTimeout(BridgeError, TimeoutError):
+    """The peer did not answer in time."""
+
+
+class VehicleRefused(BridgeError, RuntimeError):
+    """The vehicle refused a command or a parameter."""

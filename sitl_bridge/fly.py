@@ -1,0 +1,234 @@
+"""The torque streamer: telemetry in, ``u = -K x`` out, with a link watchdog.
+
+Offboard: every ATTITUDE forms the paper's state ``[phi, phi_dot, theta, theta_dot, psi,
+psi_dot]`` (Euler rates from the body rates), computes ``u = -K x`` in N, converts it to
+torque (``arm_m * u``, the b = l / I convention) and to normalized torque (divided by the
+airframe's maximum torque per axis, clipped to [-1, 1]), and answers with one
+SET_ACTUATOR_CONTROL_TARGET. The vehicle is asked for ATTITUDE at ``rate_hz``, so the
+setpoints go out at that rate (and, in lockstep, drive the simulation).
+
+Onboard: the design's K is mapped to the flavor's parameters (:mod:`sitl_bridge.gains`),
+set with PARAM_SET and each echo verified; then the vehicle flies itself.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from mavquad.design import LoadedDesign
+
+from .errors import LinkTimeout, VehicleRefused
+from .gains import k_to_params
+from .link import Link, mavlink
+from .params import Flavor
+from .physics import euler_rates
+from .vehicle import MAV_CMD_RESET_STATE
+
+__all__ = ["FlightResult", "fly", "wait_heartbeat", "set_param_verified", "command"]
+
+Mode = Literal["offboard", "onboard"]
+#: ATTITUDE older than this (wall clock) stops the streamer, s.
+TELEMETRY_TIMEOUT_S = 1.0
+
+
+@dataclass
+class FlightResult:
+    """What a flight did: the received trajectory and counters."""
+
+    mode: str
+    flavor: str
+    t_s: list[float] = field(default_factory=list)
+    x: list[tuple[float, ...]] = field(default_factory=list)
+    setpoints_sent: int = 0
+    telemetry_received: int = 0
+    late_or_lost: int = 0
+    wall_s: float = 0.0
+    params_set: dict[str, float] = field(default_factory=dict)
+    stopped_by: str = "duration"
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated time flown, s."""
+        return self.t_s[-1] - self.t_s[0] if self.t_s else 0.0
+
+    def final_attitude_error_rad(self) -> float:
+        """Norm of (phi, theta, psi) at the end, rad (the design regulates all three to 0)."""
+        if not self.x:
+            return math.nan
+        last = self.x[-1]
+        return math.sqrt(last[0] ** 2 + last[2] ** 2 + last[4] ** 2)
+
+    def summary(self) -> str:
+        """One paragraph for the terminal."""
+        return (f"flight ({self.mode}, {self.flavor}): {self.duration_s:.2f} s simulated in "
+                f"{self.wall_s:.2f} s wall, {self.setpoints_sent} setpoints sent, "
+                f"{self.telemetry_received} ATTITUDE received, {self.late_or_lost} late or lost, "
+                f"final attitude error {self.final_attitude_error_rad():.4f} rad "
+                f"(stopped by {self.stopped_by})")
+
+
+def wait_heartbeat(link: Link, timeout_s: float = 5.0) -> tuple[Any, Any]:
+    """Send our heartbeat until the vehicle's arrives; returns (heartbeat, address)."""
+    deadline = time.monotonic() + timeout_s
+    next_hb = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() >= next_hb:
+            link.send(link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            next_hb = time.monotonic() + 0.5
+        for msg, addr in link.recv(0.1):
+            if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                return msg, addr
+    raise LinkTimeout(f"no heartbeat from a vehicle on {link.endpoint.kind}:"
+                      f"{link.endpoint.host}:{link.endpoint.port} within {timeout_s:g} s")
+
+
+def _wait(link: Link, pred: Callable[[Any], bool], timeout_s: float,
+          on_other: Callable[[Any], None] | None = None) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        batch = link.recv(min(left, 0.05))
+        for n, (msg, _addr) in enumerate(batch):
+            if pred(msg):
+                link.push_back(batch[n + 1 :])
+                return msg
+            if on_other is not None:
+                on_other(msg)
+
+
+def command(link: Link, cmd: int, params: list[float], timeout_s: float = 1.0,
+            retries: int = 3) -> Any:
+    """COMMAND_LONG to sysid 1 / compid 1, retried until its COMMAND_ACK; returns the ack."""
+    p = (params + [0.0] * 7)[:7]
+    for attempt in range(retries):
+        link.send(link.mav.command_long_encode(1, 1, cmd, attempt, *p))
+        ack = _wait(link, lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
+                    timeout_s)
+        if ack is not None:
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise VehicleRefused(f"command {cmd} refused with result {ack.result}")
+            return ack
+    raise LinkTimeout(f"command {cmd}: no COMMAND_ACK after {retries} tries")
+
+
+def _f32_bytes(v: float) -> bytes:
+    return struct.pack("<f", v)
+
+
+def set_param_verified(link: Link, name: str, value: float, timeout_s: float = 1.0,
+                       retries: int = 3) -> float:
+    """PARAM_SET (REAL32) and wait for the echo; bytewise float32 comparison.
+
+    Raises
+    ------
+    VehicleRefused
+        The echo came back with another value (the vehicle refused it).
+    LinkTimeout
+        No echo after ``retries`` tries.
+    """
+    for _ in range(retries):
+        link.send(link.mav.param_set_encode(1, 1, name.encode(), value,
+                                            mavlink.MAV_PARAM_TYPE_REAL32))
+        echo = _wait(link, lambda m: m.get_type() == "PARAM_VALUE"
+                     and m.param_id.rstrip("\x00") == name, timeout_s)
+        if echo is None:
+            continue
+        if _f32_bytes(echo.param_value) == _f32_bytes(value):
+            return float(echo.param_value)
+        raise VehicleRefused(f"{name}: vehicle kept {echo.param_value:g}, refused {value:g}")
+    raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
+
+
+def _state_of(att: Any) -> tuple[float, ...]:
+    dphi, dtheta, dpsi = euler_rates(att.roll, att.pitch, att.rollspeed, att.pitchspeed,
+                                     att.yawspeed)
+    return (att.roll, dphi, att.pitch, dtheta, att.yaw, dpsi)
+
+
+def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s: float = 10.0,
+        init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
+        heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None
+        ) -> FlightResult:
+    """Fly one flight against the vehicle on ``link``.
+
+    Raises
+    ------
+    LinkTimeout
+        No heartbeat, an unanswered command, or telemetry that goes stale mid-flight.
+    VehicleRefused
+        A command or a parameter was refused.
+    """
+    say = progress or (lambda _m: None)
+    hb, _addr = wait_heartbeat(link, heartbeat_timeout_s)
+    flavor: Flavor = "ardupilot" if hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
+    res = FlightResult(mode, flavor)
+    say(f"vehicle found: {flavor}, sysid {hb.get_srcSystem()}")
+    k = design.k
+    arm = design.airframe.arm_m
+    tmax = design.airframe.max_torque_nm
+    if mode == "onboard":
+        for name, value in k_to_params(k, design.airframe, flavor).items():
+            res.params_set[name] = set_param_verified(link, name, value)
+        say(f"{len(res.params_set)} parameters set and verified")
+    interval_us = 1e6 / rate_hz
+    command(link, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            [mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us])
+    command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
+    ack = command(link, MAV_CMD_RESET_STATE, [init[0], init[1], init[2], 0.0, 0.0, 0.0])
+    t0_ms = int(getattr(ack, "result_param2", 0) or 0)
+    say(f"armed; reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad at t = {t0_ms} ms")
+    wall0 = time.monotonic()
+    last_rx = wall0
+    last_ms: int | None = None
+    expected_ms = 1000.0 / rate_hz
+    try:
+        while True:
+            msgs = link.recv(0.05)
+            now = time.monotonic()
+            atts = [m for m, _ in msgs if m.get_type() == "ATTITUDE"
+                    and m.time_boot_ms >= t0_ms and m.get_srcSystem() == 1]
+            if not atts:
+                if now - last_rx > TELEMETRY_TIMEOUT_S:
+                    res.stopped_by = "telemetry watchdog"
+                    raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
+                                      "streaming")
+                continue
+            last_rx = now
+            for att in atts:
+                if last_ms is not None and att.time_boot_ms <= last_ms:
+                    continue  # duplicate or out of order
+                if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
+                    res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
+                last_ms = att.time_boot_ms
+                res.telemetry_received += 1
+                x = _state_of(att)
+                res.t_s.append((att.time_boot_ms - t0_ms) / 1000.0)
+                res.x.append(x)
+                if mode == "offboard":
+                    xv = np.array([x[0], x[1], x[2], x[3], x[4], x[5]])
+                    u = -(k @ xv)
+                    ctrl = [max(-1.0, min(1.0, arm * u[i] / tmax[i])) for i in range(3)]
+                    link.send(link.mav.set_actuator_control_target_encode(
+                        int(time.monotonic() * 1e6), 0, 1, 1, ctrl + [0.0] * 5))
+                    res.setpoints_sent += 1
+                elif link.endpoint.kind != "tcp":
+                    link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
+            if res.t_s and res.t_s[-1] >= duration_s:
+                break
+    finally:
+        res.wall_s = time.monotonic() - wall0
+    try:
+        command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5)
+    except (LinkTimeout, VehicleRefused):
+        pass
+    return res

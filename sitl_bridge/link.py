@@ -1,0 +1,232 @@
+"""The one place pymavlink is reached: MAVLink 2 links over UDP and TCP.
+
+Connection URLs are spelled as pymavlink spells them: ``udpin:HOST:PORT`` (bind and answer
+every peer that has sent to us), ``udpout:HOST:PORT`` (send to one address), and
+``tcp:HOST:PORT`` (connect as a client). The dialect is chosen once, here: MAVLink 2,
+``common``. Framing, CRCs and sequence numbers are pymavlink's (``MAVLink.send`` and
+``parse_buffer``); this module only moves the bytes.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import socket
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .errors import LinkError
+
+__all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint"]
+
+Address = tuple[str, int]
+#: A peer that has not sent anything for this long stops receiving our broadcasts, s.
+PEER_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection URL."""
+
+    kind: str
+    host: str
+    port: int
+
+
+def parse_url(url: str) -> Endpoint:
+    """Parse ``udpin:``, ``udpout:`` or ``tcp:`` URLs; errors name what is wrong."""
+    kind, sep, rest = url.partition(":")
+    if not sep or kind not in ("udpin", "udpout", "tcp"):
+        raise LinkError(f"connection {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT or "
+                        "tcp:HOST:PORT")
+    host, sep, port_txt = rest.rpartition(":")
+    if not sep or not host:
+        raise LinkError(f"connection {url!r}: missing HOST:PORT")
+    try:
+        port = int(port_txt)
+    except ValueError:
+        raise LinkError(f"connection {url!r}: port {port_txt!r} is not a number") from None
+    if not (0 < port < 65536 or (port == 0 and kind == "udpin")):
+        raise LinkError(f"connection {url!r}: port {port} is out of range 1-65535")
+    return Endpoint(kind, host, port)
+
+
+class _Sink:
+    """File-like target of ``MAVLink.send``: the bytes go to the chosen peers."""
+
+    def __init__(self, out: Callable[[bytes], None]) -> None:
+        self._out = out
+
+    def write(self, buf: bytes) -> None:
+        self._out(bytes(buf))
+
+
+@dataclass
+class _Peer:
+    mav: Any
+    last_rx_s: float
+
+
+@dataclass
+class Link:
+    """A MAVLink 2 link.
+
+    Use :func:`open_link` to make one. ``send`` goes to every live peer (``udpin``) or to
+    the one remote (``udpout``/``tcp``); ``recv`` returns ``(message, address)`` pairs.
+    """
+
+    endpoint: Endpoint
+    sock: socket.socket
+    source_system: int
+    source_component: int
+    clock: Callable[[], float] = time.monotonic
+    remote: Address | None = None
+    peers: dict[Address, _Peer] = field(default_factory=dict)
+    bytes_rx: int = 0
+    bytes_tx: int = 0
+    bad_frames: int = 0
+    _target: list[Address] = field(default_factory=list)
+    _pending: deque[tuple[Any, Address]] = field(default_factory=deque)
+
+    def __post_init__(self) -> None:
+        self.mav = mavlink.MAVLink(_Sink(self._write), srcSystem=self.source_system,
+                                   srcComponent=self.source_component)
+        self.mav.robust_parsing = True
+        self._rx_mav: Any = None
+
+    # -- sending ---------------------------------------------------------------------
+    def _write(self, buf: bytes) -> None:
+        for addr in self._target:
+            try:
+                if self.endpoint.kind == "tcp":
+                    self.sock.sendall(buf)
+                else:
+                    self.sock.sendto(buf, addr)
+                self.bytes_tx += len(buf)
+            except OSError as exc:
+                if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
+                    raise
+
+    def live_peers(self) -> list[Address]:
+        """Peers heard within :data:`PEER_TIMEOUT_S` (``udpin``), or the remote."""
+        if self.remote is not None:
+            return [self.remote]
+        now = self.clock()
+        return [a for a, p in self.peers.items() if now - p.last_rx_s <= PEER_TIMEOUT_S]
+
+    def send(self, msg: Any, to: Address | None = None) -> None:
+        """Send one message to ``to``, or to every live peer."""
+        self._target = [to] if to is not None else self.live_peers()
+        if self._target:
+            self.mav.send(msg)
+
+    # -- receiving -------------------------------------------------------------------
+    def _parser_for(self, addr: Address) -> Any:
+        peer = self.peers.get(addr)
+        if peer is None:
+            mav = mavlink.MAVLink(None, srcSystem=self.source_system,
+                                  srcComponent=self.source_component)
+            mav.robust_parsing = True
+            peer = _Peer(mav, self.clock())
+            self.peers[addr] = peer
+        peer.last_rx_s = self.clock()
+        return peer.mav
+
+    def _parse(self, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
+        mav = self._parser_for(addr)
+        self.bytes_rx += len(data)
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            self.bad_frames += 1
+            return []
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+                continue
+            out.append((m, addr))
+        return out
+
+    def push_back(self, items: list[tuple[Any, Address]]) -> None:
+        """Return messages to the front of the queue (a reader that took too many)."""
+        self._pending.extendleft(reversed(items))
+
+    def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
+        """Messages that arrive within ``timeout_s`` (all already queued, at least)."""
+        out: list[tuple[Any, Address]] = list(self._pending)
+        self._pending.clear()
+        ready, _, _ = select.select([self.sock], [], [], 0.0 if out else max(0.0, timeout_s))
+        while ready:
+            try:
+                if self.endpoint.kind == "tcp":
+                    data = self.sock.recv(65535)
+                    addr = self.remote or ("tcp", 0)
+                    if not data:
+                        raise LinkError(f"{self.endpoint.host}:{self.endpoint.port}: "
+                                        "connection closed by peer")
+                else:
+                    data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                break
+            except ConnectionRefusedError:
+                break
+            out.extend(self._parse(data, addr))
+            ready, _, _ = select.select([self.sock], [], [], 0.0)
+        return out
+
+    def fileno(self) -> int:
+        """The socket's descriptor (for select)."""
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()
+
+
+def open_link(url: str, *, source_system: int = 255, source_component: int = 190,
+              clock: Callable[[], float] = time.monotonic) -> Link:
+    """Open a MAVLink 2 link from a pymavlink-style URL.
+
+    Parameters
+    ----------
+    url : str
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT`` or ``tcp:HOST:PORT``.
+    source_system, source_component : int
+        Our MAVLink identity (vehicle: 1/1; ground tools: 255/190).
+    clock : callable
+        Monotonic clock in s (tests and lockstep may drive it).
+
+    Raises
+    ------
+    LinkError
+        Malformed URL, an address in use, or a host that does not resolve.
+    """
+    ep = parse_url(url)
+    sock: socket.socket | None = None
+    try:
+        if ep.kind == "tcp":
+            sock = socket.create_connection((ep.host, ep.port), timeout=5.0)
+            sock.setblocking(False)
+            return Link(ep, sock, source_system, source_component, clock, (ep.host, ep.port))
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.setblocking(False)
+        if ep.kind == "udpin":
+            sock.bind((ep.host, ep.port))
+            return Link(ep, sock, source_system, source_component, clock)
+        sock.bind(("127.0.0.1" if ep.host.startswith("127.") else "0.0.0.0", 0))
+        return Link(ep, sock, source_system, source_component, clock, (ep.host, ep.port))
+    except OSError as exc:
+        if sock is not None:
+            sock.close()
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)
+        if exc.errno == errno.EADDRINUSE:
+            reason = "address already in use (another vehicle or ground station on that port?)"
+        raise LinkError(f"{url}: {reason}") from None

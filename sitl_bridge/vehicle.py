@@ -1,0 +1,424 @@
+"""The simulated MAVLink quadrotor: physics, onboard cascade, offboard torque, telemetry,
+parameter server, commands, failsafe and lockstep.
+
+Identity sysid 1, compid 1 (autopilot). Control modes:
+
+* **onboard** (default): the PX4-style cascade of :mod:`sitl_bridge.onboard`, driven by the
+  served parameters, holds level attitude: roll = pitch = 0 and yaw = the yaw at arming,
+  0 after a reset (the paper's zero reference), the current yaw on entering failsafe;
+* **offboard torque**: ``SET_ACTUATOR_CONTROL_TARGET`` group 0, ``controls[0..2]`` =
+  normalized roll, pitch, yaw torque in [-1, 1]. If no setpoint arrives for ``SIM_WDOG_S``
+  (default 0.2 s) the vehicle fails safe to the onboard loop holding level, says so with
+  STATUSTEXT, and returns to offboard when setpoints come back.
+
+Resetting to an initial condition: ``COMMAND_LONG`` with ``MAV_CMD_USER_1`` (31010),
+params 1-3 = roll, pitch, yaw (rad), params 4-6 = body rates p, q, r (rad/s). The
+``COMMAND_ACK`` carries the vehicle time of the reset (ms) in ``result_param2``.
+
+Lockstep: physics advances one control period (1 / ``SIM_CTRL_HZ``) per received
+``SET_ACTUATOR_CONTROL_TARGET`` (offboard) or ``SYSTEM_TIME`` (a tick from an onboard-mode
+peer); telemetry that falls due in simulated time is sent after each advance, so a peer that
+answers every ATTITUDE drives the simulation as fast as the two processes exchange packets.
+The watchdog counts simulated time, so it cannot trip in lockstep.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mavquad.airframe import Airframe
+
+from .link import Address, Link, mavlink
+from .onboard import Cascade, gains_from_params
+from .params import INT32, Flavor, ParamStore, definitions
+from .physics import BodyParams, State, euler_of, initial_state, make_stepper
+
+__all__ = ["VehicleConfig", "Vehicle", "MAV_CMD_RESET_STATE", "DEFAULT_INTERVALS_S"]
+
+MAV_CMD_RESET_STATE = 31010  # MAV_CMD_USER_1
+_AUTOPILOT = {"px4": mavlink.MAV_AUTOPILOT_PX4, "ardupilot": mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
+#: Telemetry and its default intervals, s.
+DEFAULT_INTERVALS_S = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "SYSTEM_TIME": 1.0, "ATTITUDE": 1 / 250,
+    "ATTITUDE_QUATERNION": 1 / 250, "HIGHRES_IMU": 1 / 50, "ACTUATOR_CONTROL_TARGET": 1 / 50,
+}
+_ID_OF = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_INTERVALS_S}
+_NAME_OF = {v: k for k, v in _ID_OF.items()}
+_PARAM_PACE = 4  # PARAM_VALUE messages sent per loop turn while a list is streaming
+_NOISE_BLOCK = 4096
+_G = 9.80665
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """How to run the vehicle."""
+
+    airframe: Airframe
+    flavor: Flavor = "px4"
+    physics_hz: int = 1000
+    lockstep: bool = False
+    seed: int = 0
+    noise: bool = True
+
+
+@dataclass
+class Stats:
+    """Counters for the summary line."""
+
+    setpoints: int = 0
+    bad_setpoints: int = 0
+    commands: int = 0
+    params_set: int = 0
+    params_refused: int = 0
+    failsafes: int = 0
+    steps: int = 0
+    latency_us: list[float] = field(default_factory=list)
+
+
+class Vehicle:
+    """The simulated vehicle on one link. Drive it with :meth:`run` (or ``poll``/``advance``)."""
+
+    def __init__(self, cfg: VehicleConfig, link: Link,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.link = link
+        self.clock = clock
+        self.params = ParamStore(definitions(cfg.flavor))
+        self.bp = BodyParams.of(cfg.airframe)
+        self.stepper = make_stepper(self.bp)
+        self.state: State = initial_state()
+        self.t_s = 0.0
+        self.armed = False
+        self.offboard_cmd = (0.0, 0.0, 0.0)
+        self.last_setpoint_s: float | None = None
+        self.failsafe = False
+        self.yaw_hold = 0.0
+        self.cascade = Cascade()
+        self.torque_cmd_nm = (0.0, 0.0, 0.0)
+        self.intervals = dict(DEFAULT_INTERVALS_S)
+        self.next_due = dict.fromkeys(self.intervals, 0.0)
+        self.param_queue: deque[tuple[int, Address | None]] = deque()
+        self.stats = Stats()
+        self._rng = np.random.default_rng(cfg.seed)
+        self._noise: list[float] = []
+        self._t_ctrl = 0.0
+        self._boot_wall = clock()
+        self.running = True
+
+    # -- helpers ----------------------------------------------------------------------
+    @property
+    def control_period_s(self) -> float:
+        """1 / SIM_CTRL_HZ."""
+        return 1.0 / self.params["SIM_CTRL_HZ"]
+
+    def _ms(self) -> int:
+        return int(round(self.t_s * 1000.0))
+
+    def _gauss(self) -> float:
+        if not self._noise:
+            self._noise = self._rng.standard_normal(_NOISE_BLOCK).tolist()
+        return self._noise.pop()
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Announce ``text`` (<= 50 chars) to every peer."""
+        self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+
+    # -- control ----------------------------------------------------------------------
+    def _control(self) -> None:
+        """Choose the torque command for the next control period."""
+        tmax = self.bp.tmax
+        if not self.armed:
+            self.torque_cmd_nm = (0.0, 0.0, 0.0)
+            return
+        fresh = (self.last_setpoint_s is not None
+                 and self.t_s - self.last_setpoint_s <= self.params["SIM_WDOG_S"])
+        if fresh:
+            if self.failsafe:
+                self.failsafe = False
+                self.statustext("offboard setpoints back: offboard torque control")
+            c = self.offboard_cmd
+            self.torque_cmd_nm = (c[0] * tmax[0], c[1] * tmax[1], c[2] * tmax[2])
+            return
+        if self.last_setpoint_s is not None and not self.failsafe:
+            self.failsafe = True
+            self.stats.failsafes += 1
+            self.cascade.reset()
+            self.yaw_hold = euler_of(*self.state[:4])[2]
+            self.statustext(f"failsafe: no setpoint for {self.params['SIM_WDOG_S']:g}s, "
+                            "holding level", mavlink.MAV_SEVERITY_WARNING)
+        roll, pitch, yaw = euler_of(*self.state[:4])
+        yaw_err = math.remainder(self.yaw_hold - yaw, 2 * math.pi)
+        g = gains_from_params(self.params, self.cfg.flavor)
+        n = self.cascade.update(g, (-roll, -pitch, yaw_err), self.state[4:7],
+                                self.control_period_s)
+        self.torque_cmd_nm = (n[0] * tmax[0], n[1] * tmax[1], n[2] * tmax[2])
+
+    def advance(self, duration_s: float) -> None:
+        """Run physics (and the control loop at its period) for ``duration_s`` seconds."""
+        dt = 1.0 / self.cfg.physics_hz
+        n = max(1, round(duration_s / dt))
+        for _ in range(n):
+            if self.t_s >= self._t_ctrl - 1e-12:
+                self._control()
+                self._t_ctrl = self.t_s + self.control_period_s
+            self.state = self.stepper(self.state, self.torque_cmd_nm, dt)
+            self.t_s += dt
+            self.stats.steps += 1
+
+    # -- telemetry --------------------------------------------------------------------
+    def emit_due(self) -> None:
+        """Send every telemetry message whose interval has elapsed (simulated time)."""
+        for name, interval in self.intervals.items():
+            if interval <= 0 or self.t_s + 1e-9 < self.next_due[name]:
+                continue
+            self.next_due[name] = max(self.next_due[name] + interval, self.t_s + 0.5 * interval)
+            self.send_message(name)
+
+    def send_message(self, name: str, to: Address | None = None) -> bool:
+        """Encode and send one telemetry message by name; False if we do not provide it."""
+        mav = self.link.mav
+        qw, qx, qy, qz, p, q, r, tx, ty, tz = self.state
+        noise_a = self.params["SIM_NOISE_ATT"] if self.cfg.noise else 0.0
+        noise_g = self.params["SIM_NOISE_GYR"] if self.cfg.noise else 0.0
+        if name == "HEARTBEAT":
+            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if self.armed:
+                base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            status = (mavlink.MAV_STATE_CRITICAL if self.failsafe else
+                      mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
+            msg = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, _AUTOPILOT[self.cfg.flavor],
+                                       base, 0, status)
+        elif name == "ATTITUDE":
+            roll, pitch, yaw = euler_of(qw, qx, qy, qz)
+            msg = mav.attitude_encode(self._ms(), roll + noise_a * self._gauss(),
+                                      pitch + noise_a * self._gauss(),
+                                      yaw + noise_a * self._gauss(), p + noise_g * self._gauss(),
+                                      q + noise_g * self._gauss(), r + noise_g * self._gauss())
+        elif name == "ATTITUDE_QUATERNION":
+            msg = mav.attitude_quaternion_encode(self._ms(), qw, qx, qy, qz, p, q, r,
+                                                 [0.0, 0.0, 0.0, 0.0])
+        elif name == "HIGHRES_IMU":
+            gx = 2 * (qx * qz - qw * qy) * _G
+            gy = 2 * (qy * qz + qw * qx) * _G
+            gz = (1 - 2 * (qx * qx + qy * qy)) * _G
+            msg = mav.highres_imu_encode(int(self.t_s * 1e6), -gx, -gy, -gz,
+                                         p + noise_g * self._gauss(), q + noise_g * self._gauss(),
+                                         r + noise_g * self._gauss(), 0.2, 0.0, 0.4, 1013.25,
+                                         0.0, 0.0, 20.0, 0b111111)
+        elif name == "ACTUATOR_CONTROL_TARGET":
+            tm = self.bp.tmax
+            msg = mav.actuator_control_target_encode(
+                int(self.t_s * 1e6), 0, [tx / tm[0], ty / tm[1], tz / tm[2], 0, 0, 0, 0, 0])
+        elif name == "SYS_STATUS":
+            msg = mav.sys_status_encode(0, 0, 0, 100, 12600, -1, -1, 0, self.link.bad_frames,
+                                        self.stats.bad_setpoints, 0, 0, 0)
+        elif name == "SYSTEM_TIME":
+            msg = mav.system_time_encode(int(time.time() * 1e6), self._ms())
+        elif name == "AUTOPILOT_VERSION":
+            caps = mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | (
+                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if self.cfg.flavor == "px4"
+                else mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+            msg = mav.autopilot_version_encode(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                               1)
+        else:
+            return False
+        self.link.send(msg, to)
+        return True
+
+    # -- parameters -------------------------------------------------------------------
+    def _encode_value(self, i: int) -> float:
+        d = self.params.defs[i]
+        v = self.params.values[i]
+        if d.ptype == INT32 and self.cfg.flavor == "px4":  # bytewise encoding
+            return float(struct.unpack("<f", struct.pack("<i", int(v)))[0])
+        return v
+
+    def _decode_value(self, raw: float, ptype: int) -> float:
+        if ptype == INT32 and self.cfg.flavor == "px4":
+            return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+        return raw
+
+    def send_param(self, i: int, to: Address | None = None) -> None:
+        """PARAM_VALUE for parameter index ``i``."""
+        d = self.params.defs[i]
+        self.link.send(self.link.mav.param_value_encode(
+            d.name.encode(), self._encode_value(i), d.ptype, len(self.params), i), to)
+
+    def _handle_param_set(self, msg: Any, addr: Address) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
+        if name not in self.params.index:
+            # no value to echo: answer with NaN and index 65535 so a client knows at once
+            self.stats.params_refused += 1
+            self.statustext(f"param refused: unknown {name}"[:50], mavlink.MAV_SEVERITY_WARNING)
+            self.link.send(self.link.mav.param_value_encode(
+                name.encode()[:16], math.nan, int(msg.param_type), len(self.params), 65535), addr)
+            return
+        value = self._decode_value(float(msg.param_value), int(msg.param_type))
+        why = self.params.set(name, value, int(msg.param_type))
+        if why:
+            self.stats.params_refused += 1
+            self.statustext(f"param refused: {why}"[:50], mavlink.MAV_SEVERITY_WARNING)
+        else:
+            self.stats.params_set += 1
+        self.send_param(self.params.index[name], None)
+
+    # -- commands ---------------------------------------------------------------------
+    def _ack(self, cmd: int, result: int, addr: Address, param2: int = 0) -> None:
+        self.link.send(self.link.mav.command_ack_encode(cmd, result, 0, param2, 0, 0), addr)
+
+    def reset_state(self, roll: float, pitch: float, yaw: float, p: float = 0.0,
+                    q: float = 0.0, r: float = 0.0) -> None:
+        """Put the vehicle at an attitude (rad) and body rates (rad/s); actuators at rest."""
+        self.state = initial_state(roll, pitch, yaw, p, q, r)
+        self.yaw_hold = 0.0  # the setpoint stays level, heading 0: the paper's zero reference
+        self.cascade.reset()
+        self.torque_cmd_nm = (0.0, 0.0, 0.0)
+        self._t_ctrl = self.t_s
+
+    def _handle_command(self, msg: Any, addr: Address) -> None:
+        self.stats.commands += 1
+        cmd = int(msg.command)
+        ok, fail, unsup = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
+                           mavlink.MAV_RESULT_UNSUPPORTED)
+        vals = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                msg.param7]
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = vals[0] >= 0.5
+            if self.armed:
+                self.yaw_hold = euler_of(*self.state[:4])[2]
+                self.cascade.reset()
+            self.statustext("armed" if self.armed else "disarmed")
+            self._ack(cmd, ok, addr)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = _NAME_OF.get(int(vals[0]))
+            if name is None:
+                self._ack(cmd, fail, addr)
+                return
+            us = vals[1]
+            self.intervals[name] = (DEFAULT_INTERVALS_S[name] if us == 0 else
+                                    0.0 if us < 0 else us * 1e-6)
+            self.next_due[name] = self.t_s
+            self._ack(cmd, ok, addr)
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            name = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
+                    **_NAME_OF}.get(int(vals[0]))
+            self._ack(cmd, ok if name else fail, addr)
+            if name:
+                self.send_message(name, addr)
+        elif cmd == MAV_CMD_RESET_STATE:
+            if not all(math.isfinite(v) for v in vals[:6]):
+                self._ack(cmd, fail, addr)
+                return
+            self.reset_state(*[float(v) for v in vals[:6]])
+            self._ack(cmd, ok, addr, self._ms())
+            self.statustext(f"reset: roll {vals[0]:.3f} pitch {vals[1]:.3f} yaw {vals[2]:.3f}")
+        else:
+            self._ack(cmd, unsup, addr)
+        if self.cfg.lockstep:
+            self.send_message("ATTITUDE", addr)
+
+    # -- dispatch ---------------------------------------------------------------------
+    def handle(self, msg: Any, addr: Address) -> bool:
+        """Process one received message; True when it is a lockstep tick."""
+        t = msg.get_type()
+        if t == "SET_ACTUATOR_CONTROL_TARGET":
+            if msg.group_mlx != 0 or msg.target_system not in (0, self.link.source_system):
+                return False
+            c = msg.controls
+            if not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in c[:3]):
+                self.stats.bad_setpoints += 1
+                return False
+            self.offboard_cmd = (float(c[0]), float(c[1]), float(c[2]))
+            self.last_setpoint_s = self.t_s
+            self.stats.setpoints += 1
+            if msg.time_usec:
+                self.stats.latency_us.append(time.monotonic() * 1e6 - msg.time_usec)
+            if not self.cfg.lockstep:
+                self._apply_now()
+            return True
+        if t == "SYSTEM_TIME":
+            return True
+        if t == "COMMAND_LONG" and msg.target_system in (0, self.link.source_system):
+            self._handle_command(msg, addr)
+        elif t == "PARAM_REQUEST_LIST" and msg.target_system in (0, self.link.source_system):
+            self.param_queue.extend((i, addr) for i in range(len(self.params)))
+        elif t == "PARAM_REQUEST_READ" and msg.target_system in (0, self.link.source_system):
+            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+            i = int(msg.param_index)
+            if i < 0:
+                i = self.params.index.get(name, -1)
+            if 0 <= i < len(self.params):
+                self.send_param(i, addr)
+        elif t == "PARAM_SET" and msg.target_system in (0, self.link.source_system):
+            self._handle_param_set(msg, addr)
+        return False
+
+    def _apply_now(self) -> None:
+        """Real-time mode: a fresh offboard setpoint takes effect at once."""
+        if self.armed:
+            self._control()
+
+    def _drain_params(self) -> None:
+        for _ in range(_PARAM_PACE):
+            if not self.param_queue:
+                return
+            i, addr = self.param_queue.popleft()
+            self.send_param(i, addr)
+
+    # -- loops ------------------------------------------------------------------------
+    def run(self, stop: Callable[[], bool] = lambda: False) -> None:
+        """Serve until ``stop()`` is true (checked at least every 0.1 s)."""
+        if self.cfg.lockstep:
+            self.intervals["HEARTBEAT"] = 0.0  # sent on the wall clock instead
+            self._run_lockstep(stop)
+        else:
+            self._run_realtime(stop)
+
+    def _run_realtime(self, stop: Callable[[], bool]) -> None:
+        dt = 1.0 / self.cfg.physics_hz
+        start = self.clock()
+        while self.running and not stop():
+            now = self.clock()
+            target = now - start
+            if self.t_s + dt <= target:
+                behind = target - self.t_s
+                if behind > 0.5:  # the process was stalled: skip ahead, do not spiral
+                    self.t_s = target - dt
+                while self.t_s + dt <= target:
+                    self.advance(dt)
+                self.emit_due()
+            wait = max(0.0, start + self.t_s + dt - self.clock())
+            for msg, addr in self.link.recv(0.0 if self.param_queue else min(wait, 0.1)):
+                self.handle(msg, addr)
+            self._drain_params()
+
+    def _run_lockstep(self, stop: Callable[[], bool]) -> None:
+        next_hb = self.clock()
+        while self.running and not stop():
+            if self.clock() >= next_hb:  # heartbeats keep the wall clock, not the sim's
+                self.send_message("HEARTBEAT")
+                next_hb = self.clock() + 1.0
+            ticks = 0
+            for msg, addr in self.link.recv(0.0 if self.param_queue else 0.1):
+                if self.handle(msg, addr):
+                    ticks += 1
+            for _ in range(ticks):
+                self.advance(self.control_period_s)
+                self.emit_due()
+            self._drain_params()
+
+    def summary(self) -> str:
+        """One line for the end of a run."""
+        s = self.stats
+        return (f"sitl-bridge sim: {self.t_s:.2f} s simulated, {s.steps} physics steps, "
+                f"{s.setpoints} setpoints ({s.bad_setpoints} refused), {s.commands} commands, "
+                f"{s.params_set} parameters set ({s.params_refused} refused), "
+                f"{s.failsafes} failsafes, {self.link.bad_frames} bad frames")

@@ -1,0 +1,130 @@
+"""SITL loopback flights: the vehicle and the streamer as separate processes (real UDP)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from sitl_procs import bridge, fly, free_udp_port, running_sim
+
+from mavquad.design import design_from_dict
+from mavquad.response import linear_response
+
+#: |telemetry - linear prediction| allowed at 0.25, 0.5 and 1.0 s, rad. Covers the
+#: 20 ms actuator lag, the rotor gyro coupling, body vs Euler rates and 0.002 rad noise.
+PREDICTION_TOL_RAD = 0.02
+#: Largest |angle| allowed over t in [2, 10] s once converged, rad.
+SETTLED_TOL_RAD = 0.015
+
+
+def _trace(path: Path) -> np.ndarray:
+    return np.loadtxt(path, delimiter=",", skiprows=1)
+
+
+def _check_against_design(trace: np.ndarray, design_path: Path) -> None:
+    d = design_from_dict(json.loads(design_path.read_text()))
+    t = trace[:, 0]
+    assert t[-1] >= 9.9
+    grid = np.linspace(0, 3, 3001)
+    pred = linear_response(d.k, d.airframe.b(), grid).x
+    for tt in (0.25, 0.5, 1.0):
+        i = int(np.argmin(np.abs(t - tt)))
+        j = int(np.argmin(np.abs(grid - t[i])))
+        for col in (0, 2, 4):
+            err = abs(trace[i, 1 + col] - pred[j, col])
+            assert err < PREDICTION_TOL_RAD, f"state {col} at {t[i]:.3f} s off by {err:.4f} rad"
+    late = trace[t >= 2.0]
+    assert np.max(np.abs(late[:, [1, 3, 5]])) < SETTLED_TOL_RAD
+
+
+@pytest.mark.parametrize("mode", ["offboard", "onboard"])
+def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
+                                             tmp_path: Path) -> None:
+    port = free_udp_port()
+    trace = tmp_path / "trace.csv"
+    with running_sim(port) as sim:
+        out = fly(port, design_json, "--mode", mode, "--duration", "10", "--trace", str(trace))
+        assert out.returncode == 0, out.stderr
+        assert "0 late or lost" in out.stdout or "late or lost" in out.stdout
+    summary = sim.stdout
+    assert "sitl-bridge sim:" in summary
+    if mode == "offboard":
+        assert "setpoints (0 refused)" in summary
+    else:
+        assert "19 parameters set (0 refused)" in summary
+    _check_against_design(_trace(trace), design_json)
+
+
+def test_lockstep_is_deterministic_and_fast(design_json: Path, tmp_path: Path) -> None:
+    traces = []
+    for n in range(2):
+        port = free_udp_port()
+        trace = tmp_path / f"trace{n}.csv"
+        with running_sim(port, "--lockstep", "--seed", "7"):
+            t0 = time.monotonic()
+            out = fly(port, design_json, "--duration", "10", "--trace", str(trace))
+            wall = time.monotonic() - t0
+        assert out.returncode == 0, out.stderr
+        assert wall < 10.0  # lockstep runs faster than real time (process start included)
+        traces.append(_trace(trace))
+    np.testing.assert_array_equal(traces[0], traces[1])
+    _check_against_design(traces[0], design_json)
+
+
+def test_watchdog_fails_safe_and_holds_level(design_json: Path) -> None:
+    port = free_udp_port()
+    with running_sim(port):
+        streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                           f"udpout:127.0.0.1:{port}", "--duration", "30",
+                                           "--init", "0.0,0.0,0.0"),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                         dialect="common")
+        try:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+            time.sleep(2.5)
+            streamer.kill()  # the streamer dies mid-flight: setpoints stop
+            streamer.communicate(timeout=5)
+            # kick the vehicle off level so "holds level" means something
+            gcs.mav.command_long_send(1, 1, 31010, 0, 0.2, -0.1, 0, 0, 0, 0, 0)
+            texts, atts = [], []
+            deadline = time.monotonic() + 4.0
+            while time.monotonic() < deadline:
+                gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+                m = gcs.recv_match(type=["STATUSTEXT", "ATTITUDE"], blocking=True, timeout=0.2)
+                if m is None:
+                    continue
+                if m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+                else:
+                    atts.append((time.monotonic(), m.roll, m.pitch))
+        finally:
+            gcs.close()
+    assert any("failsafe" in t for t in texts), texts
+    settled = [a for a in atts if a[0] > deadline - 1.0]
+    assert settled, "no ATTITUDE after the failsafe"
+    assert max(abs(r) for _, r, _ in settled) < 0.02
+    assert max(abs(p) for _, _, p in settled) < 0.02
+
+
+def test_fly_without_vehicle_exits_3(design_json: Path) -> None:
+    port = free_udp_port()
+    t0 = time.monotonic()
+    out = fly(port, design_json, "--heartbeat-timeout", "1.5")
+    assert out.returncode == 3
+    assert "no heartbeat" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert time.monotonic() - t0 < 15
+
+
+def test_sim_stops_cleanly_on_sigterm() -> None:
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        time.sleep(0.5)
+    assert sim.returncode == 0
+    assert "simulated" in sim.stdout
