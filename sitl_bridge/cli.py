@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -42,6 +43,16 @@ class _Stop:
         return self.flag
 
 
+def _pin(cpu: int | None) -> None:
+    """Pin this process to one CPU (lockstep peers on one core skip cross-core wake-ups)."""
+    if cpu is None:
+        return
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"--cpu {cpu}: cannot pin to that CPU ({exc})") from None
+
+
 def _load_design(path: str) -> Any:
     from mavquad.design import design_from_dict
     from mavquad.errors import MavquadError
@@ -71,6 +82,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         raise LinkError(str(exc)) from None
     if args.physics_hz < 50 or args.physics_hz > 20000:
         raise LinkError(f"--physics-hz {args.physics_hz} is outside 50-20000")
+    _pin(args.cpu)
     link = open_link(args.listen, source_system=1, source_component=1)
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
                         args.noise == "default")
@@ -115,6 +127,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.record:
         print(f"sitl-bridge fly: --record {args.record}: recording is not built yet; flying "
               "without it", file=sys.stderr)
+    _pin(args.cpu)
     link = open_link(args.connect)
     try:
         res = fly(design, link, mode=args.mode, duration_s=args.duration, init=init,
@@ -154,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", choices=("default", "none"), default="default")
     s.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
     s.add_argument("--stats", help="write run statistics (JSON) here at exit")
+    s.add_argument("--cpu", type=int, help="pin to this CPU (give the streamer the same one "
+                   "in lockstep)")
     s.set_defaults(func=_cmd_sim)
     f = sub.add_parser("fly", help="fly a design against a MAVLink vehicle")
     f.add_argument("--design", required=True)
@@ -165,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--record", help="MCAP file (not built yet)")
     f.add_argument("--trace", help="write the received states to this CSV")
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
     f.set_defaults(func=_cmd_fly)
     for name in ("params", "check-log", "log", "demo"):
         n = sub.add_parser(name, help="not built yet")

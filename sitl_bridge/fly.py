@@ -20,8 +20,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import numpy as np
-
 from mavquad.design import LoadedDesign
 
 from .errors import LinkTimeout, VehicleRefused
@@ -176,6 +174,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     k = design.k
     arm = design.airframe.arm_m
     tmax = design.airframe.max_torque_nm
+    # normalized torque per unit state: arm * K[i] / tmax[i] (plain floats: the hot path)
+    scaled = [[float(arm * k[i, j] / tmax[i]) for j in range(6)] for i in range(3)]
     if mode == "onboard":
         for name, value in k_to_params(k, design.airframe, flavor).items():
             res.params_set[name] = set_param_verified(link, name, value)
@@ -215,9 +215,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
                 res.t_s.append((att.time_boot_ms - t0_ms) / 1000.0)
                 res.x.append(x)
                 if mode == "offboard":
-                    xv = np.array([x[0], x[1], x[2], x[3], x[4], x[5]])
-                    u = -(k @ xv)
-                    ctrl = [max(-1.0, min(1.0, arm * u[i] / tmax[i])) for i in range(3)]
+                    ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
+                            for row in scaled]
                     link.send(link.mav.set_actuator_control_target_encode(
                         int(time.monotonic() * 1e6), 0, 1, 1, ctrl + [0.0] * 5))
                     res.setpoints_sent += 1

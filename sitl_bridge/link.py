@@ -28,6 +28,8 @@ __all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint"]
 Address = tuple[str, int]
 #: A peer that has not sent anything for this long stops receiving our broadcasts, s.
 PEER_TIMEOUT_S = 5.0
+#: Frames are packed into datagrams of at most this many bytes (below a 1500-byte MTU).
+_MAX_DATAGRAM = 1400
 
 
 @dataclass(frozen=True)
@@ -95,13 +97,52 @@ class Link:
     _pending: deque[tuple[Any, Address]] = field(default_factory=deque)
 
     def __post_init__(self) -> None:
+        self._batch: dict[Address, list[bytes]] | None = None
         self.mav = mavlink.MAVLink(_Sink(self._write), srcSystem=self.source_system,
                                    srcComponent=self.source_component)
         self.mav.robust_parsing = True
         self._rx_mav: Any = None
 
     # -- sending ---------------------------------------------------------------------
+    def begin_batch(self) -> None:
+        """Collect what is sent until :meth:`flush` into one datagram per peer.
+
+        Several frames per UDP datagram is what PX4 does on its UDP links, and every MAVLink
+        parser reads it; it saves a system call and a wake-up of the peer per frame.
+        """
+        self._batch = {}
+
+    def flush(self) -> None:
+        """Send the frames collected since :meth:`begin_batch` (at most ~1400 bytes each)."""
+        batch, self._batch = self._batch, None
+        if not batch:
+            return
+        for addr, frames in batch.items():
+            chunk = b""
+            for f in frames:
+                if chunk and len(chunk) + len(f) > _MAX_DATAGRAM:
+                    self._sendto(chunk, addr)
+                    chunk = b""
+                chunk += f
+            if chunk:
+                self._sendto(chunk, addr)
+
+    def _sendto(self, buf: bytes, addr: Address) -> None:
+        try:
+            if self.endpoint.kind == "tcp":
+                self.sock.sendall(buf)
+            else:
+                self.sock.sendto(buf, addr)
+            self.bytes_tx += len(buf)
+        except OSError as exc:
+            if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
+                raise
+
     def _write(self, buf: bytes) -> None:
+        if self._batch is not None:
+            for addr in self._target:
+                self._batch.setdefault(addr, []).append(buf)
+            return
         for addr in self._target:
             try:
                 if self.endpoint.kind == "tcp":
@@ -141,12 +182,35 @@ class Link:
     def _parse(self, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
         mav = self._parser_for(addr)
         self.bytes_rx += len(data)
+        out: list[tuple[Any, Address]] = []
+        off = 0
+        if self.endpoint.kind != "tcp":
+            # Fast path for datagrams of whole MAVLink 2 frames (how stacks send over UDP):
+            # each frame goes to pymavlink's decode, which checks CRC and signature, without
+            # parse_buffer's byte state machine (21 us for two frames against 8 us).
+            n = len(data)
+            while off + 12 <= n and data[off] == 0xFD:
+                end = off + data[off + 1] + (25 if data[off + 2] & 1 else 12)
+                if end > n:
+                    break
+                try:
+                    msg = mav.decode(bytearray(data[off:end]))
+                except mavlink.MAVError:
+                    self.bad_frames += 1
+                    msg = None
+                if msg is not None and msg.get_type() in ("BAD_DATA", "UNKNOWN"):
+                    self.bad_frames += 1
+                elif msg is not None:
+                    out.append((msg, addr))
+                off = end
+            if off == n:
+                return out
+            data = data[off:]  # anything else: pymavlink's own parser
         try:
             msgs = mav.parse_buffer(data) or []
         except mavlink.MAVError:
             self.bad_frames += 1
-            return []
-        out = []
+            return out
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.bad_frames += 1
@@ -158,27 +222,32 @@ class Link:
         """Return messages to the front of the queue (a reader that took too many)."""
         self._pending.extendleft(reversed(items))
 
-    def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
-        """Messages that arrive within ``timeout_s`` (all already queued, at least)."""
-        out: list[tuple[Any, Address]] = list(self._pending)
-        self._pending.clear()
-        ready, _, _ = select.select([self.sock], [], [], 0.0 if out else max(0.0, timeout_s))
-        while ready:
+    def _drain(self, out: list[tuple[Any, Address]]) -> int:
+        """Read every datagram (or TCP chunk) already queued, without blocking."""
+        n = 0
+        while True:
             try:
                 if self.endpoint.kind == "tcp":
                     data = self.sock.recv(65535)
-                    addr = self.remote or ("tcp", 0)
+                    addr: Address = self.remote or ("tcp", 0)
                     if not data:
                         raise LinkError(f"{self.endpoint.host}:{self.endpoint.port}: "
                                         "connection closed by peer")
                 else:
                     data, addr = self.sock.recvfrom(65535)
-            except BlockingIOError:
-                break
-            except ConnectionRefusedError:
-                break
+            except (BlockingIOError, ConnectionRefusedError):
+                return n
+            n += 1
             out.extend(self._parse(data, addr))
-            ready, _, _ = select.select([self.sock], [], [], 0.0)
+
+    def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
+        """Messages already queued, or those that arrive within ``timeout_s``."""
+        out: list[tuple[Any, Address]] = list(self._pending)
+        self._pending.clear()
+        if self._drain(out) == 0 and not out and timeout_s > 0:
+            ready, _, _ = select.select([self.sock], [], [], timeout_s)
+            if ready:
+                self._drain(out)
         return out
 
     def fileno(self) -> int:

@@ -394,7 +394,9 @@ class Vehicle:
                     self.t_s = target - dt
                 while self.t_s + dt <= target:
                     self.advance(dt)
+                self.link.begin_batch()
                 self.emit_due()
+                self.link.flush()
             wait = max(0.0, start + self.t_s + dt - self.clock())
             for msg, addr in self.link.recv(0.0 if self.param_queue else min(wait, 0.1)):
                 self.handle(msg, addr)
@@ -412,7 +414,9 @@ class Vehicle:
                     ticks += 1
             for _ in range(ticks):
                 self.advance(self.control_period_s)
+                self.link.begin_batch()
                 self.emit_due()
+                self.link.flush()
             self._drain_params()
 
     def summary(self) -> str:
