@@ -147,6 +147,105 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_params(args: argparse.Namespace) -> int:
+    return int(args.params_func(args))
+
+
+def _params_export(args: argparse.Namespace) -> int:
+    from mavquad.design import design_hash
+
+    from .gains import check_ranges, k_to_params
+    from .paramfile import ParamFile, format_of, write_params
+
+    design = _load_design(args.design)
+    format_of(args.output)
+    params = k_to_params(design.k, design.airframe, args.flavor)
+    issues = check_ranges(params, design.airframe, args.flavor)
+    for issue in issues:
+        print(f"sitl-bridge params export: {'error' if args.strict else 'warning'}: {issue}",
+              file=sys.stderr)
+    if issues and args.strict:
+        print(f"sitl-bridge params export: --strict: {len(issues)} value(s) out of range, "
+              "nothing written", file=sys.stderr)
+        return EXIT_INPUT
+    af = design.airframe
+    pf = ParamFile(comments=[
+        f"mavquad design sha256: {design_hash(design.doc)}",
+        f"mavquad tool version: {design.doc.get('tool_version', '?')} (design), "
+        f"sitl-bridge {__version__} (export)",
+        f"flavor: {args.flavor}",
+        f"airframe: {af.name}, arm {af.arm_m:g} m, max torque {af.max_torque_roll_nm:g} / "
+        f"{af.max_torque_pitch_nm:g} / {af.max_torque_yaw_nm:g} N m",
+        "mapping: P_angle = k_angle / k_rate (1/s); P_rate = arm * k_rate / max torque "
+        "(normalized torque per rad/s); I = D = FF = 0" + ("" if args.flavor == "px4" else
+                                                          " (ArduPilot I at its minimum 0.01)"),
+        f"range issues: {len(issues)}" + ("".join(f"; {i.name}" for i in issues)),
+    ])
+    for name, value in params.items():
+        pf.values[name] = value
+        pf.types[name] = 9
+    write_params(args.output, pf)
+    print(f"{len(params)} {args.flavor} parameters written to {args.output}")
+    for name, value in params.items():
+        print(f"  {name:<16} {value:.7g}")
+    return EXIT_OK
+
+
+def _params_upload(args: argparse.Namespace) -> int:
+    from mavquad.design import design_hash
+
+    from .link import open_link
+    from .paramfile import read_params
+    from .upload import rollback_path_for, upload
+
+    path = Path(args.file)
+    pf = read_params(path)
+    design = _load_design(args.design) if args.design else None
+    if design is not None:
+        want = pf.header_value("mavquad design sha256")
+        if want and want != design_hash(design.doc):
+            print(f"sitl-bridge params upload: warning: {path} was exported from design "
+                  f"{want[:12]}..., not from {args.design}", file=sys.stderr)
+    link = open_link(args.connect)
+    try:
+        report = upload(link, pf, design=design, force=args.force, timeout_s=args.timeout,
+                        retries=args.retries, rollback_path=rollback_path_for(path),
+                        progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    finally:
+        link.close()
+    print(report.table())
+    print(report.message)
+    if report.ok:
+        return EXIT_OK
+    if any(o.state in ("unknown", "restore-failed") for o in report.outcomes):
+        return EXIT_LINK
+    return EXIT_REFUSED
+
+
+def _params_download(args: argparse.Namespace) -> int:
+    from .link import open_link
+    from .paramfile import format_of, write_params
+    from .upload import download_all, identify
+
+    format_of(args.output)
+    link = open_link(args.connect)
+
+    def progress(n: int, total: int) -> None:
+        print(f"\r  {n}/{total} parameters", end="", file=sys.stderr, flush=True)
+
+    try:
+        info = identify(link, args.heartbeat_timeout)
+        pf = download_all(link, info, args.timeout, args.retries, progress)
+    finally:
+        link.close()
+    print(file=sys.stderr)
+    pf.comments = [f"downloaded by sitl-bridge {__version__} from {info.flavor} vehicle "
+                   f"sysid {info.sysid} compid {info.compid}"]
+    write_params(args.output, pf)
+    print(f"{len(pf.values)} parameters written to {args.output}")
+    return EXIT_OK
+
+
 def _not_built(args: argparse.Namespace) -> int:
     print(f"sitl-bridge {args.command}: not built yet (see the issue tracker)", file=sys.stderr)
     return EXIT_INPUT
@@ -182,7 +281,31 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
     f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
     f.set_defaults(func=_cmd_fly)
-    for name in ("params", "check-log", "log", "demo"):
+    pp = sub.add_parser("params", help="export, upload and download parameters")
+    psub = pp.add_subparsers(dest="params_command", required=True, parser_class=_Parser)
+    pe = psub.add_parser("export", help="write a design's gains as PX4 or ArduPilot parameters")
+    pe.add_argument("design")
+    pe.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
+    pe.add_argument("-o", "--output", required=True, help="FILE.params (QGC) or FILE.parm")
+    pe.add_argument("--strict", action="store_true", help="out-of-range values are errors")
+    pe.set_defaults(func=_cmd_params, params_func=_params_export)
+    pu = psub.add_parser("upload", help="set parameters on a vehicle, verified, with rollback")
+    pu.add_argument("file")
+    pu.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    pu.add_argument("--design", help="the design the file flies (checked before sending)")
+    pu.add_argument("--timeout", type=float, default=1.0, help="per request, s")
+    pu.add_argument("--retries", type=int, default=3)
+    pu.add_argument("--force", action="store_true",
+                    help="upload even outside the certified box or without --design")
+    pu.set_defaults(func=_cmd_params, params_func=_params_upload)
+    pd = psub.add_parser("download", help="read every parameter into a file")
+    pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    pd.add_argument("-o", "--output", required=True)
+    pd.add_argument("--timeout", type=float, default=1.0)
+    pd.add_argument("--retries", type=int, default=3)
+    pd.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    pd.set_defaults(func=_cmd_params, params_func=_params_download)
+    for name in ("check-log", "log", "demo"):
         n = sub.add_parser(name, help="not built yet")
         n.add_argument("rest", nargs="*")
         n.set_defaults(func=_not_built)
@@ -207,6 +330,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BridgeError as exc:
         print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:
+        print(f"sitl-bridge {args.command}: error: {exc.filename or ''}: {exc.strerror}",
+              file=sys.stderr)
+        return EXIT_LINK
     except KeyboardInterrupt:
         print(f"sitl-bridge {args.command}: interrupted", file=sys.stderr)
         return 130

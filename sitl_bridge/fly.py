@@ -14,7 +14,6 @@ set with PARAM_SET and each echo verified; then the vehicle flies itself.
 from __future__ import annotations
 
 import math
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,14 +21,15 @@ from typing import Any, Literal
 
 from mavquad.design import LoadedDesign
 
+from .client import command, identify
 from .errors import LinkTimeout, VehicleRefused
 from .gains import k_to_params
 from .link import Link, mavlink
-from .params import Flavor
 from .physics import euler_rates
+from .upload import read_param, set_param
 from .vehicle import MAV_CMD_RESET_STATE
 
-__all__ = ["FlightResult", "fly", "wait_heartbeat", "set_param_verified", "command"]
+__all__ = ["FlightResult", "fly"]
 
 Mode = Literal["offboard", "onboard"]
 #: ATTITUDE older than this (wall clock) stops the streamer, s.
@@ -72,81 +72,6 @@ class FlightResult:
                 f"(stopped by {self.stopped_by})")
 
 
-def wait_heartbeat(link: Link, timeout_s: float = 5.0) -> tuple[Any, Any]:
-    """Send our heartbeat until the vehicle's arrives; returns (heartbeat, address)."""
-    deadline = time.monotonic() + timeout_s
-    next_hb = 0.0
-    while time.monotonic() < deadline:
-        if time.monotonic() >= next_hb:
-            link.send(link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
-                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-            next_hb = time.monotonic() + 0.5
-        for msg, addr in link.recv(0.1):
-            if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                return msg, addr
-    raise LinkTimeout(f"no heartbeat from a vehicle on {link.endpoint.kind}:"
-                      f"{link.endpoint.host}:{link.endpoint.port} within {timeout_s:g} s")
-
-
-def _wait(link: Link, pred: Callable[[Any], bool], timeout_s: float,
-          on_other: Callable[[Any], None] | None = None) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return None
-        batch = link.recv(min(left, 0.05))
-        for n, (msg, _addr) in enumerate(batch):
-            if pred(msg):
-                link.push_back(batch[n + 1 :])
-                return msg
-            if on_other is not None:
-                on_other(msg)
-
-
-def command(link: Link, cmd: int, params: list[float], timeout_s: float = 1.0,
-            retries: int = 3) -> Any:
-    """COMMAND_LONG to sysid 1 / compid 1, retried until its COMMAND_ACK; returns the ack."""
-    p = (params + [0.0] * 7)[:7]
-    for attempt in range(retries):
-        link.send(link.mav.command_long_encode(1, 1, cmd, attempt, *p))
-        ack = _wait(link, lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
-                    timeout_s)
-        if ack is not None:
-            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise VehicleRefused(f"command {cmd} refused with result {ack.result}")
-            return ack
-    raise LinkTimeout(f"command {cmd}: no COMMAND_ACK after {retries} tries")
-
-
-def _f32_bytes(v: float) -> bytes:
-    return struct.pack("<f", v)
-
-
-def set_param_verified(link: Link, name: str, value: float, timeout_s: float = 1.0,
-                       retries: int = 3) -> float:
-    """PARAM_SET (REAL32) and wait for the echo; bytewise float32 comparison.
-
-    Raises
-    ------
-    VehicleRefused
-        The echo came back with another value (the vehicle refused it).
-    LinkTimeout
-        No echo after ``retries`` tries.
-    """
-    for _ in range(retries):
-        link.send(link.mav.param_set_encode(1, 1, name.encode(), value,
-                                            mavlink.MAV_PARAM_TYPE_REAL32))
-        echo = _wait(link, lambda m: m.get_type() == "PARAM_VALUE"
-                     and m.param_id.rstrip("\x00") == name, timeout_s)
-        if echo is None:
-            continue
-        if _f32_bytes(echo.param_value) == _f32_bytes(value):
-            return float(echo.param_value)
-        raise VehicleRefused(f"{name}: vehicle kept {echo.param_value:g}, refused {value:g}")
-    raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
-
-
 def _state_of(att: Any) -> tuple[float, ...]:
     dphi, dtheta, dpsi = euler_rates(att.roll, att.pitch, att.rollspeed, att.pitchspeed,
                                      att.yawspeed)
@@ -167,24 +92,24 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
         A command or a parameter was refused.
     """
     say = progress or (lambda _m: None)
-    hb, _addr = wait_heartbeat(link, heartbeat_timeout_s)
-    flavor: Flavor = "ardupilot" if hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA else "px4"
-    res = FlightResult(mode, flavor)
-    say(f"vehicle found: {flavor}, sysid {hb.get_srcSystem()}")
+    info = identify(link, heartbeat_timeout_s)
+    res = FlightResult(mode, info.flavor)
+    say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
     k = design.k
     arm = design.airframe.arm_m
     tmax = design.airframe.max_torque_nm
     # normalized torque per unit state: arm * K[i] / tmax[i] (plain floats: the hot path)
     scaled = [[float(arm * k[i, j] / tmax[i]) for j in range(6)] for i in range(3)]
     if mode == "onboard":
-        for name, value in k_to_params(k, design.airframe, flavor).items():
-            res.params_set[name] = set_param_verified(link, name, value)
+        for name, value in k_to_params(k, design.airframe, info.flavor).items():
+            _value, ptype = read_param(link, info, name)
+            res.params_set[name] = set_param(link, info, name, value, ptype)
         say(f"{len(res.params_set)} parameters set and verified")
     interval_us = 1e6 / rate_hz
-    command(link, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+    command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             [mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us])
-    command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
-    ack = command(link, MAV_CMD_RESET_STATE, [init[0], init[1], init[2], 0.0, 0.0, 0.0])
+    command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
+    ack = command(link, info, MAV_CMD_RESET_STATE, [init[0], init[1], init[2], 0.0, 0.0, 0.0])
     t0_ms = int(getattr(ack, "result_param2", 0) or 0)
     say(f"armed; reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad at t = {t0_ms} ms")
     wall0 = time.monotonic()
@@ -196,7 +121,7 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
             msgs = link.recv(0.05)
             now = time.monotonic()
             atts = [m for m, _ in msgs if m.get_type() == "ATTITUDE"
-                    and m.time_boot_ms >= t0_ms and m.get_srcSystem() == 1]
+                    and m.time_boot_ms >= t0_ms and m.get_srcSystem() == info.sysid]
             if not atts:
                 if now - last_rx > TELEMETRY_TIMEOUT_S:
                     res.stopped_by = "telemetry watchdog"
@@ -218,7 +143,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
                     ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
                             for row in scaled]
                     link.send(link.mav.set_actuator_control_target_encode(
-                        int(time.monotonic() * 1e6), 0, 1, 1, ctrl + [0.0] * 5))
+                        int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
+                        ctrl + [0.0] * 5))
                     res.setpoints_sent += 1
                 elif link.endpoint.kind != "tcp":
                     link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
@@ -227,7 +153,7 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     finally:
         res.wall_s = time.monotonic() - wall0
     try:
-        command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5)
+        command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5)
     except (LinkTimeout, VehicleRefused):
         pass
     return res

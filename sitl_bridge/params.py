@@ -45,9 +45,11 @@ class ParamDef:
             return f"{self.name}: value {value} is not finite"
         if self.ptype == INT32 and value != int(value):
             return f"{self.name}: {value} is not an integer"
-        if self.lo is not None and value < self.lo:
+        # compare as float32, as the value is stored and sent: float32(0.01) < 0.01
+        v = as_float32(value) if self.ptype == REAL32 else value
+        if self.lo is not None and v < as_float32(self.lo):
             return f"{self.name}: {value:g} is below the minimum {self.lo:g}"
-        if self.hi is not None and value > self.hi:
+        if self.hi is not None and v > as_float32(self.hi):
             return f"{self.name}: {value:g} is above the maximum {self.hi:g}"
         return ""
 

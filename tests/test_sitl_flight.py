@@ -56,7 +56,7 @@ def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
     if mode == "offboard":
         assert "setpoints (0 refused)" in summary
     else:
-        assert "19 parameters set (0 refused)" in summary
+        assert "18 parameters set (0 refused)" in summary
     _check_against_design(_trace(trace), design_json)
 
 

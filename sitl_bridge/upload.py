@@ -1,0 +1,327 @@
+"""MAVLink parameter protocol client: read, set with verified echo, retry, roll back.
+
+Written to the MAVLink parameter protocol so that it works against PX4 and ArduPilot too:
+the parameter encoding is chosen from the heartbeat's autopilot field (PX4: bytewise, the
+float field carries an integer's bytes; ArduPilot: C cast), every PARAM_SET is sent with the
+type the vehicle reports, and float32 echoes are compared bytewise.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavquad.design import LoadedDesign
+from mavquad.model import input_matrix, nominal_a
+
+from .client import VehicleInfo, identify, wait_for
+from .errors import LinkTimeout, VehicleRefused
+from .gains import AXIS_NAMES, params_to_k
+from .link import Link
+from .paramfile import ParamFile, format_of, write_params
+from .params import Flavor
+
+__all__ = ["read_param", "set_param", "download_all",
+           "ParamOutcome", "UploadReport", "upload", "check_against_design",
+           "rollback_path_for"]
+
+_INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
+_INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
+def _decode(info: VehicleInfo, raw: float, ptype: int) -> float:
+    if info.bytewise and ptype in _INT_FMT:
+        return float(struct.unpack(_INT_FMT[ptype], struct.pack("<f", raw)[: struct.calcsize(
+            _INT_FMT[ptype])])[0])
+    return float(raw)
+
+
+def _encode(info: VehicleInfo, value: float, ptype: int) -> float:
+    if info.bytewise and ptype in _INT_FMT:
+        raw = struct.pack(_INT_FMT[ptype], int(value)).ljust(4, b"\x00")
+        return float(struct.unpack("<f", raw)[0])
+    return float(value)
+
+
+def _f32(v: float) -> bytes:
+    return struct.pack("<f", v)
+
+
+def _name_of(msg: Any) -> str:
+    pid = msg.param_id
+    return pid.rstrip("\x00") if isinstance(pid, str) else pid.decode().rstrip("\x00")
+
+
+def _await_value(link: Link, name: str | None, index: int | None, timeout_s: float) -> Any:
+    return wait_for(link, lambda m: m.get_type() == "PARAM_VALUE" and (
+        (name is not None and _name_of(m) == name)
+        or (index is not None and m.param_index == index)), timeout_s)
+
+
+def read_param(link: Link, info: VehicleInfo, name: str, timeout_s: float = 1.0,
+               retries: int = 3) -> tuple[float, int]:
+    """Current (value, MAV_PARAM_TYPE) of a parameter, by name.
+
+    Raises
+    ------
+    LinkTimeout
+        No PARAM_VALUE after ``retries`` requests (or the vehicle has no such parameter).
+    """
+    for _ in range(retries):
+        link.send(link.mav.param_request_read_encode(info.sysid, info.compid, name.encode(), -1))
+        msg = _await_value(link, name, None, timeout_s)
+        if msg is not None:
+            if msg.param_index == 65535 and msg.param_value != msg.param_value:
+                raise VehicleRefused(f"{name}: the vehicle has no such parameter")
+            return _decode(info, msg.param_value, msg.param_type), int(msg.param_type)
+    raise LinkTimeout(f"{name}: no answer to PARAM_REQUEST_READ after {retries} tries "
+                      "(does the vehicle have this parameter?)")
+
+
+def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int,
+              timeout_s: float = 1.0, retries: int = 3) -> float:
+    """PARAM_SET and verify the echo (float32 bytewise); retried on timeout or mismatch.
+
+    Returns the value the vehicle echoed.
+
+    Raises
+    ------
+    VehicleRefused
+        Every echo carried another value (the vehicle refused it).
+    LinkTimeout
+        No echo at all.
+    """
+    raw = _encode(info, value, ptype)
+    echoed: Any = None
+    for _ in range(retries):
+        link.send(link.mav.param_set_encode(info.sysid, info.compid, name.encode(), raw, ptype))
+        msg = _await_value(link, name, None, timeout_s)
+        if msg is None:
+            continue
+        echoed = msg
+        if _f32(msg.param_value) == _f32(raw):
+            return _decode(info, msg.param_value, msg.param_type)
+    if echoed is not None:
+        got = _decode(info, echoed.param_value, echoed.param_type)
+        raise VehicleRefused(f"{name}: vehicle kept {got:.9g}, refused {value:.9g}")
+    raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
+
+
+def download_all(link: Link, info: VehicleInfo, timeout_s: float = 1.0, retries: int = 3,
+                 progress: Callable[[int, int], None] | None = None) -> ParamFile:
+    """Every parameter of the vehicle (PARAM_REQUEST_LIST, then gaps by index)."""
+    values: dict[int, tuple[str, float, int]] = {}
+    count: int | None = None
+    link.send(link.mav.param_request_list_encode(info.sysid, info.compid))
+    idle_deadline = time.monotonic() + max(timeout_s, 2.0)
+    while time.monotonic() < idle_deadline and (count is None or len(values) < count):
+        for msg, _ in link.recv(0.05):
+            if msg.get_type() != "PARAM_VALUE" or msg.param_index == 65535:
+                continue
+            count = int(msg.param_count)
+            values[int(msg.param_index)] = (_name_of(msg),
+                                           _decode(info, msg.param_value, msg.param_type),
+                                           int(msg.param_type))
+            idle_deadline = time.monotonic() + timeout_s
+            if progress is not None:
+                progress(len(values), count)
+    if count is None:
+        raise LinkTimeout("no PARAM_VALUE in answer to PARAM_REQUEST_LIST")
+    for idx in [i for i in range(count) if i not in values]:
+        for _ in range(retries):
+            link.send(link.mav.param_request_read_encode(info.sysid, info.compid, b"", idx))
+            msg = _await_value(link, None, idx, timeout_s)
+            if msg is not None:
+                values[idx] = (_name_of(msg), _decode(info, msg.param_value, msg.param_type),
+                               int(msg.param_type))
+                if progress is not None:
+                    progress(len(values), count)
+                break
+        else:
+            raise LinkTimeout(f"parameter index {idx} of {count}: no answer after {retries} "
+                              "tries")
+    pf = ParamFile(sysid=info.sysid, compid=info.compid)
+    for idx in sorted(values):
+        name, value, ptype = values[idx]
+        pf.values[name] = value
+        pf.types[name] = ptype
+    return pf
+
+
+@dataclass
+class ParamOutcome:
+    """What happened to one parameter."""
+
+    name: str
+    old: float | None
+    new: float
+    final: float | None = None
+    state: str = "pending"  # unchanged, set, refused, restored, restore-failed, unknown
+
+
+@dataclass
+class UploadReport:
+    """The result of :func:`upload`, per parameter."""
+
+    ok: bool
+    outcomes: list[ParamOutcome] = field(default_factory=list)
+    rollback_path: Path | None = None
+    message: str = ""
+
+    def table(self) -> str:
+        """A fixed-width table for the terminal."""
+        rows = [f"{'parameter':<17}{'old':>14}{'new':>14}{'now':>14}  state"]
+        for o in self.outcomes:
+            def f(v: float | None) -> str:
+                return "?" if v is None else f"{v:.7g}"
+            rows.append(f"{o.name:<17}{f(o.old):>14}{f(o.new):>14}{f(o.final):>14}  {o.state}")
+        return "\n".join(rows)
+
+
+def check_against_design(params: dict[str, float], design: LoadedDesign, flavor: Flavor
+                         ) -> list[str]:
+    """Why a parameter set does not fly the design (empty when it does).
+
+    The set is mapped back to K; each gain must lie in the certified box (to float32
+    rounding), and K must stabilise the nominal model (7)-(8).
+    """
+    k = params_to_k(params, design.airframe, flavor)
+    problems = []
+    for name in design.structure.names:
+        g = float(k[design.structure.position(name)])
+        lo, hi = design.box[name]
+        tol = 1e-6 * max(abs(lo), abs(hi))
+        if not lo - tol <= g <= hi + tol:
+            problems.append(f"{name} = {g:.6g} is outside the certified box [{lo:.6g}, {hi:.6g}]")
+    acl = nominal_a() - input_matrix(design.airframe.b()) @ k
+    worst = float(np.max(np.linalg.eigvals(acl).real))
+    if worst >= 0:
+        problems.append(f"K does not stabilise the nominal model (a pole at real part {worst:.4g})")
+    return problems
+
+
+def _mapping_names(flavor: Flavor) -> list[str]:
+    names = []
+    for angle, prefix in AXIS_NAMES[flavor]:
+        names += [angle, prefix + "P"] + ([prefix + "K"] if flavor == "px4" else [])
+    return names
+
+
+def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: bool = False,
+           timeout_s: float = 1.0, retries: int = 3, rollback_path: Path,
+           heartbeat_timeout_s: float = 5.0,
+           progress: Callable[[str], None] | None = None) -> UploadReport:
+    """Upload a parameter file: read back-up, check, set and verify, re-read, roll back on failure.
+
+    Nothing is sent to the vehicle before the rollback copy is saved and the check passed.
+    """
+    say = progress or (lambda _m: None)
+    info = identify(link, heartbeat_timeout_s)
+    say(f"vehicle {info.sysid}/{info.compid}: {info.flavor}, "
+        f"{'bytewise' if info.bytewise else 'C-cast'} parameter encoding")
+    names = list(pf.values)
+    extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
+    current: dict[str, tuple[float, int]] = {}
+    for n in names + extra:
+        try:
+            current[n] = read_param(link, info, n, timeout_s, retries)
+        except VehicleRefused:
+            if n in pf.values:
+                raise
+    say(f"read {len(current)} current values")
+    backup = ParamFile(sysid=info.sysid, compid=info.compid,
+                       comments=[f"rollback copy written by sitl-bridge before uploading "
+                                 f"{len(names)} parameters", f"vehicle: {info.flavor} "
+                                 f"sysid {info.sysid} compid {info.compid}",
+                                 f"time: {time.strftime('%Y-%m-%dT%H:%M:%S')}"])
+    for n in names:
+        backup.values[n], backup.types[n] = current[n]
+    write_params(rollback_path, backup)
+    say(f"rollback copy saved to {rollback_path}")
+    report = UploadReport(False, [ParamOutcome(n, current[n][0], pf.values[n]) for n in names],
+                          rollback_path)
+    merged = {n: v for n, (v, _t) in current.items()}
+    merged.update(pf.values)
+    if design is not None and all(n in merged for n in _mapping_names(info.flavor)):
+        problems = check_against_design(merged, design, info.flavor)
+        if problems and not force:
+            for o in report.outcomes:
+                o.state, o.final = "unchanged", o.old
+            report.message = ("refused before sending anything: " + "; ".join(problems)
+                              + " (use --force to upload anyway)")
+            return report
+        if problems:
+            say("warning (--force): " + "; ".join(problems))
+    elif not force:
+        for o in report.outcomes:
+            o.state, o.final = "unchanged", o.old
+        report.message = ("refused before sending anything: no design to check the gains "
+                          "against (pass --design design.json, or --force)")
+        return report
+    failure = ""
+    for o in report.outcomes:
+        ptype = current[o.name][1]
+        try:
+            o.final = set_param(link, info, o.name, o.new, ptype, timeout_s, retries)
+            o.state = "set"
+        except VehicleRefused as exc:
+            o.state, o.final = "refused", o.old
+            failure = str(exc)
+            break
+        except LinkTimeout as exc:
+            o.state = "unknown"
+            failure = str(exc)
+            break
+    if not failure:
+        for o in report.outcomes:
+            try:
+                value, _t = read_param(link, info, o.name, timeout_s, retries)
+            except (LinkTimeout, VehicleRefused) as exc:
+                failure = f"verification read of {o.name} failed: {exc}"
+                o.state = "unknown"
+                break
+            o.final = value
+            ptype = current[o.name][1]
+            if _f32(_encode(info, value, ptype)) != _f32(_encode(info, o.new, ptype)):
+                failure = f"{o.name}: re-read {value:.9g}, expected {o.new:.9g}"
+                o.state = "mismatch"
+                break
+    if not failure:
+        report.ok = True
+        report.message = f"{len(names)} parameters set and verified"
+        return report
+    say(f"upload failed ({failure}); restoring the rollback copy")
+    restore_ok = True
+    for o in report.outcomes:
+        if o.state in ("pending",):
+            o.state, o.final = "unchanged", o.old
+            continue
+        if o.state == "refused":
+            continue
+        try:
+            assert o.old is not None
+            o.final = set_param(link, info, o.name, o.old, current[o.name][1], timeout_s, retries)
+            o.state = "restored"
+        except (VehicleRefused, LinkTimeout):
+            o.state = "restore-failed"
+            restore_ok = False
+    if restore_ok:
+        report.message = f"upload failed and the old values were restored and verified: {failure}"
+    else:
+        report.message = (f"upload failed and the restore did not complete: {failure}. "
+                          f"Parameters marked restore-failed or unknown may hold either value; "
+                          f"restore them with: sitl-bridge params upload {rollback_path} "
+                          f"--connect URL --force")
+    return report
+
+
+def rollback_path_for(path: Path) -> Path:
+    """Where the rollback copy of an upload of ``path`` goes (same format, beside it)."""
+    kind = format_of(path)
+    return path.with_name(f"{path.stem}.rollback.{kind}")

@@ -1,0 +1,166 @@
+"""Parameter export and verified upload against the real vehicle process on loopback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from sitl_procs import free_udp_port, running_sim
+
+from mavquad.design import design_from_dict
+from sitl_bridge.gains import k_to_params
+from sitl_bridge.paramfile import ParamFile, read_params, write_params
+
+
+def bridge(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "sitl_bridge.cli", *args],
+                          capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def vehicle_params(port: int, names: list[str]) -> dict[str, float]:
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254,
+                                      dialect="common")
+    try:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        conn.wait_heartbeat(timeout=5)
+        out: dict[str, float] = {}
+        for n in names:
+            for _ in range(3):
+                conn.mav.param_request_read_send(1, 1, n.encode(), -1)
+                deadline = time.monotonic() + 1
+                while time.monotonic() < deadline and n not in out:
+                    m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+                    if m is not None and m.param_id == n:
+                        out[n] = m.param_value
+                if n in out:
+                    break
+        return out
+    finally:
+        conn.close()
+
+
+@pytest.fixture
+def exported(design_json: Path, tmp_path: Path) -> Path:
+    out = bridge("params", "export", str(design_json), "--flavor", "px4", "-o",
+                 str(tmp_path / "design.params"))
+    assert out.returncode == 0, out.stderr
+    return tmp_path / "design.params"
+
+
+def test_export_carries_design_identity(exported: Path, design_json: Path) -> None:
+    from mavquad.design import design_hash
+
+    pf = read_params(exported)
+    doc = json.loads(design_json.read_text())
+    assert pf.header_value("mavquad design sha256") == design_hash(doc)
+    d = design_from_dict(doc)
+    want = k_to_params(d.k, d.airframe, "px4")
+    assert set(pf.values) == set(want)
+    for n, v in want.items():
+        assert pf.values[n] == pytest.approx(v, rel=1e-7)  # float32 in the file
+
+
+def test_strict_export_refuses_out_of_range(design_json: Path, tmp_path: Path) -> None:
+    out = bridge("params", "export", str(design_json), "--flavor", "ardupilot", "--strict",
+                 "-o", str(tmp_path / "a.parm"))
+    assert out.returncode == 2
+    assert "ATC_ANG_PIT_P = 2.37572 outside [3, 12]" in out.stderr
+    assert not (tmp_path / "a.parm").exists()
+    lax = bridge("params", "export", str(design_json), "--flavor", "ardupilot",
+                 "-o", str(tmp_path / "a.parm"))
+    assert lax.returncode == 0
+    assert "warning: ATC_RAT_YAW_P" in lax.stderr
+
+
+def test_full_upload_and_verify(exported: Path, design_json: Path) -> None:
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        out = bridge("params", "upload", str(exported), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--design", str(design_json))
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "18 parameters set and verified" in out.stdout
+        want = read_params(exported).values
+        got = vehicle_params(port, list(want))
+    for n, v in want.items():
+        assert got[n] == pytest.approx(v, rel=1e-7, abs=0)
+    rollback = read_params(exported.with_name("design.rollback.params"))
+    assert rollback.values["MC_ROLLRATE_P"] == pytest.approx(0.15)  # the vehicle's old value
+    assert "18 parameters set (0 refused)" in sim.stdout
+
+
+def test_refused_value_is_rolled_back_and_reported(exported: Path, design_json: Path,
+                                                   tmp_path: Path) -> None:
+    pf = read_params(exported)
+    bad = ParamFile(comments=pf.comments)
+    for n, v in pf.values.items():
+        bad.values[n], bad.types[n] = v, 9
+    bad.values["MC_YAWRATE_K"] = 7.5  # above the documented maximum 5: the vehicle refuses
+    path = tmp_path / "bad.params"
+    write_params(path, bad)
+    port = free_udp_port()
+    with running_sim(port):
+        out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--design", str(design_json), "--force", "--retries", "2")
+        got = vehicle_params(port, list(pf.values))
+    assert out.returncode == 5, out.stdout + out.stderr
+    assert "MC_YAWRATE_K: vehicle kept 1, refused 7.5" in out.stdout
+    assert "restored and verified" in out.stdout
+    assert "refused" in out.stdout
+    assert "restored" in out.stdout
+    # every parameter is back on the vehicle's old (default) value
+    assert got["MC_ROLLRATE_P"] == pytest.approx(0.15)
+    assert got["MC_ROLL_P"] == pytest.approx(4.0)
+    assert got["MC_YAWRATE_K"] == pytest.approx(1.0)
+
+
+def test_outside_the_box_is_refused_before_sending(exported: Path, design_json: Path,
+                                                   tmp_path: Path) -> None:
+    pf = read_params(exported)
+    pf.values["MC_ROLLRATE_P"] *= 1.5  # k2 well outside its certified +-0.95 %
+    path = tmp_path / "outside.params"
+    write_params(path, pf)
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--design", str(design_json))
+    assert out.returncode == 5
+    assert "refused before sending anything" in out.stdout
+    assert "k2 =" in out.stdout
+    assert "outside the certified box" in out.stdout
+    assert "0 parameters set (0 refused)" in sim.stdout  # no PARAM_SET reached the vehicle
+
+
+def test_download(tmp_path: Path) -> None:
+    port = free_udp_port()
+    with running_sim(port, "--flavor", "ardupilot"):
+        out = bridge("params", "download", "--connect", f"udpout:127.0.0.1:{port}", "-o",
+                     str(tmp_path / "all.parm"))
+    assert out.returncode == 0, out.stderr
+    pf = read_params(tmp_path / "all.parm")
+    assert pf.values["ATC_ANG_RLL_P"] == pytest.approx(4.5)
+    assert pf.values["SIM_CTRL_HZ"] == 250
+    assert len(pf.values) == 19
+
+
+def test_ardupilot_flavor_upload_uses_c_cast(design_json: Path, tmp_path: Path) -> None:
+    d = design_from_dict(json.loads(design_json.read_text()))
+    full = k_to_params(d.k, d.airframe, "ardupilot")
+    pf = ParamFile(comments=["roll axis only: in ArduPilot's ranges"])
+    for n in ("ATC_ANG_RLL_P", "ATC_RAT_RLL_P", "ATC_RAT_RLL_I", "ATC_RAT_RLL_D"):
+        pf.values[n], pf.types[n] = full[n], 9
+    path = tmp_path / "roll.parm"
+    write_params(path, pf)
+    port = free_udp_port()
+    with running_sim(port, "--flavor", "ardupilot"):
+        out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--force")
+        got = vehicle_params(port, list(pf.values))
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "C-cast parameter encoding" in out.stderr
+    for n, v in pf.values.items():
+        assert got[n] == pytest.approx(v, rel=1e-7)
