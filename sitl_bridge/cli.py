@@ -53,6 +53,10 @@ def _pin(cpu: int | None) -> None:
         raise LinkError(f"--cpu {cpu}: cannot pin to that CPU ({exc})") from None
 
 
+def _raise_interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def _load_design(path: str) -> Any:
     from mavquad.design import design_from_dict
     from mavquad.errors import MavquadError
@@ -124,23 +128,35 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise LinkError(f"--rate-hz {args.rate_hz} is outside (0, 2000]")
     if args.duration <= 0:
         raise LinkError(f"--duration {args.duration} must be positive")
-    if args.record:
-        print(f"sitl-bridge fly: --record {args.record}: recording is not built yet; flying "
-              "without it", file=sys.stderr)
     _pin(args.cpu)
     link = open_link(args.connect)
+    recorder = None
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
+        if args.record:
+            from .recorder_proc import RecorderClient
+
+            recorder = RecorderClient(args.record, design_doc=design.doc, metadata={
+                "mode": args.mode, "rate_hz": str(args.rate_hz), "duration_s": str(args.duration),
+                "init_rad": args.init, "connect": args.connect,
+                "flush_interval_s": str(args.flush_interval)},
+                flush_interval_s=args.flush_interval)
         res = fly(design, link, mode=args.mode, duration_s=args.duration, init=init,
                   rate_hz=args.rate_hz, heartbeat_timeout_s=args.heartbeat_timeout,
-                  progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+                  progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
+                  recorder=recorder, upload_params=not args.no_upload)
     finally:
         link.close()
+        if recorder is not None:
+            recorder.close()
+            print(f"flight recorded to {args.record} ({recorder.count} messages)",
+                  file=sys.stderr)
     print(res.summary())
     if args.trace:
         with open(args.trace, "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
-            w.writerow(["t_s", "phi_rad", "phi_dot_rad_s", "theta_rad", "theta_dot_rad_s",
-                        "psi_rad", "psi_dot_rad_s"])
+            w.writerow(["t_s", "phi_rad", "p_rad_s", "theta_rad", "q_rad_s", "psi_rad",
+                        "r_rad_s"])
             for t, x in zip(res.t_s, res.x, strict=True):
                 w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in x)])
         print(f"trace written to {args.trace}")
@@ -246,6 +262,100 @@ def _params_download(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_check_log(args: argparse.Namespace) -> int:
+    from .logcheck import LogError, check_flight, format_table, plot_check, read_log
+
+    design = _load_design(args.design) if args.design else None
+    try:
+        log = read_log(args.file)
+        res = check_flight(log, design)
+    except LogError as exc:
+        print(f"sitl-bridge check-log: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    if res.recovered:
+        print(f"sitl-bridge check-log: warning: {res.notes[0]}", file=sys.stderr)
+    if args.plot:
+        plot_check(res, args.plot)
+    if args.json:
+        print(json.dumps(res.to_json(), indent=2))
+    else:
+        print(format_table(res))
+    return EXIT_OK if res.verdict == "PASS" else 1
+
+
+def _cmd_log(args: argparse.Namespace) -> int:
+    return int(args.log_func(args))
+
+
+def _log_info(args: argparse.Namespace) -> int:
+    from .logcheck import LogError, read_log
+
+    try:
+        log = read_log(args.file)
+    except LogError as exc:
+        print(f"sitl-bridge log info: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    clean = ("closed cleanly" if log.closed_cleanly else
+             f"NOT closed cleanly (read {log.recovered_bytes} of {log.total_bytes} bytes)")
+    vspan = float(log.t_state_s[-1] - log.t_state_s[0]) if log.t_state_s.size else 0.0
+    print(f"{log.path}: {log.duration_s:.2f} s of log time ({vspan:.2f} s of vehicle time), "
+          f"{sum(log.counts.values())} messages, {clean}")
+    print(f"{'channel':<36}{'messages':>10}{'rate (Hz, log time)':>21}")
+    for topic in sorted(log.counts):
+        span = (log.last_ns[topic] - log.first_ns[topic]) / 1e9
+        rate = (log.counts[topic] - 1) / span if span > 0 else 0.0
+        print(f"{topic:<36}{log.counts[topic]:>10}{rate:>21.1f}")
+    d = log.metadata.get("mavquad.design")
+    if d:
+        print(f"design {d.get('design_hash', '?')[:16]}... (tool {d.get('tool_version')}): "
+              f"desired {d.get('desired_poles')}, gamma {d.get('gamma')}, radius "
+              f"{d.get('radius')}, airframe {d.get('airframe')}")
+    else:
+        print("no design recorded")
+    f = log.metadata.get("mavquad.flight")
+    if f:
+        print("flight: " + ", ".join(f"{k} {v}" for k, v in f.items()))
+    return EXIT_OK
+
+
+def _log_import(args: argparse.Namespace) -> int:
+    from .link import read_tlog
+    from .record import Recorder
+
+    design = _load_design(args.design).doc if args.design else None
+    out = Path(args.output)
+    tmp = out.with_name(out.name + ".partial")
+    n = 0
+    rec = Recorder(tmp, design_doc=design, metadata={"imported_from": str(args.file)})
+    try:
+        for t_ns, msg in read_tlog(args.file):
+            rec.mavlink(msg, "rx", t_ns)
+            n += 1
+            name = msg.get_type()
+            if name == "ATTITUDE":
+                rec.state(msg.time_boot_ms / 1000.0, (msg.roll, msg.rollspeed, msg.pitch,
+                                                      msg.pitchspeed, msg.yaw, msg.yawspeed),
+                          t_ns)
+            elif name == "COMMAND_ACK" and msg.command == 31010 and msg.result == 0:
+                rec.event("reset (from COMMAND_ACK)", "info", "reset",
+                          getattr(msg, "result_param2", 0) / 1000.0, t_ns)
+            elif name == "STATUSTEXT":
+                rec.event(str(msg.text), "info", "vehicle", None, t_ns)
+    except BaseException:
+        rec.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.close()
+    if n == 0:
+        tmp.unlink(missing_ok=True)
+        print(f"sitl-bridge log import: error: {args.file}: no MAVLink messages (not a tlog?)",
+              file=sys.stderr)
+        return EXIT_INPUT
+    os.replace(tmp, out)
+    print(f"{n} messages imported to {out}")
+    return EXIT_OK
+
+
 def _not_built(args: argparse.Namespace) -> int:
     print(f"sitl-bridge {args.command}: not built yet (see the issue tracker)", file=sys.stderr)
     return EXIT_INPUT
@@ -276,7 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
     f.add_argument("--init", default="0.3,-0.2,0.1", help="initial roll,pitch,yaw (rad)")
     f.add_argument("--rate-hz", type=float, default=250.0)
-    f.add_argument("--record", help="MCAP file (not built yet)")
+    f.add_argument("--record", help="record the flight to this MCAP file")
+    f.add_argument("--flush-interval", type=float, default=1.0,
+                   help="longest time between recorded chunks reaching the disk, s")
+    f.add_argument("--no-upload", action="store_true",
+                   help="onboard: fly the vehicle's current parameters (do not upload K)")
     f.add_argument("--trace", help="write the received states to this CSV")
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
     f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
@@ -305,7 +419,23 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--retries", type=int, default=3)
     pd.add_argument("--heartbeat-timeout", type=float, default=5.0)
     pd.set_defaults(func=_cmd_params, params_func=_params_download)
-    for name in ("check-log", "log", "demo"):
+    ck = sub.add_parser("check-log", help="identify a flight's poles and compare with its design")
+    ck.add_argument("file")
+    ck.add_argument("--design", help="compare with this design instead of the recorded one")
+    ck.add_argument("--json", action="store_true")
+    ck.add_argument("--plot", help="write designed vs identified poles to this PNG")
+    ck.set_defaults(func=_cmd_check_log)
+    lg = sub.add_parser("log", help="inspect or import flight logs")
+    lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
+    li = lsub.add_parser("info", help="duration, channels, design, clean close")
+    li.add_argument("file")
+    li.set_defaults(func=_cmd_log, log_func=_log_info)
+    lim = lsub.add_parser("import", help="convert a QGroundControl/MAVProxy .tlog to MCAP")
+    lim.add_argument("file")
+    lim.add_argument("-o", "--output", required=True)
+    lim.add_argument("--design", help="attach this design to the log")
+    lim.set_defaults(func=_cmd_log, log_func=_log_import)
+    for name in ("demo",):
         n = sub.add_parser(name, help="not built yet")
         n.add_argument("rest", nargs="*")
         n.set_defaults(func=_not_built)

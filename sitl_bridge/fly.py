@@ -1,7 +1,7 @@
 """The torque streamer: telemetry in, ``u = -K x`` out, with a link watchdog.
 
-Offboard: every ATTITUDE forms the paper's state ``[phi, phi_dot, theta, theta_dot, psi,
-psi_dot]`` (Euler rates from the body rates), computes ``u = -K x`` in N, converts it to
+Offboard: every ATTITUDE forms the state ``[phi, p, theta, q, psi, r]`` (Euler angles and
+body rates; the paper's Euler rates at hover), computes ``u = -K x`` in N, converts it to
 torque (``arm_m * u``, the b = l / I convention) and to normalized torque (divided by the
 airframe's maximum torque per axis, clipped to [-1, 1]), and answers with one
 SET_ACTUATOR_CONTROL_TARGET. The vehicle is asked for ATTITUDE at ``rate_hz``, so the
@@ -25,7 +25,7 @@ from .client import command, identify
 from .errors import LinkTimeout, VehicleRefused
 from .gains import k_to_params
 from .link import Link, mavlink
-from .physics import euler_rates
+from .recorder_proc import RecorderClient as Recorder
 from .upload import read_param, set_param
 from .vehicle import MAV_CMD_RESET_STATE
 
@@ -72,16 +72,31 @@ class FlightResult:
                 f"(stopped by {self.stopped_by})")
 
 
+_SEVERITY = {0: "fatal", 1: "fatal", 2: "fatal", 3: "error", 4: "warning", 5: "info",
+             6: "info", 7: "debug"}
+
+
+def _statustext_event(recorder: Recorder, msg: Any, direction: str) -> None:
+    """Vehicle STATUSTEXT (arming, failsafe, refused parameters) as /events lines."""
+    if direction == "rx" and msg.get_type() == "STATUSTEXT":
+        text = msg.text if isinstance(msg.text, str) else str(msg.text)
+        recorder.event(text.rstrip("\x00"), _SEVERITY.get(int(msg.severity), "info"), "vehicle")
+
+
 def _state_of(att: Any) -> tuple[float, ...]:
-    dphi, dtheta, dpsi = euler_rates(att.roll, att.pitch, att.rollspeed, att.pitchspeed,
-                                     att.yawspeed)
-    return (att.roll, dphi, att.pitch, dtheta, att.yaw, dpsi)
+    """``[phi, p, theta, q, psi, r]``: Euler angles and body rates, as flight stacks feed back.
+
+    At hover the body rates are the Euler angle rates of the paper's state; away from it
+    the Euler rates mix the axes (at roll 0.3 rad, 30 % of the pitch rate enters psi_dot),
+    which no rate loop of PX4 or ArduPilot does either.
+    """
+    return (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
 
 
 def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s: float = 10.0,
         init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
-        heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None
-        ) -> FlightResult:
+        heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None,
+        recorder: Recorder | None = None, upload_params: bool = True) -> FlightResult:
     """Fly one flight against the vehicle on ``link``.
 
     Raises
@@ -91,7 +106,15 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     VehicleRefused
         A command or a parameter was refused.
     """
-    say = progress or (lambda _m: None)
+    def say(msg: str, level: str = "info", name: str = "sitl-bridge") -> None:
+        if progress is not None:
+            progress(msg)
+        if recorder is not None:
+            recorder.event(msg, level, name)
+
+    if recorder is not None:
+        link.taps.append(recorder.mavlink)
+        link.taps.append(lambda m, d: _statustext_event(recorder, m, d))
     info = identify(link, heartbeat_timeout_s)
     res = FlightResult(mode, info.flavor)
     say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
@@ -100,10 +123,11 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     tmax = design.airframe.max_torque_nm
     # normalized torque per unit state: arm * K[i] / tmax[i] (plain floats: the hot path)
     scaled = [[float(arm * k[i, j] / tmax[i]) for j in range(6)] for i in range(3)]
-    if mode == "onboard":
+    if mode == "onboard" and upload_params:
         for name, value in k_to_params(k, design.airframe, info.flavor).items():
             _value, ptype = read_param(link, info, name)
             res.params_set[name] = set_param(link, info, name, value, ptype)
+            say(f"parameter {name} = {res.params_set[name]:.9g}", name="param")
         say(f"{len(res.params_set)} parameters set and verified")
     interval_us = 1e6 / rate_hz
     command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -111,6 +135,9 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
     ack = command(link, info, MAV_CMD_RESET_STATE, [init[0], init[1], init[2], 0.0, 0.0, 0.0])
     t0_ms = int(getattr(ack, "result_param2", 0) or 0)
+    if recorder is not None:
+        recorder.event(f"reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad",
+                       "info", "reset", t0_ms / 1000.0)
     say(f"armed; reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad at t = {t0_ms} ms")
     wall0 = time.monotonic()
     last_rx = wall0
@@ -125,6 +152,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
             if not atts:
                 if now - last_rx > TELEMETRY_TIMEOUT_S:
                     res.stopped_by = "telemetry watchdog"
+                    say(f"telemetry watchdog: ATTITUDE stale for {now - last_rx:.1f} s, "
+                        "stopped streaming", "error", "watchdog")
                     raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
                                       "streaming")
                 continue
@@ -139,6 +168,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
                 x = _state_of(att)
                 res.t_s.append((att.time_boot_ms - t0_ms) / 1000.0)
                 res.x.append(x)
+                if recorder is not None:
+                    recorder.state(att.time_boot_ms / 1000.0, x)
                 if mode == "offboard":
                     ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
                             for row in scaled]
@@ -146,6 +177,10 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
                         int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
                         ctrl + [0.0] * 5))
                     res.setpoints_sent += 1
+                    if recorder is not None:
+                        recorder.torque(att.time_boot_ms / 1000.0,
+                                        (ctrl[0] * tmax[0], ctrl[1] * tmax[1], ctrl[2] * tmax[2]),
+                                        (ctrl[0], ctrl[1], ctrl[2]))
                 elif link.endpoint.kind != "tcp":
                     link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
             if res.t_s and res.t_s[-1] >= duration_s:

@@ -15,7 +15,7 @@ import select
 import socket
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .errors import LinkError
 
-__all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint"]
+__all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog"]
 
 Address = tuple[str, int]
 #: A peer that has not sent anything for this long stops receiving our broadcasts, s.
@@ -98,6 +98,8 @@ class Link:
 
     def __post_init__(self) -> None:
         self._batch: dict[Address, list[bytes]] | None = None
+        #: Called with (message, "rx" | "tx") for every message parsed or sent (recording).
+        self.taps: list[Callable[[Any, str], None]] = []
         self.mav = mavlink.MAVLink(_Sink(self._write), srcSystem=self.source_system,
                                    srcComponent=self.source_component)
         self.mav.robust_parsing = True
@@ -166,6 +168,8 @@ class Link:
         self._target = [to] if to is not None else self.live_peers()
         if self._target:
             self.mav.send(msg)
+            for tap in self.taps:
+                tap(msg, "tx")
 
     # -- receiving -------------------------------------------------------------------
     def _parser_for(self, addr: Address) -> Any:
@@ -238,7 +242,11 @@ class Link:
             except (BlockingIOError, ConnectionRefusedError):
                 return n
             n += 1
-            out.extend(self._parse(data, addr))
+            got = self._parse(data, addr)
+            for tap in self.taps:
+                for msg, _a in got:
+                    tap(msg, "rx")
+            out.extend(got)
 
     def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
         """Messages already queued, or those that arrive within ``timeout_s``."""
@@ -299,3 +307,27 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
         if exc.errno == errno.EADDRINUSE:
             reason = "address already in use (another vehicle or ground station on that port?)"
         raise LinkError(f"{url}: {reason}") from None
+
+
+def read_tlog(path: str) -> Iterator[tuple[int, Any]]:
+    """Messages of a ``.tlog`` (QGroundControl, MAVProxy) with their log times in ns.
+
+    A tlog is a stream of 8-byte big-endian microsecond timestamps, each followed by one
+    MAVLink frame; pymavlink's tlog reader parses it.
+    """
+    from pymavlink import mavutil
+
+    try:
+        conn = mavutil.mavlink_connection(path, dialect="common", robust_parsing=True)
+    except OSError as exc:
+        raise LinkError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        while True:
+            msg = conn.recv_msg()
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                continue
+            yield int(getattr(msg, "_timestamp", 0.0) * 1e9), msg
+    finally:
+        conn.close()

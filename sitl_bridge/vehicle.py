@@ -279,6 +279,8 @@ class Vehicle:
         """Put the vehicle at an attitude (rad) and body rates (rad/s); actuators at rest."""
         self.state = initial_state(roll, pitch, yaw, p, q, r)
         self.yaw_hold = 0.0  # the setpoint stays level, heading 0: the paper's zero reference
+        self.last_setpoint_s = None  # a new flight: no offboard history, no failsafe
+        self.failsafe = False
         self.cascade.reset()
         self.torque_cmd_nm = (0.0, 0.0, 0.0)
         self._t_ctrl = self.t_s
@@ -292,6 +294,9 @@ class Vehicle:
                 msg.param7]
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = vals[0] >= 0.5
+            if not self.armed:
+                self.last_setpoint_s = None
+                self.failsafe = False
             if self.armed:
                 self.yaw_hold = euler_of(*self.state[:4])[2]
                 self.cascade.reset()

@@ -1,0 +1,174 @@
+"""Recording in a child process: the streamer forwards bytes, the child writes the MCAP.
+
+In lockstep the vehicle and the streamer take turns on one core; JSON encoding and MCAP
+writing then run on the other core instead of lengthening every turn. The streamer sends
+framed records down a pipe (``kind`` u8, ``log_ns`` u64, ``length`` u32, payload): raw
+MAVLink frames as received or sent (decoded in the child by pymavlink), seven packed
+doubles for a state or a torque setpoint, and JSON for an event. The child writes them with
+:class:`sitl_bridge.record.Recorder`, flushing a chunk at least every second.
+
+If the streamer ends (even by SIGKILL), the child reads to the end of the pipe and finishes
+the file cleanly. Killed together (the same process group), the file is truncated at the
+last chunk on disk and ``check-log`` recovers it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
+
+from .link import mavlink
+from .record import Recorder
+
+__all__ = ["RecorderClient", "main"]
+
+_HEADER = struct.Struct("<BQI")
+_SEVEN = struct.Struct("<7d")  # vehicle time and six floats: state or torque setpoint
+KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT = range(6)
+#: The client hands its buffer to the pipe at least this often, s.
+_PIPE_FLUSH_S = 0.05
+_PIPE_BYTES = 1 << 20
+
+
+def _grow_pipe(fd: int) -> None:
+    """A 1 MiB pipe (Linux F_SETPIPE_SZ) absorbs the child's pauses to compress a chunk."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(fd, 1031, _PIPE_BYTES)  # F_SETPIPE_SZ
+    except (ImportError, OSError):
+        pass
+
+
+def _away_from_us(pid: int) -> None:
+    """If this process is pinned (``--cpu``), run the child on the other CPUs."""
+    try:
+        mine = os.sched_getaffinity(0)
+        others = set(range(os.cpu_count() or 1)) - mine
+        if others:
+            os.sched_setaffinity(pid, others)
+    except (AttributeError, OSError):
+        pass
+
+
+class RecorderClient:
+    """The streamer's side: same methods as :class:`~sitl_bridge.record.Recorder`."""
+
+    def __init__(self, path: str | Path, *, design_doc: Mapping[str, Any] | None = None,
+                 metadata: Mapping[str, str] | None = None, flush_interval_s: float = 1.0
+                 ) -> None:
+        self.path = Path(path)
+        self.count = 0
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_bridge.recorder_proc", str(self.path),
+             str(flush_interval_s)], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+        assert self._proc.stdin is not None
+        _away_from_us(self._proc.pid)
+        _grow_pipe(self._proc.stdin.fileno())
+        self._pipe: IO[bytes] = self._proc.stdin
+        self._last_flush = time.monotonic()
+        self._send(KIND_START, json.dumps({"design": design_doc,
+                                           "metadata": dict(metadata or {})}).encode())
+
+    def _send(self, kind: int, payload: bytes, log_ns: int | None = None) -> None:
+        self._pipe.write(_HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
+                                      len(payload)))
+        self._pipe.write(payload)
+        self.count += 1
+        now = time.monotonic()
+        if now - self._last_flush >= _PIPE_FLUSH_S:
+            self._pipe.flush()
+            self._last_flush = now
+
+    def mavlink(self, msg: Any, direction: str) -> None:
+        """Forward one MAVLink frame (as packed or received)."""
+        buf = msg.get_msgbuf()
+        if buf:
+            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
+
+    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
+        """Forward a state sample."""
+        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
+
+    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+               normalized: tuple[float, float, float]) -> None:
+        """Forward a torque setpoint."""
+        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
+    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
+              t_vehicle_s: float | None = None) -> None:
+        """Forward an event line."""
+        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
+
+    def close(self) -> None:
+        """End the pipe and wait for the child to finish the file."""
+        if self._pipe.closed:
+            return
+        try:
+            self._pipe.close()
+        except BrokenPipeError:
+            pass
+        self._proc.wait(timeout=60)
+
+
+def _read_exact(src: IO[bytes], n: int) -> bytes | None:
+    buf = src.read(n)
+    return buf if buf is not None and len(buf) == n else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Child entry point: ``python -m sitl_bridge.recorder_proc PATH FLUSH_S``."""
+    args = sys.argv[1:] if argv is None else argv
+    path, flush_s = Path(args[0]), float(args[1])
+    # the streamer decides when the flight ends: it closes the pipe, even on Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    src = sys.stdin.buffer
+    head = _read_exact(src, _HEADER.size)
+    if head is None:
+        return 1
+    _kind, _t, n = _HEADER.unpack(head)
+    start = json.loads(_read_exact(src, n) or b"{}")
+    rec = Recorder(path, design_doc=start.get("design"), metadata=start.get("metadata"),
+                   flush_interval_s=flush_s)
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        while True:
+            head = _read_exact(src, _HEADER.size)
+            if head is None:
+                break
+            kind, log_ns, n = _HEADER.unpack(head)
+            payload = _read_exact(src, n)
+            if payload is None:
+                break
+            if kind in (KIND_RX, KIND_TX):
+                try:
+                    msg = parser.decode(bytearray(payload))
+                except mavlink.MAVError:
+                    continue
+                rec.mavlink(msg, "rx" if kind == KIND_RX else "tx", log_ns)
+            elif kind == KIND_STATE:
+                v = _SEVEN.unpack(payload)
+                rec.state(v[0], v[1:], log_ns)
+            elif kind == KIND_TORQUE:
+                v = _SEVEN.unpack(payload)
+                rec.torque(v[0], v[1:4], v[4:7], log_ns)
+            elif kind == KIND_EVENT:
+                text, level, name, t_v = json.loads(payload)
+                rec.event(text, level, name, t_v, log_ns)
+    finally:
+        rec.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
