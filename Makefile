@@ -22,11 +22,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 venv: $(STAMP)
 
 demo: $(STAMP)
-	@mkdir -p $(OUT)
-	$(BIN)/mavquad design -o $(OUT)/design.json
-	$(BIN)/mavquad audit --json -o $(OUT)/audit.json
-	$(BIN)/mavquad plots --design $(OUT)/design.json --out $(OUT)
-	@echo "demo: design, audit and figures are in $(OUT)/"
+	$(BIN)/sitl-bridge demo --out $(OUT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check mavquad sitl_bridge tests benchmarks

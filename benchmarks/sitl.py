@@ -39,7 +39,7 @@ def _bridge(*args: str) -> list[str]:
 
 
 def _flight(design: Path, duration: float, lockstep: bool, stats: Path,
-            cpu: int | None = None) -> tuple[float, float]:
+            cpu: int | None = None, record: Path | None = None) -> tuple[float, float]:
     port = _free_port()
     pin = ["--cpu", str(cpu)] if cpu is not None else []
     sim = subprocess.Popen(_bridge("sim", "--listen", f"udpin:127.0.0.1:{port}", "--stats",
@@ -49,7 +49,7 @@ def _flight(design: Path, duration: float, lockstep: bool, stats: Path,
         time.sleep(1.0)
         out = subprocess.run(_bridge("fly", "--design", str(design), "--connect",
                                      f"udpout:127.0.0.1:{port}", "--duration", str(duration),
-                                     *pin),
+                                     *pin, *(["--record", str(record)] if record else [])),
                              capture_output=True, text=True, timeout=600, check=True).stdout
     finally:
         sim.terminate()
@@ -99,10 +99,13 @@ def main() -> None:
         design = Path(tmp) / "design.json"
         subprocess.run([sys.executable, "-m", "mavquad.cli", "design", "--samples", "1000",
                         "-o", str(design)], check=True, capture_output=True)
-        for cpu, where in ((None, "on any core"), (0, "both pinned to CPU 0 (--cpu 0)")):
-            sim_s, wall_s = _flight(design, args.duration, True, Path(tmp) / "lock.json", cpu)
-            print(f"lockstep, 1 kHz physics / 250 Hz control, {where}, recording off (not "
-                  f"built yet): {sim_s:.1f} s simulated in {wall_s:.2f} s wall = "
+        for cpu, where, rec in ((None, "on any core", None),
+                                (0, "both pinned to CPU 0 (--cpu 0)", None),
+                                (0, "both pinned to CPU 0 (--cpu 0)", Path(tmp) / "f.mcap")):
+            sim_s, wall_s = _flight(design, args.duration, True, Path(tmp) / "lock.json", cpu,
+                                    rec)
+            print(f"lockstep, 1 kHz physics / 250 Hz control, {where}, recording "
+                  f"{'on' if rec else 'off'}: {sim_s:.1f} s simulated in {wall_s:.2f} s wall = "
                   f"{sim_s / wall_s:.1f}x real time")
         _flight(design, min(args.duration, 10.0), False, Path(tmp) / "rt.json")
         lat = np.array(json.loads((Path(tmp) / "rt.json").read_text())["latency_us"])

@@ -356,9 +356,19 @@ def _log_import(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _not_built(args: argparse.Namespace) -> int:
-    print(f"sitl-bridge {args.command}: not built yet (see the issue tracker)", file=sys.stderr)
-    return EXIT_INPUT
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    out = Path(args.out)
+    res = run_demo(out, lambda m: print(f"sitl-bridge demo: {m}", file=sys.stderr, flush=True))
+    for mode, f in res["flights"].items():
+        print(f"{mode}: {f['summary']}")
+        print(f"{mode}: pole check {f['check'].verdict}")
+    print(f"done in {res['seconds']:.1f} s; everything is in {out}/:")
+    for what, path in res["files"].items():
+        print(f"  {what:<20} {path}")
+    ok = all(f["check"].verdict == "PASS" for f in res["flights"].values())
+    return EXIT_OK if ok else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -435,10 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
     lim.add_argument("-o", "--output", required=True)
     lim.add_argument("--design", help="attach this design to the log")
     lim.set_defaults(func=_cmd_log, log_func=_log_import)
-    for name in ("demo",):
-        n = sub.add_parser(name, help="not built yet")
-        n.add_argument("rest", nargs="*")
-        n.set_defaults(func=_not_built)
+    dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
+    dm.add_argument("--out", default="out")
+    dm.set_defaults(func=_cmd_demo)
     return p
 
 

@@ -279,8 +279,6 @@ class Vehicle:
         """Put the vehicle at an attitude (rad) and body rates (rad/s); actuators at rest."""
         self.state = initial_state(roll, pitch, yaw, p, q, r)
         self.yaw_hold = 0.0  # the setpoint stays level, heading 0: the paper's zero reference
-        self.last_setpoint_s = None  # a new flight: no offboard history, no failsafe
-        self.failsafe = False
         self.cascade.reset()
         self.torque_cmd_nm = (0.0, 0.0, 0.0)
         self._t_ctrl = self.t_s
@@ -294,7 +292,7 @@ class Vehicle:
                 msg.param7]
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = vals[0] >= 0.5
-            if not self.armed:
+            if not self.armed:  # a flight ends: no offboard history, no failsafe
                 self.last_setpoint_s = None
                 self.failsafe = False
             if self.armed:

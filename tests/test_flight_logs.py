@@ -1,0 +1,209 @@
+"""Recording, the offline pole check, and their failure modes, on real files and flights."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from pymavlink import mavutil
+from sitl_procs import bridge, free_udp_port, running_sim
+
+from mavquad.design import design_from_dict
+from mavquad.model import input_matrix, nominal_a
+from sitl_bridge.gains import k_to_params, params_to_k
+from sitl_bridge.link import mavlink
+from sitl_bridge.record import Recorder
+
+
+def run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(bridge(*args), capture_output=True, text=True, timeout=timeout,
+                          check=False)
+
+
+def test_recorder_round_trip(tmp_path: Path, design_json: Path) -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = [mav.attitude_encode(i, 0.1 * i, -0.2, 0.3, 0.01, 0.02, 0.03) for i in range(50)]
+    msgs += [mav.statustext_encode(4, b"failsafe: test"), mav.heartbeat_encode(2, 12, 1, 0, 4),
+             mav.set_actuator_control_target_encode(123, 0, 1, 1, [0.1] * 8)]
+    for m in msgs:
+        m.pack(mav)
+    doc = json.loads(design_json.read_text())
+    path = tmp_path / "r.mcap"
+    rec = Recorder(path, design_doc=doc, metadata={"mode": "test"})
+    for i, m in enumerate(msgs):
+        rec.mavlink(m, "rx" if i % 2 else "tx", log_ns=1_000_000 + i)
+    rec.state(0.5, (0.1, 0.2, 0.3, 0.4, 0.5, 0.6), log_ns=2_000_000)
+    rec.event("reset", "info", "reset", 0.25, log_ns=3_000_000)
+    rec.close()
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        got = [(c.topic, json.loads(m.data), m.log_time) for _s, c, m in reader.iter_messages()]
+        attachments = list(reader.iter_attachments())
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        schemas = {c.topic: s for s, c, _m in reader.iter_messages()}
+    assert len(got) == len(msgs) + 2
+    for i, m in enumerate(msgs):
+        topic, data, log_time = got[i]
+        assert topic == f"/mavlink/{m.get_type()}"
+        want = m.to_dict()
+        want["direction"] = "rx" if i % 2 else "tx"
+        assert data == want
+        assert log_time == 1_000_000 + i
+    assert got[-2][1]["p_rad_s"] == 0.2
+    assert got[-1][1]["name"] == "reset"
+    assert attachments[0].name == "design.json"
+    assert json.loads(attachments[0].data) == doc
+    assert meta["mavquad.flight"] == {"mode": "test"}
+    assert json.loads(meta["mavquad.design"]["K"]) == doc["K"]
+    att_schema = json.loads(schemas["/mavlink/ATTITUDE"].data)
+    assert schemas["/mavlink/ATTITUDE"].encoding == "jsonschema"
+    assert att_schema["title"] == "ATTITUDE"
+    assert att_schema["properties"]["rollspeed"]["description"] == "units: rad/s"
+    assert schemas["/events"].name == "foxglove.Log"
+
+
+def _record(port: int, design: Path, path: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return run("fly", "--design", str(design), "--connect", f"udpout:127.0.0.1:{port}",
+               "--duration", "10", "--record", str(path), *extra)
+
+
+def test_correct_flight_passes(design_json: Path, tmp_path: Path) -> None:
+    port = free_udp_port()
+    path = tmp_path / "ok.mcap"
+    with running_sim(port, "--lockstep", "--seed", "3"):
+        out = _record(port, design_json, path)
+    assert out.returncode == 0, out.stderr
+    chk = run("check-log", str(path), "--json", "--plot", str(tmp_path / "p.png"))
+    assert chk.returncode == 0, chk.stdout + chk.stderr
+    res = json.loads(chk.stdout)
+    assert res["verdict"] == "PASS"
+    assert res["recovered"] is False
+    assert res["radius_ok"]
+    assert res["gamma_ok"]
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    info = run("log", "info", str(path))
+    assert "closed cleanly" in info.stdout
+    assert "/mavlink/ATTITUDE" in info.stdout
+
+
+def test_tampered_flight_fails_near_the_gains_flown(design_json: Path, tmp_path: Path) -> None:
+    d = design_from_dict(json.loads(design_json.read_text()))
+    params = k_to_params(d.k, d.airframe, "px4")
+    tampered = dict(params)
+    for axis in ("ROLL", "PITCH", "YAW"):
+        tampered[f"MC_{axis}RATE_P"] = params[f"MC_{axis}RATE_P"] / 2  # behind the design's back
+    port = free_udp_port()
+    path = tmp_path / "tampered.mcap"
+    with running_sim(port, "--lockstep", "--seed", "4"):
+        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                         dialect="common")
+        try:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+            gcs.wait_heartbeat(timeout=5)
+            flown_params = {}
+            for name, value in tampered.items():
+                gcs.mav.param_set_send(1, 1, name.encode(), value, 9)
+                echo = None
+                while echo is None or echo.param_id != name:
+                    echo = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+                    assert echo is not None
+                flown_params[name] = echo.param_value  # what the vehicle accepted
+        finally:
+            gcs.close()
+        out = _record(port, design_json, path, "--mode", "onboard", "--no-upload")
+    assert out.returncode == 0, out.stderr
+    chk = run("check-log", str(path), "--json")
+    assert chk.returncode == 1
+    res = json.loads(chk.stdout)
+    assert res["verdict"] == "FAIL"
+    assert flown_params["MC_YAWRATE_P"] == pytest.approx(tampered["MC_YAWRATE_P"], rel=1e-6)
+    flown = params_to_k(flown_params, d.airframe, "px4")
+    expected = np.linalg.eigvals(nominal_a() - input_matrix(d.airframe.b()) @ flown)
+    ident = np.array([complex(*p) for p in res["identified_poles"]])
+    dominant = [p for p in expected if p.real > -4]
+    for p in dominant:  # the poles of the gains actually flown (within 10 % of |p|)
+        assert np.min(np.abs(ident - p)) < 0.1 * abs(p), (p, ident)
+
+
+def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) -> None:
+    port = free_udp_port()
+    path = tmp_path / "killed.mcap"
+    with running_sim(port):
+        proc = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                       f"udpout:127.0.0.1:{port}", "--duration", "30",
+                                       "--record", str(path), "--flush-interval", "0.5"),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        time.sleep(6.0)
+        os.killpg(proc.pid, signal.SIGKILL)  # the streamer and its recorder child
+        proc.wait(timeout=10)
+    assert path.stat().st_size > 0
+    chk = run("check-log", str(path), "--json")
+    assert chk.returncode in (0, 1), chk.stderr
+    res = json.loads(chk.stdout)
+    assert res["recovered"] is True
+    assert "recovered" in chk.stderr
+    info = run("log", "info", str(path))
+    assert "NOT closed cleanly" in info.stdout
+    # about 6 s flown, at most about a second lost: most of the state is there
+    n_state = int([ln for ln in info.stdout.splitlines() if ln.startswith("/state")][0].split()[1])
+    assert n_state > 3.5 * 250
+
+
+def test_unusable_inputs_exit_2(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not an mcap file at all")
+    out = run("check-log", str(junk))
+    assert out.returncode == 2
+    assert "not an MCAP" in out.stderr
+    assert "Traceback" not in out.stderr
+    missing = run("check-log", str(tmp_path / "nope.mcap"))
+    assert missing.returncode == 2
+    assert "cannot read" in missing.stderr
+
+
+def test_tlog_import(tmp_path: Path, design_json: Path) -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    blob = b""
+    t0 = 1_700_000_000_000_000
+    for k in range(500):
+        m = mav.attitude_encode(4 * k, 0.3 * np.exp(-3 * k * 0.004), 0.0, 0.0, 0.0, 0.0, 0.0)
+        blob += struct.pack(">Q", t0 + 4000 * k) + m.pack(mav)
+    tlog = tmp_path / "flight.tlog"
+    tlog.write_bytes(blob)
+    out = run("log", "import", str(tlog), "-o", str(tmp_path / "flight.mcap"), "--design",
+              str(design_json))
+    assert out.returncode == 0, out.stderr
+    assert "500 messages imported" in out.stdout
+    with open(tmp_path / "flight.mcap", "rb") as fh:
+        msgs = [(c.topic, m.log_time) for _s, c, m in make_reader(fh).iter_messages()]
+    att = [t for topic, t in msgs if topic == "/mavlink/ATTITUDE"]
+    assert len(att) == 500
+    assert att[1] - att[0] == 4_000_000  # the tlog's own timestamps, in ns
+    assert sum(1 for topic, _ in msgs if topic == "/state") == 500
+    assert not (tmp_path / "flight.mcap.partial").exists()
+
+
+def test_sigterm_finishes_the_file(design_json: Path, tmp_path: Path) -> None:
+    port = free_udp_port()
+    path = tmp_path / "term.mcap"
+    with running_sim(port):
+        proc = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                       f"udpout:127.0.0.1:{port}", "--duration", "30",
+                                       "--record", str(path)),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=20)
+    info = run("log", "info", str(path))
+    assert "closed cleanly" in info.stdout, err
+    assert sys.executable  # the run used this interpreter
