@@ -360,6 +360,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
     out = Path(args.out)
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # stop and clean up, as on Ctrl-C
     res = run_demo(out, lambda m: print(f"sitl-bridge demo: {m}", file=sys.stderr, flush=True))
     for mode, f in res["flights"].items():
         print(f"{mode}: {f['summary']}")

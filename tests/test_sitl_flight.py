@@ -128,3 +128,17 @@ def test_sim_stops_cleanly_on_sigterm() -> None:
         time.sleep(0.5)
     assert sim.returncode == 0
     assert "simulated" in sim.stdout
+
+
+def test_streamer_stops_when_telemetry_goes_stale(design_json: Path) -> None:
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                           f"udpout:127.0.0.1:{port}", "--duration", "30"),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        sim.proc.kill()  # the vehicle vanishes mid-flight
+        out, err = streamer.communicate(timeout=20)
+    assert streamer.returncode == 4
+    assert "ATTITUDE stale" in err
+    assert "Traceback" not in err
