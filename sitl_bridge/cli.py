@@ -87,12 +87,18 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if args.physics_hz < 50 or args.physics_hz > 20000:
         raise LinkError(f"--physics-hz {args.physics_hz} is outside 50-20000")
     _pin(args.cpu)
-    link = open_link(args.listen, source_system=1, source_component=1)
+    links = [open_link(args.listen, source_system=1, source_component=1)]
+    try:
+        links += [open_link(url, source_system=1, source_component=1) for url in args.gcs]
+    except LinkError:
+        for lk in links:
+            lk.close()
+        raise
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
                         args.noise == "default")
-    veh = Vehicle(cfg, link)
+    veh = Vehicle(cfg, links)
     stop = _Stop()
-    print(f"sitl-bridge sim: {args.flavor} quadrotor on {args.listen} "
+    print(f"sitl-bridge sim: {args.flavor} quadrotor on {', '.join([args.listen, *args.gcs])} "
           f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics)",
           file=sys.stderr, flush=True)
     try:
@@ -104,7 +110,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                 "sim_s": veh.t_s, "steps": veh.stats.steps, "setpoints": veh.stats.setpoints,
                 "latency_us": lat}) + "\n")
         print(veh.summary(), flush=True)
-        link.close()
+        for lk in links:
+            lk.close()
     return EXIT_OK
 
 
@@ -378,7 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"sitl-bridge {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("sim", help="run the simulated MAVLink quadrotor")
-    s.add_argument("--listen", default="udpin:127.0.0.1:14560")
+    s.add_argument("--listen", default="udpin:127.0.0.1:14560",
+                   help="the API link (the bridge, scripts)")
+    s.add_argument("--gcs", action="append", default=[],
+                   help="a ground-station link, e.g. udpout:127.0.0.1:14550 for QGroundControl "
+                   "or udpin:127.0.0.1:14550 for MAVProxy --master=udpout:...; repeatable")
     s.add_argument("--airframe", help="airframe TOML (default: Table I)")
     s.add_argument("--physics-hz", type=int, default=1000)
     s.add_argument("--lockstep", action="store_true",

@@ -3,8 +3,8 @@
 The file is read as a stream, so a file whose writer was killed (no summary, a torn last
 chunk) is read as far as it goes and reported as recovered. Free-response segments start at
 each ``reset`` event on ``/events`` and end at the next reset or the end of the log (a
-torque setpoint is feedback, not a setpoint change); within a segment the ``/state``
-samples are split where packets were lost. The identification is
+torque setpoint is feedback, not a setpoint change); within a segment a few lost ``/state``
+samples are interpolated on the uniform grid and longer gaps split it. The identification is
 :func:`mavquad.identify.identify_poles` per decoupled axis of the design.
 """
 
@@ -32,8 +32,8 @@ from .record import STATE_FIELDS
 __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "segments_of",
            "kinematic_split", "design_of", "format_table", "plot_check"]
 
-#: Samples lost in a row that split a segment.
-_GAP_FACTOR = 1.5
+#: Gaps up to this many sample periods are filled by interpolation; longer ones split.
+_MAX_FILLED_GAP = 5.5
 #: Matches within radius + this many standard errors pass.
 _SIGMAS = 2.0
 #: Signal-to-noise ratio that ends the part of a segment used (see mavquad.identify).
@@ -156,10 +156,16 @@ def segments_of(log: FlightLog) -> tuple[list[np.ndarray], float]:
         if idx.size < 10:
             continue
         ts = t[idx]
-        cut = np.flatnonzero(np.diff(ts) > _GAP_FACTOR * dt) + 1
+        cut = np.flatnonzero(np.diff(ts) > _MAX_FILLED_GAP * dt) + 1
         for part in np.split(idx, cut):
-            if part.size >= 10:
-                segs.append(log.states[part])
+            if part.size < 10:
+                continue
+            tp = t[part]
+            # a few lost packets are filled in on the uniform grid (linear interpolation);
+            # only longer gaps split the segment
+            grid = tp[0] + dt * np.arange(int(round((tp[-1] - tp[0]) / dt)) + 1)
+            segs.append(np.column_stack([np.interp(grid, tp, log.states[part, j])
+                                         for j in range(log.states.shape[1])]))
     if not segs:
         raise LogError(f"{log.path}: no free-response segment of at least 10 samples")
     return segs, dt

@@ -25,10 +25,11 @@ The watchdog counts simulated time, so it cannot trip in lockstep.
 from __future__ import annotations
 
 import math
+import select
 import struct
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from mavquad.airframe import Airframe
 
+from .gcs_protocol import data_stream_intervals, ftp_nak, ping_reply, timesync_reply
 from .link import Address, Link, mavlink
 from .onboard import Cascade, gains_from_params
 from .params import INT32, Flavor, ParamStore, definitions
@@ -86,10 +88,11 @@ class Stats:
 class Vehicle:
     """The simulated vehicle on one link. Drive it with :meth:`run` (or ``poll``/``advance``)."""
 
-    def __init__(self, cfg: VehicleConfig, link: Link,
+    def __init__(self, cfg: VehicleConfig, links: Link | Sequence[Link],
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.cfg = cfg
-        self.link = link
+        self.links = [links] if isinstance(links, Link) else list(links)
+        self.link = self.links[0]
         self.clock = clock
         self.params = ParamStore(definitions(cfg.flavor))
         self.bp = BodyParams.of(cfg.airframe)
@@ -103,9 +106,10 @@ class Vehicle:
         self.yaw_hold = 0.0
         self.cascade = Cascade()
         self.torque_cmd_nm = (0.0, 0.0, 0.0)
-        self.intervals = dict(DEFAULT_INTERVALS_S)
-        self.next_due = dict.fromkeys(self.intervals, 0.0)
-        self.param_queue: deque[tuple[int, Address | None]] = deque()
+        # telemetry rates are per link, as on PX4 (each link keeps its own streams)
+        self.intervals = [dict(DEFAULT_INTERVALS_S) for _ in self.links]
+        self.next_due = [dict.fromkeys(DEFAULT_INTERVALS_S, 0.0) for _ in self.links]
+        self.param_queue: deque[tuple[int, Link, Address | None]] = deque()
         self.stats = Stats()
         self._rng = np.random.default_rng(cfg.seed)
         self._noise: list[float] = []
@@ -128,8 +132,15 @@ class Vehicle:
         return self._noise.pop()
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """Announce ``text`` (<= 50 chars) to every peer."""
-        self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+        """Announce ``text`` (<= 50 chars) to every peer on every link."""
+        msg = self.link.mav.statustext_encode(severity, text[:50].encode())
+        for link in self.links:
+            link.send(msg)
+
+    @property
+    def bad_frames(self) -> int:
+        """Frames that failed to parse, over all links."""
+        return sum(link.bad_frames for link in self.links)
 
     # -- control ----------------------------------------------------------------------
     def _control(self) -> None:
@@ -175,15 +186,35 @@ class Vehicle:
 
     # -- telemetry --------------------------------------------------------------------
     def emit_due(self) -> None:
-        """Send every telemetry message whose interval has elapsed (simulated time)."""
-        for name, interval in self.intervals.items():
-            if interval <= 0 or self.t_s + 1e-9 < self.next_due[name]:
-                continue
-            self.next_due[name] = max(self.next_due[name] + interval, self.t_s + 0.5 * interval)
-            self.send_message(name)
+        """Send every telemetry message whose interval has elapsed (simulated time), per link.
 
-    def send_message(self, name: str, to: Address | None = None) -> bool:
-        """Encode and send one telemetry message by name; False if we do not provide it."""
+        A message due on several links is built once, so every peer sees the same sample.
+        """
+        built: dict[str, Any] = {}
+        for i, link in enumerate(self.links):
+            due = self.next_due[i]
+            for name, interval in self.intervals[i].items():
+                if interval <= 0 or self.t_s + 1e-9 < due[name]:
+                    continue
+                due[name] = max(due[name] + interval, self.t_s + 0.5 * interval)
+                msg = built.get(name)
+                if msg is None:
+                    msg = built[name] = self._telemetry(name)
+                if msg is not None:
+                    link.send(msg)
+
+    def send_message(self, name: str, link: Link | None = None, to: Address | None = None
+                     ) -> bool:
+        """Send one telemetry message by name (to one peer, or everywhere); False if unknown."""
+        msg = self._telemetry(name)
+        if msg is None:
+            return False
+        for lk in [link] if link is not None else self.links:
+            lk.send(msg, to)
+        return True
+
+    def _telemetry(self, name: str) -> Any:
+        """The message ``name`` for the current state, or None if we do not provide it."""
         mav = self.link.mav
         qw, qx, qy, qz, p, q, r, tx, ty, tz = self.state
         noise_a = self.params["SIM_NOISE_ATT"] if self.cfg.noise else 0.0
@@ -218,7 +249,7 @@ class Vehicle:
             msg = mav.actuator_control_target_encode(
                 int(self.t_s * 1e6), 0, [tx / tm[0], ty / tm[1], tz / tm[2], 0, 0, 0, 0, 0])
         elif name == "SYS_STATUS":
-            msg = mav.sys_status_encode(0, 0, 0, 100, 12600, -1, -1, 0, self.link.bad_frames,
+            msg = mav.sys_status_encode(0, 0, 0, 100, 12600, -1, -1, 0, self.bad_frames,
                                         self.stats.bad_setpoints, 0, 0, 0)
         elif name == "SYSTEM_TIME":
             msg = mav.system_time_encode(int(time.time() * 1e6), self._ms())
@@ -229,9 +260,8 @@ class Vehicle:
             msg = mav.autopilot_version_encode(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                                1)
         else:
-            return False
-        self.link.send(msg, to)
-        return True
+            return None
+        return msg
 
     # -- parameters -------------------------------------------------------------------
     def _encode_value(self, i: int) -> float:
@@ -246,19 +276,21 @@ class Vehicle:
             return float(struct.unpack("<i", struct.pack("<f", raw))[0])
         return raw
 
-    def send_param(self, i: int, to: Address | None = None) -> None:
-        """PARAM_VALUE for parameter index ``i``."""
+    def send_param(self, i: int, link: Link | None = None, to: Address | None = None) -> None:
+        """PARAM_VALUE for parameter index ``i`` (to one peer, or broadcast on every link)."""
         d = self.params.defs[i]
-        self.link.send(self.link.mav.param_value_encode(
-            d.name.encode(), self._encode_value(i), d.ptype, len(self.params), i), to)
+        msg = self.link.mav.param_value_encode(d.name.encode(), self._encode_value(i), d.ptype,
+                                               len(self.params), i)
+        for lk in [link] if link is not None else self.links:
+            lk.send(msg, to)
 
-    def _handle_param_set(self, msg: Any, addr: Address) -> None:
+    def _handle_param_set(self, msg: Any, addr: Address, link: Link) -> None:
         name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
         if name not in self.params.index:
             # no value to echo: answer with NaN and index 65535 so a client knows at once
             self.stats.params_refused += 1
             self.statustext(f"param refused: unknown {name}"[:50], mavlink.MAV_SEVERITY_WARNING)
-            self.link.send(self.link.mav.param_value_encode(
+            link.send(link.mav.param_value_encode(
                 name.encode()[:16], math.nan, int(msg.param_type), len(self.params), 65535), addr)
             return
         value = self._decode_value(float(msg.param_value), int(msg.param_type))
@@ -268,11 +300,11 @@ class Vehicle:
             self.statustext(f"param refused: {why}"[:50], mavlink.MAV_SEVERITY_WARNING)
         else:
             self.stats.params_set += 1
-        self.send_param(self.params.index[name], None)
+        self.send_param(self.params.index[name])  # a change is broadcast
 
     # -- commands ---------------------------------------------------------------------
-    def _ack(self, cmd: int, result: int, addr: Address, param2: int = 0) -> None:
-        self.link.send(self.link.mav.command_ack_encode(cmd, result, 0, param2, 0, 0), addr)
+    def _ack(self, cmd: int, result: int, link: Link, addr: Address, param2: int = 0) -> None:
+        link.send(link.mav.command_ack_encode(cmd, result, 0, param2, 0, 0), addr)
 
     def reset_state(self, roll: float, pitch: float, yaw: float, p: float = 0.0,
                     q: float = 0.0, r: float = 0.0) -> None:
@@ -283,13 +315,18 @@ class Vehicle:
         self.torque_cmd_nm = (0.0, 0.0, 0.0)
         self._t_ctrl = self.t_s
 
-    def _handle_command(self, msg: Any, addr: Address) -> None:
+    def _handle_command(self, msg: Any, addr: Address, link: Link) -> None:
         self.stats.commands += 1
         cmd = int(msg.command)
         ok, fail, unsup = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
                            mavlink.MAV_RESULT_UNSUPPORTED)
-        vals = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-                msg.param7]
+        if msg.get_type() == "COMMAND_INT":
+            vals = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
+                    float(msg.y), msg.z]
+        else:
+            vals = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                    msg.param7]
+        li = self.links.index(link)
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = vals[0] >= 0.5
             if not self.armed:  # a flight ends: no offboard history, no failsafe
@@ -299,38 +336,42 @@ class Vehicle:
                 self.yaw_hold = euler_of(*self.state[:4])[2]
                 self.cascade.reset()
             self.statustext("armed" if self.armed else "disarmed")
-            self._ack(cmd, ok, addr)
+            self._ack(cmd, ok, link, addr)
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = _NAME_OF.get(int(vals[0]))
             if name is None:
-                self._ack(cmd, fail, addr)
+                self._ack(cmd, fail, link, addr)
                 return
             us = vals[1]
-            self.intervals[name] = (DEFAULT_INTERVALS_S[name] if us == 0 else
-                                    0.0 if us < 0 else us * 1e-6)
-            self.next_due[name] = self.t_s
-            self._ack(cmd, ok, addr)
+            self.intervals[li][name] = (DEFAULT_INTERVALS_S[name] if us == 0 else
+                                        0.0 if us < 0 else us * 1e-6)
+            self.next_due[li][name] = self.t_s
+            self._ack(cmd, ok, link, addr)
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             name = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
                     **_NAME_OF}.get(int(vals[0]))
-            self._ack(cmd, ok if name else fail, addr)
+            self._ack(cmd, ok if name else fail, link, addr)
             if name:
-                self.send_message(name, addr)
+                self.send_message(name, link, addr)
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(cmd, ok, link, addr)
+            self.send_message("AUTOPILOT_VERSION", link, addr)
         elif cmd == MAV_CMD_RESET_STATE:
             if not all(math.isfinite(v) for v in vals[:6]):
-                self._ack(cmd, fail, addr)
+                self._ack(cmd, fail, link, addr)
                 return
             self.reset_state(*[float(v) for v in vals[:6]])
-            self._ack(cmd, ok, addr, self._ms())
+            self._ack(cmd, ok, link, addr, self._ms())
             self.statustext(f"reset: roll {vals[0]:.3f} pitch {vals[1]:.3f} yaw {vals[2]:.3f}")
         else:
-            self._ack(cmd, unsup, addr)
+            self._ack(cmd, unsup, link, addr)
         if self.cfg.lockstep:
-            self.send_message("ATTITUDE", addr)
+            self.send_message("ATTITUDE", link, addr)
 
     # -- dispatch ---------------------------------------------------------------------
-    def handle(self, msg: Any, addr: Address) -> bool:
+    def handle(self, msg: Any, addr: Address, link: Link | None = None) -> bool:
         """Process one received message; True when it is a lockstep tick."""
+        link = link or self.link
         t = msg.get_type()
         if t == "SET_ACTUATOR_CONTROL_TARGET":
             if msg.group_mlx != 0 or msg.target_system not in (0, self.link.source_system):
@@ -349,19 +390,33 @@ class Vehicle:
             return True
         if t == "SYSTEM_TIME":
             return True
-        if t == "COMMAND_LONG" and msg.target_system in (0, self.link.source_system):
-            self._handle_command(msg, addr)
-        elif t == "PARAM_REQUEST_LIST" and msg.target_system in (0, self.link.source_system):
-            self.param_queue.extend((i, addr) for i in range(len(self.params)))
-        elif t == "PARAM_REQUEST_READ" and msg.target_system in (0, self.link.source_system):
+        mine = getattr(msg, "target_system", 0) in (0, self.link.source_system)
+        if t in ("COMMAND_LONG", "COMMAND_INT") and mine:
+            self._handle_command(msg, addr, link)
+        elif t == "PARAM_REQUEST_LIST" and mine:
+            self.param_queue.extend((i, link, addr) for i in range(len(self.params)))
+        elif t == "PARAM_REQUEST_READ" and mine:
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
             i = int(msg.param_index)
             if i < 0:
                 i = self.params.index.get(name, -1)
             if 0 <= i < len(self.params):
-                self.send_param(i, addr)
-        elif t == "PARAM_SET" and msg.target_system in (0, self.link.source_system):
-            self._handle_param_set(msg, addr)
+                self.send_param(i, link, addr)
+        elif t == "PARAM_SET" and mine:
+            self._handle_param_set(msg, addr, link)
+        elif t == "PING" and msg.target_system == 0:
+            link.send(ping_reply(link.mav, msg), addr)
+        elif t == "TIMESYNC":
+            reply = timesync_reply(link.mav, msg, int(self.t_s * 1e9))
+            if reply is not None:
+                link.send(reply, addr)
+        elif t == "FILE_TRANSFER_PROTOCOL" and msg.target_system in (0, self.link.source_system):
+            link.send(ftp_nak(link.mav, msg), addr)
+        elif t == "REQUEST_DATA_STREAM" and mine:
+            li = self.links.index(link)
+            for name, interval in data_stream_intervals(msg, tuple(DEFAULT_INTERVALS_S)).items():
+                self.intervals[li][name] = interval
+                self.next_due[li][name] = self.t_s
         return False
 
     def _apply_now(self) -> None:
@@ -373,14 +428,30 @@ class Vehicle:
         for _ in range(_PARAM_PACE):
             if not self.param_queue:
                 return
-            i, addr = self.param_queue.popleft()
-            self.send_param(i, addr)
+            i, link, addr = self.param_queue.popleft()
+            self.send_param(i, link, addr)
+
+    def _poll(self, timeout_s: float) -> list[tuple[Any, Address, Link]]:
+        """Messages from every link: those queued, or the first to arrive within the timeout."""
+        out = [(m, a, lk) for lk in self.links for m, a in lk.recv(0.0)]
+        if not out and timeout_s > 0:
+            ready, _, _ = select.select(self.links, [], [], timeout_s)
+            out = [(m, a, lk) for lk in ready for m, a in lk.recv(0.0)]
+        return out
+
+    def _emit_batched(self) -> None:
+        for lk in self.links:
+            lk.begin_batch()
+        self.emit_due()
+        for lk in self.links:
+            lk.flush()
 
     # -- loops ------------------------------------------------------------------------
     def run(self, stop: Callable[[], bool] = lambda: False) -> None:
         """Serve until ``stop()`` is true (checked at least every 0.1 s)."""
         if self.cfg.lockstep:
-            self.intervals["HEARTBEAT"] = 0.0  # sent on the wall clock instead
+            for iv in self.intervals:
+                iv["HEARTBEAT"] = 0.0  # sent on the wall clock instead
             self._run_lockstep(stop)
         else:
             self._run_realtime(stop)
@@ -397,12 +468,10 @@ class Vehicle:
                     self.t_s = target - dt
                 while self.t_s + dt <= target:
                     self.advance(dt)
-                self.link.begin_batch()
-                self.emit_due()
-                self.link.flush()
+                self._emit_batched()
             wait = max(0.0, start + self.t_s + dt - self.clock())
-            for msg, addr in self.link.recv(0.0 if self.param_queue else min(wait, 0.1)):
-                self.handle(msg, addr)
+            for msg, addr, link in self._poll(0.0 if self.param_queue else min(wait, 0.1)):
+                self.handle(msg, addr, link)
             self._drain_params()
 
     def _run_lockstep(self, stop: Callable[[], bool]) -> None:
@@ -412,14 +481,12 @@ class Vehicle:
                 self.send_message("HEARTBEAT")
                 next_hb = self.clock() + 1.0
             ticks = 0
-            for msg, addr in self.link.recv(0.0 if self.param_queue else 0.1):
-                if self.handle(msg, addr):
+            for msg, addr, link in self._poll(0.0 if self.param_queue else 0.1):
+                if self.handle(msg, addr, link):
                     ticks += 1
             for _ in range(ticks):
                 self.advance(self.control_period_s)
-                self.link.begin_batch()
-                self.emit_due()
-                self.link.flush()
+                self._emit_batched()
             self._drain_params()
 
     def summary(self) -> str:
@@ -428,4 +495,4 @@ class Vehicle:
         return (f"sitl-bridge sim: {self.t_s:.2f} s simulated, {s.steps} physics steps, "
                 f"{s.setpoints} setpoints ({s.bad_setpoints} refused), {s.commands} commands, "
                 f"{s.params_set} parameters set ({s.params_refused} refused), "
-                f"{s.failsafes} failsafes, {self.link.bad_frames} bad frames")
+                f"{s.failsafes} failsafes, {self.bad_frames} bad frames")

@@ -1,0 +1,169 @@
+"""Ground-station interoperability: several peers at once, and the conventions GCS tools use."""
+
+from __future__ import annotations
+
+import json
+import queue
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from sitl_procs import bridge, free_udp_port, running_sim
+
+mavlink = mavutil.mavlink
+
+
+def _gcs(port: int) -> object:
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
+                                      dialect="common")
+    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+    assert conn.wait_heartbeat(timeout=5) is not None
+    return conn
+
+
+def _rate(conn: object, msg_type: str, seconds: float) -> float:
+    while conn.recv_match(blocking=False) is not None:  # type: ignore[attr-defined]
+        pass  # what arrived before the measurement
+    t0 = time.monotonic()
+    n = 0
+    while time.monotonic() - t0 < seconds:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # type: ignore[attr-defined]
+        if conn.recv_match(type=msg_type, blocking=True, timeout=0.05) is not None:  # type: ignore[attr-defined]
+            n += 1
+    return n / seconds
+
+
+def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) -> None:
+    api, gport = free_udp_port(), free_udp_port()
+    log = tmp_path / "flight.mcap"
+    with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}") as sim:
+        streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                           f"udpout:127.0.0.1:{api}", "--duration", "10",
+                                           "--record", str(log)),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        conn = _gcs(gport)
+        try:
+            conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,  # type: ignore[attr-defined]
+                                       mavlink.MAVLINK_MSG_ID_ATTITUDE, 50_000, 0, 0, 0, 0, 0)
+            time.sleep(0.3)
+            rate = _rate(conn, "ATTITUDE", 2.0)
+            conn.mav.param_request_list_send(1, 1)  # type: ignore[attr-defined]
+            names: set[str] = set()
+            count = None
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and (count is None or len(names) < count):
+                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.3)  # type: ignore[attr-defined]
+                if m is not None:
+                    names.add(m.param_id)
+                    count = m.param_count
+            conn.mav.param_set_send(1, 1, b"SIM_WDOG_S", 0.35, 9)  # type: ignore[attr-defined]
+            echo = None
+            while echo is None or echo.param_id != "SIM_WDOG_S":
+                echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)  # type: ignore[attr-defined]
+                assert echo is not None
+        finally:
+            conn.close()  # type: ignore[attr-defined]
+        out, err = streamer.communicate(timeout=60)
+    assert streamer.returncode == 0, err
+    assert 16 <= rate <= 24  # the GCS asked for 20 Hz on its own link
+    assert count == 23
+    assert len(names) == 23
+    assert echo.param_value == pytest.approx(0.35)
+    assert "2501 ATTITUDE received" in out or "ATTITUDE received" in out  # 250 Hz on the API link
+    n_att = int(out.split(" ATTITUDE received")[0].split()[-1])
+    assert n_att > 2400
+    chk = subprocess.run(bridge("check-log", str(log), "--json"), capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert json.loads(chk.stdout)["verdict"] == "PASS", chk.stdout
+    assert "1 parameters set" in sim.stdout
+
+
+def test_conventions(tmp_path: Path) -> None:
+    port = free_udp_port()
+    with running_sim(port):
+        conn = _gcs(port)
+        try:
+            conn.mav.ping_send(123456, 7, 0, 0)  # type: ignore[attr-defined]
+            pong = conn.recv_match(type="PING", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            assert pong.time_usec == 123456
+            assert pong.seq == 7
+            assert pong.target_system == 255
+            conn.mav.timesync_send(0, 987654321)  # type: ignore[attr-defined]
+            ts = conn.recv_match(type="TIMESYNC", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            assert ts.ts1 == 987654321
+            assert ts.tc1 != 0
+            # MAVLink-FTP OpenFileRO of the parameter file: NAK, FileNotFound
+            payload = bytearray(251)
+            payload[0:2] = (41).to_bytes(2, "little")
+            payload[3] = 4
+            conn.mav.file_transfer_protocol_send(0, 1, 1, list(payload))  # type: ignore[attr-defined]
+            nak = conn.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            assert nak.payload[3] == 129
+            assert nak.payload[5] == 4
+            assert nak.payload[12] == 10
+            assert int.from_bytes(bytes(nak.payload[0:2]), "little") == 42
+            # legacy data streams: EXTRA1 (attitude) at 10 Hz
+            conn.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_EXTRA1, 10, 1)  # type: ignore[attr-defined]
+            time.sleep(0.3)
+            assert 7 <= _rate(conn, "ATTITUDE", 2.0) <= 13
+            # COMMAND_INT is answered like COMMAND_LONG, UNSUPPORTED for what we do not do
+            conn.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0,  # type: ignore[attr-defined]
+                                      0, 0, 0, 0)
+            ack = None
+            while ack is None or ack.command != mavlink.MAV_CMD_DO_REPOSITION:
+                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)  # type: ignore[attr-defined]
+                assert ack is not None
+            assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
+        finally:
+            conn.close()  # type: ignore[attr-defined]
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
+                    reason="MAVProxy is a test extra; `make test` installs it")
+def test_mavproxy_detects_downloads_and_sets(tmp_path: Path) -> None:
+    api, gport = free_udp_port(), free_udp_port()
+    mavproxy = str(Path(sys.executable).parent / "mavproxy.py")
+    with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}"):
+        proc = subprocess.Popen([mavproxy, f"--master=udpout:127.0.0.1:{gport}",
+                                 f"--state-basedir={tmp_path}", "--logfile=mav.tlog"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        lines: queue.Queue[str] = queue.Queue()
+        assert proc.stdout is not None
+        threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
+
+        def wait_for(text: str, seconds: float) -> bool:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                try:
+                    if text in lines.get(timeout=0.2):
+                        return True
+                except queue.Empty:
+                    continue
+            return False
+
+        try:
+            assert wait_for("Detected vehicle 1:1", 30)
+            assert wait_for("Received 23 parameters", 30)
+            assert proc.stdin is not None
+            proc.stdin.write("param set SIM_WDOG_S 0.35\n")
+            proc.stdin.flush()
+            time.sleep(1.5)
+            conn = _gcs(api)
+            try:
+                conn.mav.param_request_read_send(1, 1, b"SIM_WDOG_S", -1)  # type: ignore[attr-defined]
+                m = None
+                while m is None or m.param_id != "SIM_WDOG_S":
+                    m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)  # type: ignore[attr-defined]
+                    assert m is not None
+            finally:
+                conn.close()  # type: ignore[attr-defined]
+            assert m.param_value == pytest.approx(0.35)
+        finally:
+            proc.kill()
+            proc.communicate(timeout=10)
