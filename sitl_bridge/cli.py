@@ -468,26 +468,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.func(args))
-    except LinkError as exc:
-        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    except LinkTimeout as exc:
-        no_vehicle = "no heartbeat" in str(exc)
-        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_NO_VEHICLE if no_vehicle else EXIT_LINK
-    except VehicleRefused as exc:
-        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_REFUSED
-    except BridgeError as exc:
-        print(f"sitl-bridge {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    except OSError as exc:
-        print(f"sitl-bridge {args.command}: error: {exc.filename or ''}: {exc.strerror}",
-              file=sys.stderr)
-        return EXIT_LINK
     except KeyboardInterrupt:
         print(f"sitl-bridge {args.command}: interrupted", file=sys.stderr)
         return 130
+    except (BridgeError, OSError) as exc:
+        if isinstance(exc, BridgeError):
+            text = str(exc)
+        else:
+            text = f"{exc.filename or ''}: {exc.strerror}"
+        print(f"sitl-bridge {args.command}: error: {text}", file=sys.stderr)
+        return _exit_code(exc)
+
+
+def _exit_code(exc: BaseException) -> int:
+    """The exit code of an error: which failure it was, for scripts."""
+    if isinstance(exc, LinkTimeout):
+        return EXIT_NO_VEHICLE if "no heartbeat" in str(exc) else EXIT_LINK
+    if isinstance(exc, VehicleRefused):
+        return EXIT_REFUSED
+    if isinstance(exc, BridgeError):
+        return EXIT_INPUT
+    return EXIT_LINK
 
 
 if __name__ == "__main__":

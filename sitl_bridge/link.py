@@ -146,15 +146,7 @@ class Link:
                 self._batch.setdefault(addr, []).append(buf)
             return
         for addr in self._target:
-            try:
-                if self.endpoint.kind == "tcp":
-                    self.sock.sendall(buf)
-                else:
-                    self.sock.sendto(buf, addr)
-                self.bytes_tx += len(buf)
-            except OSError as exc:
-                if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
-                    raise
+            self._sendto(buf, addr)
 
     def live_peers(self) -> list[Address]:
         """Peers heard within :data:`PEER_TIMEOUT_S` (``udpin``), or the remote."""
