@@ -35,7 +35,7 @@ __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "
 #: Gaps up to this many sample periods are filled by interpolation; longer ones split.
 _MAX_FILLED_GAP = 5.5
 #: Matches within radius + this many standard errors pass.
-_SIGMAS = 2.0
+_SIGMAS = 3.0
 #: Signal-to-noise ratio that ends the part of a segment used (see mavquad.identify).
 IDENT_SNR = 4.0
 

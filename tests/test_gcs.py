@@ -11,6 +11,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from sitl_procs import bridge, free_udp_port, running_sim
@@ -39,19 +40,16 @@ def _rate(conn: object, msg_type: str, seconds: float) -> float:
 
 
 def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) -> None:
+    """Lockstep, so the pole check judges the design and not this machine's scheduling: in
+    real time on 2 cores, a second peer shifted the identified yaw poles by 0.2-0.3 rad/s
+    (see the README); rates are then in vehicle time (time_boot_ms)."""
     api, gport = free_udp_port(), free_udp_port()
     log = tmp_path / "flight.mcap"
-    with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}") as sim:
-        streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
-                                           f"udpout:127.0.0.1:{api}", "--duration", "10",
-                                           "--record", str(log)),
-                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with running_sim(api, "--lockstep", "--gcs", f"udpin:127.0.0.1:{gport}") as sim:
         conn = _gcs(gport)
         try:
             conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,  # type: ignore[attr-defined]
                                        mavlink.MAVLINK_MSG_ID_ATTITUDE, 50_000, 0, 0, 0, 0, 0)
-            time.sleep(0.3)
-            rate = _rate(conn, "ATTITUDE", 2.0)
             conn.mav.param_request_list_send(1, 1)  # type: ignore[attr-defined]
             names: set[str] = set()
             count = None
@@ -66,17 +64,30 @@ def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) ->
             while echo is None or echo.param_id != "SIM_WDOG_S":
                 echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)  # type: ignore[attr-defined]
                 assert echo is not None
+            streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
+                                               f"udpout:127.0.0.1:{api}", "--duration", "10",
+                                               "--record", str(log)),
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True)
+            stamps = []
+            while streamer.poll() is None:
+                conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # type: ignore[attr-defined]
+                m = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.05)  # type: ignore[attr-defined]
+                if m is not None:
+                    stamps.append(m.time_boot_ms)
+            out, err = streamer.communicate(timeout=60)
         finally:
             conn.close()  # type: ignore[attr-defined]
-        out, err = streamer.communicate(timeout=60)
     assert streamer.returncode == 0, err
-    assert 16 <= rate <= 24  # the GCS asked for 20 Hz on its own link
+    gaps = np.diff(sorted(set(stamps)))
+    assert len(gaps) > 150  # 10 s of vehicle time at 20 Hz
+    # the GCS's 20 Hz on its own link (on the 4 ms control grid: 48 and 52 ms alternate)
+    assert abs(float(np.mean(gaps)) - 50.0) < 1.0
     assert count == 23
     assert len(names) == 23
     assert echo.param_value == pytest.approx(0.35)
-    assert "2501 ATTITUDE received" in out or "ATTITUDE received" in out  # 250 Hz on the API link
     n_att = int(out.split(" ATTITUDE received")[0].split()[-1])
-    assert n_att > 2400
+    assert n_att > 2400  # the streamer kept its 250 Hz on the API link
     chk = subprocess.run(bridge("check-log", str(log), "--json"), capture_output=True, text=True,
                          timeout=120, check=False)
     assert json.loads(chk.stdout)["verdict"] == "PASS", chk.stdout
