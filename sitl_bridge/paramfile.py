@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import BridgeError
-from .params import INT32, REAL32, as_float32
+from .params import REAL32, as_float32
 
 __all__ = ["ParamFileError", "ParamFile", "read_params", "write_params", "format_of",
            "MAX_NAME_LEN"]
@@ -163,7 +163,3 @@ def write_params(path: str | Path, pf: ParamFile) -> None:
         Path(tmp).unlink(missing_ok=True)
         raise
 
-
-def int_types() -> set[int]:
-    """MAV_PARAM_TYPE values that hold integers."""
-    return set(_INT_TYPES) | {INT32}

@@ -82,7 +82,8 @@ class Stats:
     params_refused: int = 0
     failsafes: int = 0
     steps: int = 0
-    latency_us: list[float] = field(default_factory=list)
+    #: the last 100,000 setpoint-to-apply latencies (real time), us
+    latency_us: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
 
 class Vehicle:
