@@ -164,3 +164,28 @@ def test_ardupilot_flavor_upload_uses_c_cast(design_json: Path, tmp_path: Path) 
     assert "C-cast parameter encoding" in out.stderr
     for n, v in pf.values.items():
         assert got[n] == pytest.approx(v, rel=1e-7)
+
+
+def test_upload_while_a_ground_station_is_connected(exported: Path, design_json: Path) -> None:
+    api, gport = free_udp_port(), free_udp_port()
+    with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}") as sim:
+        gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gport}", source_system=250,
+                                         dialect="common")
+        try:
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+            gcs.wait_heartbeat(timeout=5)
+            gcs.mav.param_request_list_send(1, 1)  # the GCS is busy with its own list
+            out = bridge("params", "upload", str(exported), "--connect",
+                         f"udpout:127.0.0.1:{api}", "--design", str(design_json))
+            seen = []
+            deadline = time.monotonic() + 2
+            while time.monotonic() < deadline:
+                m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+                if m is not None:
+                    seen.append(m.param_id)
+        finally:
+            gcs.close()
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "18 parameters set and verified" in out.stdout
+    assert "18 parameters set (0 refused)" in sim.stdout
+    assert seen  # the GCS keeps getting its parameter traffic
