@@ -363,6 +363,32 @@ def _log_import(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_relay(args: argparse.Namespace) -> int:
+    from .relay import Impairments, Relay
+
+    host, sep, port = args.to.rpartition(":")
+    if not sep or not port.isdigit():
+        raise LinkError(f"--to {args.to!r}: give HOST:PORT of the vehicle")
+    try:
+        imp = Impairments(args.loss, args.delay_ms, args.jitter_ms, args.duplicate,
+                          args.reorder)
+        relay = Relay(args.listen, (host, int(port)), imp, args.seed)
+    except ValueError as exc:
+        raise LinkError(str(exc)) from None
+    except OSError as exc:
+        raise LinkError(f"{args.listen}: {exc.strerror}") from None
+    stop = _Stop()
+    print(f"sitl-bridge relay: {args.listen} -> {args.to}, loss {imp.loss:g}, delay "
+          f"{imp.delay_ms:g} +- {imp.jitter_ms:g} ms, duplicate {imp.duplicate:g}, reorder "
+          f"{imp.reorder:g}", file=sys.stderr, flush=True)
+    try:
+        relay.run(stop)
+    finally:
+        relay.close()
+        print(f"sitl-bridge relay: {relay.stats.summary()}", flush=True)
+    return EXIT_OK
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -457,6 +483,16 @@ def build_parser() -> argparse.ArgumentParser:
     lim.add_argument("-o", "--output", required=True)
     lim.add_argument("--design", help="attach this design to the log")
     lim.set_defaults(func=_cmd_log, log_func=_log_import)
+    rl = sub.add_parser("relay", help="a fault-injecting UDP relay to rehearse bad links")
+    rl.add_argument("--listen", default="udpin:127.0.0.1:14570")
+    rl.add_argument("--to", default="127.0.0.1:14560", help="the vehicle's HOST:PORT")
+    rl.add_argument("--loss", type=float, default=0.0, help="probability a datagram is lost")
+    rl.add_argument("--delay-ms", type=float, default=0.0)
+    rl.add_argument("--jitter-ms", type=float, default=0.0, help="uniform +- around the delay")
+    rl.add_argument("--duplicate", type=float, default=0.0)
+    rl.add_argument("--reorder", type=float, default=0.0)
+    rl.add_argument("--seed", type=int, default=0)
+    rl.set_defaults(func=_cmd_relay)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")
     dm.set_defaults(func=_cmd_demo)

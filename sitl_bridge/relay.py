@@ -1,0 +1,135 @@
+"""A fault-injecting UDP relay, to rehearse bad links: loss, delay, jitter, duplicates, reordering.
+
+``sitl-bridge relay --listen udpin:127.0.0.1:14570 --to 127.0.0.1:14560 --loss 0.2
+--delay-ms 20 --jitter-ms 10 --duplicate 0.01 --reorder 0.01``: clients connect to the listen
+address; every datagram goes on to ``--to`` (and answers come back to the last client) after
+the impairments, drawn from a seeded generator so a rehearsal can be repeated. Datagrams are
+relayed whole (a MAVLink frame is never cut).
+"""
+
+from __future__ import annotations
+
+import heapq
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .link import parse_url
+
+__all__ = ["Impairments", "RelayStats", "Relay"]
+
+
+@dataclass(frozen=True)
+class Impairments:
+    """What the relay does to each datagram (probabilities in [0, 1], times in ms)."""
+
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    jitter_ms: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("loss", "duplicate", "reorder"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"--{name} {v} must be within [0, 1]")
+        if self.delay_ms < 0 or self.jitter_ms < 0:
+            raise ValueError("--delay-ms and --jitter-ms must be >= 0")
+
+
+@dataclass
+class RelayStats:
+    """Counters per direction: 'up' (client -> vehicle) and 'down'."""
+
+    forwarded: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+    dropped: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+    duplicated: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+    reordered: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+
+    def summary(self) -> str:
+        """One line per direction."""
+        return "; ".join(f"{d}: {self.forwarded[d]} forwarded, {self.dropped[d]} dropped, "
+                         f"{self.duplicated[d]} duplicated, {self.reordered[d]} reordered"
+                         for d in ("up", "down"))
+
+
+class Relay:
+    """Relays datagrams between a listening socket and a target address, impaired."""
+
+    def __init__(self, listen_url: str, target: tuple[str, int], imp: Impairments,
+                 seed: int = 0, clock: Callable[[], float] = time.monotonic) -> None:
+        ep = parse_url(listen_url)
+        if ep.kind != "udpin":
+            raise ValueError(f"--listen {listen_url}: the relay listens with udpin:HOST:PORT")
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind((ep.host, ep.port))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1" if target[0].startswith("127.") else "0.0.0.0", 0))
+        self.target = target
+        self.imp = imp
+        self.rng = np.random.default_rng(seed)
+        self.clock = clock
+        self.client: tuple[str, int] | None = None
+        self.stats = RelayStats()
+        self._queue: list[tuple[float, int, str, bytes]] = []
+        self._n = 0
+
+    def _schedule(self, data: bytes, direction: str) -> None:
+        imp = self.imp
+        if self.rng.random() < imp.loss:
+            self.stats.dropped[direction] += 1
+            return
+        copies = 2 if self.rng.random() < imp.duplicate else 1
+        if copies == 2:
+            self.stats.duplicated[direction] += 1
+        now = self.clock()
+        for _ in range(copies):
+            delay = imp.delay_ms + imp.jitter_ms * (2.0 * self.rng.random() - 1.0)
+            if self.rng.random() < imp.reorder:
+                delay += 2.0 * imp.jitter_ms + 5.0  # lands behind the ones sent after it
+                self.stats.reordered[direction] += 1
+            self._n += 1
+            heapq.heappush(self._queue, (now + max(delay, 0.0) / 1000.0, self._n, direction,
+                                         data))
+
+    def _release(self) -> None:
+        now = self.clock()
+        while self._queue and self._queue[0][0] <= now:
+            _t, _n, direction, data = heapq.heappop(self._queue)
+            try:
+                if direction == "up":
+                    self.back.sendto(data, self.target)
+                elif self.client is not None:
+                    self.front.sendto(data, self.client)
+                self.stats.forwarded[direction] += 1
+            except OSError:
+                self.stats.dropped[direction] += 1
+
+    def run(self, stop: Callable[[], bool] = lambda: False) -> None:
+        """Relay until ``stop()`` is true (checked at least every 0.1 s)."""
+        while not stop():
+            wait = 0.1
+            if self._queue:
+                wait = min(wait, max(0.0, self._queue[0][0] - self.clock()))
+            ready, _, _ = select.select([self.front, self.back], [], [], wait)
+            for sock in ready:
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except OSError:
+                    continue
+                if sock is self.front:
+                    self.client = addr
+                    self._schedule(data, "up")
+                else:
+                    self._schedule(data, "down")
+            self._release()
+
+    def close(self) -> None:
+        """Close both sockets."""
+        self.front.close()
+        self.back.close()
