@@ -175,15 +175,12 @@ def _cmd_params(args: argparse.Namespace) -> int:
 
 
 def _params_export(args: argparse.Namespace) -> int:
-    from mavquad.design import design_hash
-
-    from .gains import check_ranges, k_to_params
-    from .paramfile import ParamFile, format_of, write_params
+    from .gains import export_paramfile
+    from .paramfile import format_of, write_params
 
     design = _load_design(args.design)
     format_of(args.output)
-    params = k_to_params(design.k, design.airframe, args.flavor)
-    issues = check_ranges(params, design.airframe, args.flavor)
+    pf, issues = export_paramfile(design, args.flavor, __version__)
     for issue in issues:
         print(f"sitl-bridge params export: {'error' if args.strict else 'warning'}: {issue}",
               file=sys.stderr)
@@ -191,25 +188,9 @@ def _params_export(args: argparse.Namespace) -> int:
         print(f"sitl-bridge params export: --strict: {len(issues)} value(s) out of range, "
               "nothing written", file=sys.stderr)
         return EXIT_INPUT
-    af = design.airframe
-    pf = ParamFile(comments=[
-        f"mavquad design sha256: {design_hash(design.doc)}",
-        f"mavquad tool version: {design.doc.get('tool_version', '?')} (design), "
-        f"sitl-bridge {__version__} (export)",
-        f"flavor: {args.flavor}",
-        f"airframe: {af.name}, arm {af.arm_m:g} m, max torque {af.max_torque_roll_nm:g} / "
-        f"{af.max_torque_pitch_nm:g} / {af.max_torque_yaw_nm:g} N m",
-        "mapping: P_angle = k_angle / k_rate (1/s); P_rate = arm * k_rate / max torque "
-        "(normalized torque per rad/s); I = D = FF = 0" + ("" if args.flavor == "px4" else
-                                                          " (ArduPilot I at its minimum 0.01)"),
-        f"range issues: {len(issues)}" + ("".join(f"; {i.name}" for i in issues)),
-    ])
-    for name, value in params.items():
-        pf.values[name] = value
-        pf.types[name] = 9
     write_params(args.output, pf)
-    print(f"{len(params)} {args.flavor} parameters written to {args.output}")
-    for name, value in params.items():
+    print(f"{len(pf.values)} {args.flavor} parameters written to {args.output}")
+    for name, value in pf.values.items():
         print(f"  {name:<16} {value:.7g}")
     return EXIT_OK
 

@@ -63,8 +63,9 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     from mavquad.plots import write_figures
     from mavquad.retention import DesignSpec
 
+    from . import __version__
     from .fly import fly
-    from .gains import check_ranges, k_to_params
+    from .gains import export_paramfile
     from .link import open_link
     from .logcheck import check_flight, format_table, plot_check, read_log
     from .paramfile import ParamFile, write_params
@@ -83,23 +84,14 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     result["design"] = doc
 
     _step(say, "2/8 PX4 and ArduPilot parameter files")
-    from mavquad.design import design_hash
-
-    params: dict[str, dict[str, float]] = {}
+    files: dict[str, ParamFile] = {}
     for flavor, name in (("px4", "design_px4.params"), ("ardupilot", "design_ardupilot.parm")):
-        p = k_to_params(design.k, design.airframe, flavor)  # type: ignore[arg-type]
-        issues = check_ranges(p, design.airframe, flavor)  # type: ignore[arg-type]
-        pf = ParamFile(comments=[f"mavquad design sha256: {design_hash(doc)}",
-                                 f"flavor: {flavor}",
-                                 f"range issues: {len(issues)}"
-                                 + "".join(f"; {i}" for i in issues)])
-        for n, v in p.items():
-            pf.values[n], pf.types[n] = v, 9
+        pf, issues = export_paramfile(design, flavor, __version__)  # type: ignore[arg-type]
         write_params(out / name, pf)
-        params[flavor] = p
+        files[flavor] = pf
         result["files"][f"params_{flavor}"] = out / name
         result[f"issues_{flavor}"] = [str(i) for i in issues]
-    result["params"] = params
+    result["params"] = {f: dict(pf.values) for f, pf in files.items()}
 
     port = _free_port()
     cpu = 0 if (os.cpu_count() or 1) > 1 else None
@@ -116,10 +108,7 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
                     _step(say, "5/8 upload the PX4 parameters (verified, with rollback copy)")
                     link = open_link(f"udpout:127.0.0.1:{port}")
                     try:
-                        pf_px4 = ParamFile()
-                        for n, v in params["px4"].items():
-                            pf_px4.values[n], pf_px4.types[n] = v, 9
-                        rep = upload(link, pf_px4, design=design,
+                        rep = upload(link, files["px4"], design=design,
                                      rollback_path=rollback_path_for(out / "design_px4.params"))
                     finally:
                         link.close()

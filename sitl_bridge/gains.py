@@ -24,11 +24,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mavquad.airframe import Airframe
+from mavquad.design import LoadedDesign
 
-from .params import Flavor, definitions
+from .paramfile import ParamFile
+from .params import REAL32, Flavor, definitions
 
 __all__ = ["k_to_params", "params_to_k", "AXIS_NAMES", "RangeIssue", "check_ranges",
-           "PARAM_UNITS"]
+           "PARAM_UNITS", "export_paramfile"]
 
 AXIS_NAMES = {
     "px4": (("MC_ROLL_P", "MC_ROLLRATE_"), ("MC_PITCH_P", "MC_PITCHRATE_"),
@@ -138,3 +140,30 @@ def check_ranges(params: dict[str, float], airframe: Airframe, flavor: Flavor
                          f"{_AXES[i]} P_rate is set by arm_m, {k_rate_name} and the max torque")
         issues.append(RangeIssue(name, value, d.lo, d.hi, cause))
     return issues
+
+
+def export_paramfile(design: LoadedDesign, flavor: Flavor, tool_version: str
+                     ) -> tuple[ParamFile, list[RangeIssue]]:
+    """A design's parameters as a parameter file with its identity in the header, and the
+    values outside the flight stack's ranges (the file holds them regardless)."""
+    from mavquad.design import design_hash
+
+    params = k_to_params(design.k, design.airframe, flavor)
+    issues = check_ranges(params, design.airframe, flavor)
+    af = design.airframe
+    pf = ParamFile(comments=[
+        f"mavquad design sha256: {design_hash(design.doc)}",
+        f"mavquad tool version: {design.doc.get('tool_version', '?')} (design), "
+        f"sitl-bridge {tool_version} (export)",
+        f"flavor: {flavor}",
+        f"airframe: {af.name}, arm {af.arm_m:g} m, max torque {af.max_torque_roll_nm:g} / "
+        f"{af.max_torque_pitch_nm:g} / {af.max_torque_yaw_nm:g} N m",
+        "mapping: P_angle = k_angle / k_rate (1/s); P_rate = arm * k_rate / max torque "
+        "(normalized torque per rad/s); I = D = FF = 0" + ("" if flavor == "px4" else
+                                                          " (ArduPilot I at its minimum 0.01)"),
+        f"range issues: {len(issues)}" + "".join(f"; {i.name}" for i in issues),
+    ])
+    for name, value in params.items():
+        pf.values[name] = value
+        pf.types[name] = REAL32
+    return pf, issues
