@@ -2,7 +2,8 @@
 
 Thin: parsing, printing and exit codes. Exit codes: 0 done; 2 bad input (one line naming
 the culprit); 3 no vehicle heartbeat; 4 the link failed mid-flight; 5 the vehicle refused a
-command or parameter; 130 interrupted.
+command or parameter; 6 the flight record could not be written (a full disk); 130
+interrupted.
 """
 
 from __future__ import annotations
@@ -10,17 +11,23 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import BridgeError, LinkError, LinkTimeout, VehicleRefused
+from .errors import BridgeError, LinkError, LinkTimeout, RecordingError, VehicleRefused
 
 EXIT_OK, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_LINK, EXIT_REFUSED = 0, 2, 3, 4, 5
+EXIT_RECORD = 6
+DEFAULT_TIMEOUT_S, DEFAULT_RETRIES = 0.25, 20  # as sitl_bridge.upload (not imported: startup)
+_SIGNING_HELP = ("MAVLink 2 signing: a 32-byte key file, or a file with a passphrase "
+                 "(SHA-256, as MAVProxy)")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,6 +64,25 @@ def _raise_interrupt(_signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _key(args: argparse.Namespace) -> bytes | None:
+    """The signing key named by ``--signing-key`` (None without one)."""
+    from .link import load_signing_key
+
+    path = getattr(args, "signing_key", None)
+    return None if path is None else load_signing_key(path)
+
+
+def _link_counters(link: Any) -> str:
+    """What a link refused or could not read, for the summary."""
+    sg = link.signing_stats
+    text = (f"link: {link.datagrams_rx} datagrams received, {link.bad_frames} bad frames, "
+            f"{link.foreign_frames} from other addresses")
+    if link.signing_key is not None:
+        text += (f", refused by signing: {sg.unsigned} unsigned, {sg.bad_signature} bad "
+                 f"signature, {sg.replayed} replayed")
+    return text
+
+
 def _load_design(path: str) -> Any:
     from mavquad.design import design_from_dict
     from mavquad.errors import MavquadError
@@ -87,9 +113,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if args.physics_hz < 50 or args.physics_hz > 20000:
         raise LinkError(f"--physics-hz {args.physics_hz} is outside 50-20000")
     _pin(args.cpu)
-    links = [open_link(args.listen, source_system=1, source_component=1)]
+    key = _key(args)
+    links = [open_link(args.listen, source_system=1, source_component=1, signing_key=key)]
     try:
-        links += [open_link(url, source_system=1, source_component=1) for url in args.gcs]
+        links += [open_link(url, source_system=1, source_component=1, signing_key=key)
+                  for url in args.gcs]
     except LinkError:
         for lk in links:
             lk.close()
@@ -99,15 +127,25 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     veh = Vehicle(cfg, links)
     stop = _Stop()
     print(f"sitl-bridge sim: {args.flavor} quadrotor on {', '.join([args.listen, *args.gcs])} "
-          f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics)",
+          f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics"
+          f"{', signed' if key else ''})",
           file=sys.stderr, flush=True)
     try:
         veh.run(stop)
     finally:
         if args.stats:
             lat = sorted(veh.stats.latency_us)
+            st = veh.stats
             Path(args.stats).write_text(json.dumps({
-                "sim_s": veh.t_s, "steps": veh.stats.steps, "setpoints": veh.stats.setpoints,
+                "sim_s": veh.t_s, "steps": st.steps, "setpoints": st.setpoints,
+                "bad_setpoints": st.bad_setpoints, "stale_setpoints": st.stale_setpoints,
+                "commands": st.commands, "params_set": st.params_set,
+                "params_refused": st.params_refused, "failsafes": st.failsafes,
+                "handler_errors": st.handler_errors, "bad_frames": veh.bad_frames,
+                "datagrams_rx": sum(lk.datagrams_rx for lk in links),
+                "signing": {k: sum(getattr(lk.signing_stats, k) for lk in links)
+                            for k in ("unsigned", "bad_signature", "replayed", "accepted")},
+                "state_finite": all(math.isfinite(v) for v in veh.state),
                 "latency_us": lat}) + "\n")
         print(veh.summary(), flush=True)
         for lk in links:
@@ -136,7 +174,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.duration <= 0:
         raise LinkError(f"--duration {args.duration} must be positive")
     _pin(args.cpu)
-    link = open_link(args.connect)
+    link = open_link(args.connect, signing_key=_key(args))
     recorder = None
     signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
@@ -152,7 +190,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                   rate_hz=args.rate_hz, heartbeat_timeout_s=args.heartbeat_timeout,
                   progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
                   recorder=recorder, upload_params=not args.no_upload)
+    except RecordingError:
+        recorder = None  # it has stopped; the error says where the file ends
+        raise
     finally:
+        print(_link_counters(link), file=sys.stderr)
         link.close()
         if recorder is not None:
             recorder.close()
@@ -210,7 +252,7 @@ def _params_upload(args: argparse.Namespace) -> int:
         if want and want != design_hash(design.doc):
             print(f"sitl-bridge params upload: warning: {path} was exported from design "
                   f"{want[:12]}..., not from {args.design}", file=sys.stderr)
-    link = open_link(args.connect)
+    link = open_link(args.connect, signing_key=_key(args))
     try:
         report = upload(link, pf, design=design, force=args.force, timeout_s=args.timeout,
                         retries=args.retries, rollback_path=rollback_path_for(path),
@@ -232,7 +274,7 @@ def _params_download(args: argparse.Namespace) -> int:
     from .upload import download_all, identify
 
     format_of(args.output)
-    link = open_link(args.connect)
+    link = open_link(args.connect, signing_key=_key(args))
 
     def progress(n: int, total: int) -> None:
         print(f"\r  {n}/{total} parameters", end="", file=sys.stderr, flush=True)
@@ -350,10 +392,32 @@ def _cmd_relay(args: argparse.Namespace) -> int:
     host, sep, port = args.to.rpartition(":")
     if not sep or not port.isdigit():
         raise LinkError(f"--to {args.to!r}: give HOST:PORT of the vehicle")
+    blackouts = []
+    for text in args.blackout:
+        at, sep, dur = text.partition(":")
+        try:
+            blackouts.append((float(at), float(dur)))
+        except ValueError:
+            raise LinkError(f"--blackout {text!r}: give START:DURATION in s, e.g. 5:2") from None
+        if not sep:
+            raise LinkError(f"--blackout {text!r}: give START:DURATION in s, e.g. 5:2")
+    inject = {}
+    if args.fuzz_down or args.fuzz_up:
+        from .fuzz import GROUND_MESSAGES, VEHICLE_MESSAGES, hostile_frames
+
+        if args.fuzz_rate <= 0:
+            raise LinkError(f"--fuzz-rate {args.fuzz_rate} must be positive (frames/s)")
+        if args.fuzz_down:
+            inject["down"] = hostile_frames(args.seed, args.fuzz_down, messages=GROUND_MESSAGES,
+                                            src_system=1, src_component=1, target_system=255)
+        if args.fuzz_up:
+            inject["up"] = hostile_frames(args.seed + 1, args.fuzz_up,
+                                          messages=VEHICLE_MESSAGES)
     try:
         imp = Impairments(args.loss, args.delay_ms, args.jitter_ms, args.duplicate,
-                          args.reorder)
-        relay = Relay(args.listen, (host, int(port)), imp, args.seed)
+                          args.reorder, tuple(blackouts))
+        relay = Relay(args.listen, (host, int(port)), imp, args.seed, inject=inject,
+                      inject_rate_per_s=args.fuzz_rate, inject_after_s=args.fuzz_after)
     except ValueError as exc:
         raise LinkError(str(exc)) from None
     except OSError as exc:
@@ -367,6 +431,34 @@ def _cmd_relay(args: argparse.Namespace) -> int:
     finally:
         relay.close()
         print(f"sitl-bridge relay: {relay.stats.summary()}", flush=True)
+    return EXIT_OK
+
+
+def _cmd_fuzz(args: argparse.Namespace) -> int:
+    from .fuzz import KINDS, VEHICLE_MESSAGES, hostile_frames, throw_at_vehicle
+    from .link import open_link
+
+    kinds = KINDS if args.kinds is None else tuple(k.strip() for k in args.kinds.split(","))
+    bad = [k for k in kinds if k not in KINDS]
+    if bad:
+        raise LinkError(f"--kinds: unknown {', '.join(bad)}; choose from {', '.join(KINDS)}")
+    if args.frames <= 0:
+        raise LinkError(f"--frames {args.frames} must be positive")
+    link = open_link(args.connect)
+    t0 = time.monotonic()
+    try:
+        frames = hostile_frames(args.seed, args.frames, messages=VEHICLE_MESSAGES, kinds=kinds)
+        counts, answered = throw_at_vehicle(
+            link, frames, progress=lambda n: print(f"\r  {n}/{args.frames} frames", end="",
+                                                    file=sys.stderr, flush=True))
+    finally:
+        link.close()
+    print(file=sys.stderr)
+    wall = time.monotonic() - t0
+    print(f"sitl-bridge fuzz: {sum(counts.values())} hostile frames (seed {args.seed}) sent to "
+          f"{args.connect} in {wall:.1f} s; the vehicle answered all {answered} PINGs between "
+          "them")
+    print("  " + ", ".join(f"{k} {n}" for k, n in counts.items()))
     return EXIT_OK
 
 
@@ -405,6 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--noise", choices=("default", "none"), default="default")
     s.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
     s.add_argument("--stats", help="write run statistics (JSON) here at exit")
+    s.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     s.add_argument("--cpu", type=int, help="pin to this CPU (give the streamer the same one "
                    "in lockstep)")
     s.set_defaults(func=_cmd_sim)
@@ -422,6 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="onboard: fly the vehicle's current parameters (do not upload K)")
     f.add_argument("--trace", help="write the received states to this CSV")
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    f.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
     f.set_defaults(func=_cmd_fly)
     pp = sub.add_parser("params", help="export, upload and download parameters")
@@ -436,16 +530,19 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("file")
     pu.add_argument("--connect", default="udpout:127.0.0.1:14560")
     pu.add_argument("--design", help="the design the file flies (checked before sending)")
-    pu.add_argument("--timeout", type=float, default=1.0, help="per request, s")
-    pu.add_argument("--retries", type=int, default=3)
+    pu.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="per request, s")
+    pu.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
+                    help="tries per request (a dead link is declared after timeout x retries)")
+    pu.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     pu.add_argument("--force", action="store_true",
                     help="upload even outside the certified box or without --design")
     pu.set_defaults(func=_cmd_params, params_func=_params_upload)
     pd = psub.add_parser("download", help="read every parameter into a file")
     pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
     pd.add_argument("-o", "--output", required=True)
-    pd.add_argument("--timeout", type=float, default=1.0)
-    pd.add_argument("--retries", type=int, default=3)
+    pd.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S)
+    pd.add_argument("--retries", type=int, default=DEFAULT_RETRIES)
+    pd.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     pd.add_argument("--heartbeat-timeout", type=float, default=5.0)
     pd.set_defaults(func=_cmd_params, params_func=_params_download)
     ck = sub.add_parser("check-log", help="identify a flight's poles and compare with its design")
@@ -473,7 +570,22 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--duplicate", type=float, default=0.0)
     rl.add_argument("--reorder", type=float, default=0.0)
     rl.add_argument("--seed", type=int, default=0)
+    rl.add_argument("--blackout", action="append", default=[], metavar="START:DURATION",
+                    help="drop everything for DURATION s from START s after start (repeatable)")
+    rl.add_argument("--fuzz-down", type=int, default=0, metavar="N",
+                    help="inject N hostile frames towards the client, as from the vehicle")
+    rl.add_argument("--fuzz-up", type=int, default=0, metavar="N",
+                    help="inject N hostile frames towards the vehicle")
+    rl.add_argument("--fuzz-rate", type=float, default=10_000.0, help="frames/s injected")
+    rl.add_argument("--fuzz-after", type=float, default=0.0,
+                    help="start injecting this many s after the first client datagram")
     rl.set_defaults(func=_cmd_relay)
+    fz = sub.add_parser("fuzz", help="throw seeded hostile MAVLink frames at a vehicle")
+    fz.add_argument("--connect", default="udpout:127.0.0.1:14560", help="the vehicle")
+    fz.add_argument("--frames", type=int, default=100_000)
+    fz.add_argument("--seed", type=int, default=0)
+    fz.add_argument("--kinds", help="comma-separated subset of the frame kinds (default: all)")
+    fz.set_defaults(func=_cmd_fuzz)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")
     dm.set_defaults(func=_cmd_demo)
@@ -499,6 +611,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _exit_code(exc: BaseException) -> int:
     """The exit code of an error: which failure it was, for scripts."""
+    if isinstance(exc, RecordingError):
+        return EXIT_RECORD
     if isinstance(exc, LinkTimeout):
         return EXIT_NO_VEHICLE if "no heartbeat" in str(exc) else EXIT_LINK
     if isinstance(exc, VehicleRefused):

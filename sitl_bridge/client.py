@@ -17,6 +17,10 @@ from .params import Flavor
 
 __all__ = ["VehicleInfo", "identify", "wait_for", "command"]
 
+#: The MAV_RESULT values a COMMAND_ACK may carry (anything else is a corrupted frame).
+_MAV_RESULTS = frozenset(v for v, e in mavlink.enums["MAV_RESULT"].items()
+                         if not e.name.endswith("_ENUM_END"))
+
 
 @dataclass(frozen=True)
 class VehicleInfo:
@@ -77,8 +81,9 @@ def command(link: Link, info: VehicleInfo, cmd: int, params: list[float],
     p = (params + [0.0] * 7)[:7]
     for attempt in range(retries):
         link.send(link.mav.command_long_encode(info.sysid, info.compid, cmd, attempt, *p))
-        ack = wait_for(link, lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
-                       timeout_s)
+        ack = wait_for(link, lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd
+                       and m.get_srcSystem() == info.sysid and m.result in _MAV_RESULTS
+                       and m.target_system in (0, link.source_system), timeout_s)
         if ack is not None:
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 raise VehicleRefused(f"command {cmd} refused with result {ack.result}")

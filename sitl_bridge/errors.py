@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["BridgeError", "LinkError", "LinkTimeout", "VehicleRefused"]
+__all__ = ["BridgeError", "LinkError", "LinkTimeout", "VehicleRefused", "RecordingError"]
 
 
 class BridgeError(Exception):
@@ -19,3 +19,7 @@ class LinkTimeout(BridgeError, TimeoutError):
 
 class VehicleRefused(BridgeError, RuntimeError):
     """The vehicle refused a command or a parameter."""
+
+
+class RecordingError(BridgeError, OSError):
+    """The flight record could not be written (a full disk, a write error)."""

@@ -7,6 +7,14 @@ airframe's maximum torque per axis, clipped to [-1, 1]), and answers with one
 SET_ACTUATOR_CONTROL_TARGET. The vehicle is asked for ATTITUDE at ``rate_hz``, so the
 setpoints go out at that rate (and, in lockstep, drive the simulation).
 
+Hostile telemetry: an ATTITUDE with a non-finite field, or one whose time jumps more than
+:data:`MAX_TIME_JUMP_MS` ahead, is counted (``bad_telemetry``) and not used; no setpoint is
+computed from it. At the end the vehicle's count of accepted setpoints (the disarm ACK) gives
+the setpoints lost on the way, which goes into the flight record as an event.
+
+If the recorder fails (a full disk), streaming stops at once: the vehicle's watchdog puts it
+in its onboard level hold, and :class:`~sitl_bridge.errors.RecordingError` says what failed.
+
 Onboard: the design's K is mapped to the flavor's parameters (:mod:`sitl_bridge.gains`),
 set with PARAM_SET and each echo verified; then the vehicle flies itself.
 """
@@ -22,7 +30,7 @@ from typing import Any, Literal
 from mavquad.design import LoadedDesign
 
 from .client import command, identify
-from .errors import LinkTimeout, VehicleRefused
+from .errors import LinkTimeout, RecordingError, VehicleRefused
 from .gains import k_to_params
 from .link import Link, mavlink
 from .recorder_proc import RecorderClient as Recorder
@@ -34,6 +42,8 @@ __all__ = ["FlightResult", "fly"]
 Mode = Literal["offboard", "onboard"]
 #: ATTITUDE older than this (wall clock) stops the streamer, s.
 TELEMETRY_TIMEOUT_S = 1.0
+#: An ATTITUDE stamped this much later than the previous one is not believed, ms.
+MAX_TIME_JUMP_MS = 5000
 
 
 @dataclass
@@ -47,6 +57,9 @@ class FlightResult:
     setpoints_sent: int = 0
     telemetry_received: int = 0
     late_or_lost: int = 0
+    bad_telemetry: int = 0
+    #: setpoints the vehicle accepted (from the disarm ACK; None if it did not say)
+    setpoints_accepted: int | None = None
     wall_s: float = 0.0
     params_set: dict[str, float] = field(default_factory=dict)
     stopped_by: str = "duration"
@@ -63,12 +76,22 @@ class FlightResult:
         last = self.x[-1]
         return math.sqrt(last[0] ** 2 + last[2] ** 2 + last[4] ** 2)
 
+    @property
+    def setpoints_lost(self) -> int | None:
+        """Setpoints sent but not applied by the vehicle (lost, or overtaken on the way)."""
+        if self.setpoints_accepted is None:
+            return None
+        return max(0, self.setpoints_sent - self.setpoints_accepted)
+
     def summary(self) -> str:
         """One paragraph for the terminal."""
+        lost = ("" if self.setpoints_lost is None or self.mode != "offboard"
+                else f" ({self.setpoints_lost} lost on the way)")
+        bad = f", {self.bad_telemetry} bad ATTITUDE ignored" if self.bad_telemetry else ""
         return (f"flight ({self.mode}, {self.flavor}): {self.duration_s:.2f} s simulated in "
-                f"{self.wall_s:.2f} s wall, {self.setpoints_sent} setpoints sent, "
-                f"{self.telemetry_received} ATTITUDE received, {self.late_or_lost} late or lost, "
-                f"final attitude error {self.final_attitude_error_rad():.4f} rad "
+                f"{self.wall_s:.2f} s wall, {self.setpoints_sent} setpoints sent{lost}, "
+                f"{self.telemetry_received} ATTITUDE received, {self.late_or_lost} late or lost"
+                f"{bad}, final attitude error {self.final_attitude_error_rad():.4f} rad "
                 f"(stopped by {self.stopped_by})")
 
 
@@ -81,6 +104,14 @@ def _statustext_event(recorder: Recorder, msg: Any, direction: str) -> None:
     if direction == "rx" and msg.get_type() == "STATUSTEXT":
         text = msg.text if isinstance(msg.text, str) else str(msg.text)
         recorder.event(text.rstrip("\x00"), _SEVERITY.get(int(msg.severity), "info"), "vehicle")
+
+
+def _believable(att: Any, last_ms: int | None) -> bool:
+    """Finite fields, and a time that does not leap ahead (a forged or corrupted frame)."""
+    vals = (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
+    if not all(math.isfinite(v) and abs(v) < 1e3 for v in vals):
+        return False
+    return last_ms is None or att.time_boot_ms - last_ms <= MAX_TIME_JUMP_MS
 
 
 def _state_of(att: Any) -> tuple[float, ...]:
@@ -101,6 +132,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
 
     Raises
     ------
+    RecordingError
+        The recorder failed; streaming stopped (the vehicle fails safe to its level hold).
     LinkTimeout
         No heartbeat, an unanswered command, or telemetry that goes stale mid-flight.
     VehicleRefused
@@ -115,6 +148,21 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     if recorder is not None:
         link.taps.append(recorder.mavlink)
         link.taps.append(lambda m, d: _statustext_event(recorder, m, d))
+    try:
+        return _fly(design, link, mode, duration_s, init, rate_hz, heartbeat_timeout_s, say,
+                    recorder, upload_params)
+    except RecordingError:
+        link.taps.clear()  # stop feeding the dead recorder; send nothing more
+        if progress is not None:
+            progress("recording failed: stopped streaming; the vehicle's watchdog puts it in "
+                     "its onboard level hold")
+        raise
+
+
+def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
+         init: tuple[float, float, float], rate_hz: float, heartbeat_timeout_s: float,
+         say: Callable[..., None], recorder: Recorder | None, upload_params: bool
+         ) -> FlightResult:
     info = identify(link, heartbeat_timeout_s)
     res = FlightResult(mode, info.flavor)
     say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
@@ -161,6 +209,9 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
             for att in atts:
                 if last_ms is not None and att.time_boot_ms <= last_ms:
                     continue  # duplicate or out of order
+                if not _believable(att, last_ms):
+                    res.bad_telemetry += 1
+                    continue
                 if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
                     res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
                 last_ms = att.time_boot_ms
@@ -188,7 +239,17 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     finally:
         res.wall_s = time.monotonic() - wall0
     try:
-        command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5)
+        ack = command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5,
+                      retries=5)
+        res.setpoints_accepted = int(getattr(ack, "result_param2", 0) or 0)
     except (LinkTimeout, VehicleRefused):
-        pass
+        say("disarm was not acknowledged: the vehicle may still be armed", "warning")
+    if mode == "offboard" and res.setpoints_lost is not None:
+        share = 100.0 * res.setpoints_lost / max(1, res.setpoints_sent)
+        say(f"setpoints: {res.setpoints_sent} sent, {res.setpoints_accepted} applied by the "
+            f"vehicle, {res.setpoints_lost} lost or overtaken on the way ({share:.1f} %)",
+            "warning" if res.setpoints_lost else "info", "link")
+    if res.bad_telemetry:
+        say(f"{res.bad_telemetry} ATTITUDE messages ignored (not finite, or time leaps ahead)",
+            "warning", "link")
     return res

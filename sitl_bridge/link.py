@@ -5,11 +5,20 @@ every peer that has sent to us), ``udpout:HOST:PORT`` (send to one address), and
 ``tcp:HOST:PORT`` (connect as a client). The dialect is chosen once, here: MAVLink 2,
 ``common``. Framing, CRCs and sequence numbers are pymavlink's (``MAVLink.send`` and
 ``parse_buffer``); this module only moves the bytes.
+
+Signing (MAVLink 2 message signing, pymavlink's implementation): with a key every frame we
+send is signed, and every frame we accept must carry a valid signature with a timestamp newer
+than the last one seen on its stream (link id, system, component). One signing state is shared
+by every peer of a link, so a frame captured from one address and replayed from another is
+refused too. Refusals are counted in :class:`SigningStats` by cause. A ``udpin`` peer starts
+receiving our broadcasts only after its first frame we accept (an intruder hears nothing).
+Signing authenticates; it does not encrypt: anyone on the path can read what is sent.
 """
 
 from __future__ import annotations
 
 import errno
+import hashlib
 import os
 import select
 import socket
@@ -23,13 +32,114 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .errors import LinkError
 
-__all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog"]
+__all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog",
+           "SigningStats", "load_signing_key", "signing_timestamp_now"]
 
 Address = tuple[str, int]
 #: A peer that has not sent anything for this long stops receiving our broadcasts, s.
 PEER_TIMEOUT_S = 5.0
 #: Frames are packed into datagrams of at most this many bytes (below a 1500-byte MTU).
 _MAX_DATAGRAM = 1400
+#: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_SIGNING_EPOCH_S = 1420070400
+_UNSIGNED_OK: frozenset[int] = frozenset()  # with a key, no unsigned frame is accepted
+
+
+def signing_timestamp_now() -> int:
+    """The current MAVLink signing timestamp (10 us units since 2015-01-01 UTC)."""
+    return int((time.time() - _SIGNING_EPOCH_S) * 1e5)
+
+
+def load_signing_key(path: str) -> bytes:
+    """The 32-byte signing key in ``path``.
+
+    A file of exactly 32 bytes is the key itself; any other file holds a passphrase (its
+    first line, surrounding white space removed), hashed with SHA-256 as MAVProxy's
+    ``signing setup`` does.
+
+    Raises
+    ------
+    LinkError
+        The file cannot be read or the passphrase is empty.
+    """
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(4097)
+    except OSError as exc:
+        raise LinkError(f"--signing-key {path}: cannot read: {exc.strerror}") from None
+    if len(raw) == 32:
+        return raw
+    lines = raw.splitlines()
+    phrase = lines[0].strip() if lines else b""
+    if not phrase:
+        raise LinkError(f"--signing-key {path}: empty; put a 32-byte key or a passphrase in it")
+    return hashlib.sha256(phrase).digest()
+
+
+@dataclass
+class SigningStats:
+    """Frames refused by signing, by cause."""
+
+    unsigned: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    accepted: int = 0
+
+    @property
+    def refused(self) -> int:
+        """All refusals."""
+        return self.unsigned + self.bad_signature + self.replayed
+
+
+class _SignedMAVLink(mavlink.MAVLink):  # type: ignore[misc]
+    """pymavlink's parser, counting why a frame was refused.
+
+    pymavlink moves a stream's timestamp forward before it compares the signature; a forged
+    frame with a far-future timestamp would then lock the real sender out. The timestamp is
+    put back when the signature is wrong, so only authentic frames move it.
+    """
+
+    stats: SigningStats
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        key = (msgbuf[-13], srcSystem, srcComponent)
+        streams = self.signing.stream_timestamps
+        had = key in streams
+        prev = streams.get(key, 0)
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        ts = tlow + (thigh << 32)
+        ok = bool(super().check_signature(msgbuf, srcSystem, srcComponent))
+        if ok:
+            self.stats.accepted += 1
+        elif (had and ts <= prev) or (not had and ts + 6000 * 1000 < self.signing.timestamp):
+            self.stats.replayed += 1
+        else:
+            self.stats.bad_signature += 1
+            if had:
+                streams[key] = prev
+            else:
+                streams.pop(key, None)
+        return ok
+
+    def decode(self, msgbuf: bytearray) -> Any:
+        try:
+            return super().decode(msgbuf)
+        except mavlink.MAVError as exc:
+            if ("signature" in str(exc.message) and len(msgbuf) > 2 and msgbuf[0] == 0xFD
+                    and not msgbuf[2] & 1):
+                self.stats.unsigned += 1
+            raise
+
+
+def _make_mav(out: Any, src_sys: int, src_comp: int, signing: Any, stats: SigningStats) -> Any:
+    if signing is None:
+        mav = mavlink.MAVLink(out, srcSystem=src_sys, srcComponent=src_comp)
+    else:
+        mav = _SignedMAVLink(out, srcSystem=src_sys, srcComponent=src_comp)
+        mav.signing = signing
+        mav.stats = stats
+    mav.robust_parsing = True
+    return mav
 
 
 @dataclass(frozen=True)
@@ -73,6 +183,7 @@ class _Sink:
 class _Peer:
     mav: Any
     last_rx_s: float
+    trusted: bool = True
 
 
 @dataclass
@@ -92,7 +203,12 @@ class Link:
     peers: dict[Address, _Peer] = field(default_factory=dict)
     bytes_rx: int = 0
     bytes_tx: int = 0
+    datagrams_rx: int = 0
     bad_frames: int = 0
+    #: frames from an address other than the remote (udpout/tcp), dropped unread
+    foreign_frames: int = 0
+    signing_key: bytes | None = None
+    signing_stats: SigningStats = field(default_factory=SigningStats)
     _target: list[Address] = field(default_factory=list)
     _pending: deque[tuple[Any, Address]] = field(default_factory=deque)
 
@@ -100,10 +216,16 @@ class Link:
         self._batch: dict[Address, list[bytes]] | None = None
         #: Called with (message, "rx" | "tx") for every message parsed or sent (recording).
         self.taps: list[Callable[[Any, str], None]] = []
-        self.mav = mavlink.MAVLink(_Sink(self._write), srcSystem=self.source_system,
-                                   srcComponent=self.source_component)
-        self.mav.robust_parsing = True
-        self._rx_mav: Any = None
+        self._signing: Any = None
+        if self.signing_key is not None:
+            if len(self.signing_key) != 32:
+                raise LinkError(f"signing key must be 32 bytes, not {len(self.signing_key)}")
+            self._signing = mavlink.MAVLinkSigning()
+            self._signing.secret_key = self.signing_key
+            self._signing.sign_outgoing = True
+            self._signing.timestamp = signing_timestamp_now()
+        self.mav = _make_mav(_Sink(self._write), self.source_system, self.source_component,
+                             self._signing, self.signing_stats)
 
     # -- sending ---------------------------------------------------------------------
     def begin_batch(self) -> None:
@@ -148,12 +270,23 @@ class Link:
         for addr in self._target:
             self._sendto(buf, addr)
 
+    def send_raw(self, data: bytes, to: Address | None = None) -> None:
+        """Send bytes as they are (a fuzzer's frames) to ``to`` or to the remote."""
+        addr = to or self.remote
+        if addr is None:
+            raise LinkError("send_raw needs an address on a udpin link")
+        self._sendto(data, addr)
+
     def live_peers(self) -> list[Address]:
-        """Peers heard within :data:`PEER_TIMEOUT_S` (``udpin``), or the remote."""
+        """Peers heard within :data:`PEER_TIMEOUT_S` (``udpin``), or the remote.
+
+        With signing, a peer counts only once a frame of its was accepted.
+        """
         if self.remote is not None:
             return [self.remote]
         now = self.clock()
-        return [a for a, p in self.peers.items() if now - p.last_rx_s <= PEER_TIMEOUT_S]
+        return [a for a, p in self.peers.items()
+                if now - p.last_rx_s <= PEER_TIMEOUT_S and p.trusted]
 
     def send(self, msg: Any, to: Address | None = None) -> None:
         """Send one message to ``to``, or to every live peer."""
@@ -167,17 +300,31 @@ class Link:
     def _parser_for(self, addr: Address) -> Any:
         peer = self.peers.get(addr)
         if peer is None:
-            mav = mavlink.MAVLink(None, srcSystem=self.source_system,
-                                  srcComponent=self.source_component)
-            mav.robust_parsing = True
-            peer = _Peer(mav, self.clock())
+            if len(self.peers) > 256:  # a flood of source addresses: forget the silent ones
+                now = self.clock()
+                for a in [a for a, p in self.peers.items()
+                          if now - p.last_rx_s > PEER_TIMEOUT_S or not p.trusted]:
+                    del self.peers[a]
+            mav = _make_mav(None, self.source_system, self.source_component, self._signing,
+                            self.signing_stats)
+            peer = _Peer(mav, self.clock(), self._signing is None)
             self.peers[addr] = peer
-        peer.last_rx_s = self.clock()
-        return peer.mav
+        return peer
 
     def _parse(self, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
-        mav = self._parser_for(addr)
         self.bytes_rx += len(data)
+        self.datagrams_rx += 1
+        if self.remote is not None and self.endpoint.kind != "tcp" and addr != self.remote:
+            self.foreign_frames += 1  # udpout talks to one address; others are not heard
+            return []
+        peer = self._parser_for(addr)
+        out = self._parse_frames(peer.mav, data, addr)
+        if out:
+            peer.last_rx_s = self.clock()
+            peer.trusted = True
+        return out
+
+    def _parse_frames(self, mav: Any, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
         out: list[tuple[Any, Address]] = []
         off = 0
         if self.endpoint.kind != "tcp":
@@ -191,8 +338,9 @@ class Link:
                     break
                 try:
                     msg = mav.decode(bytearray(data[off:end]))
-                except mavlink.MAVError:
-                    self.bad_frames += 1
+                except mavlink.MAVError as exc:
+                    if "signature" not in str(exc.message):  # refusals are SigningStats'
+                        self.bad_frames += 1
                     msg = None
                 if msg is not None and msg.get_type() in ("BAD_DATA", "UNKNOWN"):
                     self.bad_frames += 1
@@ -209,7 +357,8 @@ class Link:
             return out
         for m in msgs:
             if m.get_type() == "BAD_DATA":
-                self.bad_frames += 1
+                if "signature" not in str(getattr(m, "reason", "")):
+                    self.bad_frames += 1
                 continue
             out.append((m, addr))
         return out
@@ -260,7 +409,8 @@ class Link:
 
 
 def open_link(url: str, *, source_system: int = 255, source_component: int = 190,
-              clock: Callable[[], float] = time.monotonic) -> Link:
+              clock: Callable[[], float] = time.monotonic,
+              signing_key: bytes | None = None) -> Link:
     """Open a MAVLink 2 link from a pymavlink-style URL.
 
     Parameters
@@ -271,6 +421,9 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
         Our MAVLink identity (vehicle: 1/1; ground tools: 255/190).
     clock : callable
         Monotonic clock in s (tests and lockstep may drive it).
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key (:func:`load_signing_key`): sign everything sent,
+        accept only frames signed with it.
 
     Raises
     ------
@@ -283,20 +436,26 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
         if ep.kind == "tcp":
             sock = socket.create_connection((ep.host, ep.port), timeout=5.0)
             sock.setblocking(False)
-            return Link(ep, sock, source_system, source_component, clock, (ep.host, ep.port))
+            return Link(ep, sock, source_system, source_component, clock, (ep.host, ep.port),
+                        signing_key=signing_key)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         sock.setblocking(False)
         if ep.kind == "udpin":
             sock.bind((ep.host, ep.port))
-            return Link(ep, sock, source_system, source_component, clock)
+            return Link(ep, sock, source_system, source_component, clock,
+                        signing_key=signing_key)
         sock.bind(("127.0.0.1" if ep.host.startswith("127.") else "0.0.0.0", 0))
-        return Link(ep, sock, source_system, source_component, clock, (ep.host, ep.port))
+        remote = socket.gethostbyname(ep.host)
+        return Link(ep, sock, source_system, source_component, clock, (remote, ep.port),
+                    signing_key=signing_key)
     except OSError as exc:
         if sock is not None:
             sock.close()
         reason = os.strerror(exc.errno) if exc.errno else str(exc)
-        if exc.errno == errno.EADDRINUSE:
+        if isinstance(exc, socket.gaierror):
+            reason = f"host {ep.host!r} does not resolve ({exc.strerror})"
+        elif exc.errno == errno.EADDRINUSE:
             reason = "address already in use (another vehicle or ground station on that port?)"
         raise LinkError(f"{url}: {reason}") from None
 

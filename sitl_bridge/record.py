@@ -197,6 +197,8 @@ class Recorder:
         else:
             ms = getattr(msg, "time_boot_ms", None)
             pub = int(ms) * 1_000_000 if ms else now
+        if not 0 <= pub < 1 << 64:  # a corrupted or hostile time field
+            pub = now
         self._write(cid, now, _dumps(d), pub)
 
     def state(self, t_vehicle_s: float, x: tuple[float, ...], log_ns: int | None = None) -> None:

@@ -10,6 +10,11 @@ doubles for a state or a torque setpoint, and JSON for an event. The child write
 If the streamer ends (even by SIGKILL), the child reads to the end of the pipe and finishes
 the file cleanly. Killed together (the same process group), the file is truncated at the
 last chunk on disk and ``check-log`` recovers it.
+
+If writing fails (a full disk: ENOSPC, or a file size limit: EFBIG), the child stops, says
+why on its stdout and exits; the client's next hand-over to the pipe raises
+:class:`~sitl_bridge.errors.RecordingError` with that reason. The file keeps every chunk
+written before the failure and reads as a truncated recording.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
 
+from .errors import RecordingError
 from .link import mavlink
 from .record import Recorder
 
@@ -69,7 +75,7 @@ class RecorderClient:
         self.count = 0
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "sitl_bridge.recorder_proc", str(self.path),
-             str(flush_interval_s)], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
+             str(flush_interval_s)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self._proc.stdin is not None
         _away_from_us(self._proc.pid)
         _grow_pipe(self._proc.stdin.fileno())
@@ -79,14 +85,33 @@ class RecorderClient:
                                            "metadata": dict(metadata or {})}).encode())
 
     def _send(self, kind: int, payload: bytes, log_ns: int | None = None) -> None:
-        self._pipe.write(_HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
-                                      len(payload)))
-        self._pipe.write(payload)
-        self.count += 1
-        now = time.monotonic()
-        if now - self._last_flush >= _PIPE_FLUSH_S:
-            self._pipe.flush()
-            self._last_flush = now
+        try:
+            self._pipe.write(_HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
+                                          len(payload)))
+            self._pipe.write(payload)
+            self.count += 1
+            now = time.monotonic()
+            if now - self._last_flush >= _PIPE_FLUSH_S:
+                self._pipe.flush()
+                self._last_flush = now
+        except (BrokenPipeError, ValueError):
+            raise self._failure() from None
+
+    def _failure(self) -> RecordingError:
+        """The child's reason for stopping, as an error (the child has exited or will)."""
+        try:
+            self._proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+        assert self._proc.stdout is not None
+        reason = self._proc.stdout.read().decode(errors="replace").strip()
+        try:
+            self._pipe.close()
+        except BrokenPipeError:
+            pass
+        return RecordingError(f"recording to {self.path} failed: "
+                              f"{reason or f'recorder exited with {self._proc.returncode}'}; "
+                              f"the file is readable up to its last complete chunk")
 
     def mavlink(self, msg: Any, direction: str) -> None:
         """Forward one MAVLink frame (as packed or received)."""
@@ -117,6 +142,8 @@ class RecorderClient:
         except BrokenPipeError:
             pass
         self._proc.wait(timeout=60)
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
 
 
 def _read_exact(src: IO[bytes], n: int) -> bytes | None:
@@ -131,43 +158,62 @@ def main(argv: list[str] | None = None) -> int:
     # the streamer decides when the flight ends: it closes the pipe, even on Ctrl-C
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if hasattr(signal, "SIGXFSZ"):  # a file size limit is a write error, not a kill
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     src = sys.stdin.buffer
     head = _read_exact(src, _HEADER.size)
     if head is None:
         return 1
     _kind, _t, n = _HEADER.unpack(head)
     start = json.loads(_read_exact(src, n) or b"{}")
-    rec = Recorder(path, design_doc=start.get("design"), metadata=start.get("metadata"),
-                   flush_interval_s=flush_s)
+    try:
+        rec = Recorder(path, design_doc=start.get("design"), metadata=start.get("metadata"),
+                       flush_interval_s=flush_s)
+    except OSError as exc:
+        sys.stdout.write(f"cannot write {path}: {exc.strerror or exc}\n")
+        return 3
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     try:
-        while True:
-            head = _read_exact(src, _HEADER.size)
-            if head is None:
-                break
-            kind, log_ns, n = _HEADER.unpack(head)
-            payload = _read_exact(src, n)
-            if payload is None:
-                break
-            if kind in (KIND_RX, KIND_TX):
-                try:
-                    msg = parser.decode(bytearray(payload))
-                except mavlink.MAVError:
-                    continue
-                rec.mavlink(msg, "rx" if kind == KIND_RX else "tx", log_ns)
-            elif kind == KIND_STATE:
-                v = _SEVEN.unpack(payload)
-                rec.state(v[0], v[1:], log_ns)
-            elif kind == KIND_TORQUE:
-                v = _SEVEN.unpack(payload)
-                rec.torque(v[0], v[1:4], v[4:7], log_ns)
-            elif kind == KIND_EVENT:
-                text, level, name, t_v = json.loads(payload)
-                rec.event(text, level, name, t_v, log_ns)
-    finally:
+        _copy(src, rec, parser)
         rec.close()
+    except OSError as exc:
+        written = path.stat().st_size if path.exists() else 0
+        sys.stdout.write(f"{exc.strerror or exc} after {written} bytes\n")
+        return 3
     return 0
+
+
+def _copy(src: IO[bytes], rec: Recorder, parser: Any) -> None:
+    """Write every record of the pipe until it ends."""
+    while True:
+        head = _read_exact(src, _HEADER.size)
+        if head is None:
+            break
+        kind, log_ns, n = _HEADER.unpack(head)
+        payload = _read_exact(src, n)
+        if payload is None:
+            break
+        try:
+            _record(rec, parser, kind, log_ns, payload)
+        except (mavlink.MAVError, struct.error, ValueError, TypeError, OverflowError):
+            continue  # a frame that cannot be represented is left out, not fatal
+
+
+def _record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) -> None:
+    """Write one record of the pipe."""
+    if kind in (KIND_RX, KIND_TX):
+        msg = parser.decode(bytearray(payload))
+        rec.mavlink(msg, "rx" if kind == KIND_RX else "tx", log_ns)
+    elif kind == KIND_STATE:
+        v = _SEVEN.unpack(payload)
+        rec.state(v[0], v[1:], log_ns)
+    elif kind == KIND_TORQUE:
+        v = _SEVEN.unpack(payload)
+        rec.torque(v[0], v[1:4], v[4:7], log_ns)
+    elif kind == KIND_EVENT:
+        text, level, name, t_v = json.loads(payload)
+        rec.event(text, level, name, t_v, log_ns)
 
 
 if __name__ == "__main__":

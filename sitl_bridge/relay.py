@@ -5,6 +5,15 @@
 address; every datagram goes on to ``--to`` (and answers come back to the last client) after
 the impairments, drawn from a seeded generator so a rehearsal can be repeated. Datagrams are
 relayed whole (a MAVLink frame is never cut).
+
+Outages: ``--blackout AT:FOR`` (s after the relay starts, repeatable) drops everything in both
+directions for ``FOR`` seconds, to rehearse a link that dies and comes back.
+
+Fuzzing through the relay: ``--fuzz-down N`` sends N hostile frames (:mod:`sitl_bridge.fuzz`)
+to the client as if from the vehicle, at ``--fuzz-rate`` frames/s, interleaved with the real
+traffic; ``--fuzz-up N`` sends them to the vehicle; both start ``--fuzz-after`` s after the first
+client datagram. The client sees them from the address it
+talks to, so they reach its parser (a stray address would be dropped unread).
 """
 
 from __future__ import annotations
@@ -13,7 +22,7 @@ import heapq
 import select
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +41,8 @@ class Impairments:
     jitter_ms: float = 0.0
     duplicate: float = 0.0
     reorder: float = 0.0
+    #: (start, duration) of outages, s after the relay starts
+    blackouts: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("loss", "duplicate", "reorder"):
@@ -40,6 +51,10 @@ class Impairments:
                 raise ValueError(f"--{name} {v} must be within [0, 1]")
         if self.delay_ms < 0 or self.jitter_ms < 0:
             raise ValueError("--delay-ms and --jitter-ms must be >= 0")
+        for at, dur in self.blackouts:
+            if at < 0 or dur <= 0:
+                raise ValueError(f"--blackout {at:g}:{dur:g}: start must be >= 0 and duration "
+                                 "> 0 (s)")
 
 
 @dataclass
@@ -50,11 +65,15 @@ class RelayStats:
     dropped: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
     duplicated: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
     reordered: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+    blacked_out: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
+    injected: dict[str, int] = field(default_factory=lambda: {"up": 0, "down": 0})
 
     def summary(self) -> str:
         """One line per direction."""
         return "; ".join(f"{d}: {self.forwarded[d]} forwarded, {self.dropped[d]} dropped, "
-                         f"{self.duplicated[d]} duplicated, {self.reordered[d]} reordered"
+                         f"{self.duplicated[d]} duplicated, {self.reordered[d]} reordered, "
+                         f"{self.blacked_out[d]} lost in blackouts, {self.injected[d]} hostile "
+                         "frames injected"
                          for d in ("up", "down"))
 
 
@@ -62,7 +81,9 @@ class Relay:
     """Relays datagrams between a listening socket and a target address, impaired."""
 
     def __init__(self, listen_url: str, target: tuple[str, int], imp: Impairments,
-                 seed: int = 0, clock: Callable[[], float] = time.monotonic) -> None:
+                 seed: int = 0, clock: Callable[[], float] = time.monotonic,
+                 inject: dict[str, Iterator[tuple[str, bytes]]] | None = None,
+                 inject_rate_per_s: float = 10_000.0, inject_after_s: float = 0.0) -> None:
         ep = parse_url(listen_url)
         if ep.kind != "udpin":
             raise ValueError(f"--listen {listen_url}: the relay listens with udpin:HOST:PORT")
@@ -78,9 +99,55 @@ class Relay:
         self.stats = RelayStats()
         self._queue: list[tuple[float, int, str, bytes]] = []
         self._n = 0
+        self.start_s = clock()
+        self.inject = dict(inject or {})
+        self.inject_rate_per_s = inject_rate_per_s
+        self.inject_after_s = inject_after_s
+        self._inject_t = {d: self.start_s for d in self.inject}
+        self._client_since: float | None = None
+
+    def _blacked_out(self) -> bool:
+        t = self.clock() - self.start_s
+        return any(at <= t < at + dur for at, dur in self.imp.blackouts)
+
+    def _inject(self) -> None:
+        """Send the hostile frames that fell due (the client direction waits for a client)."""
+        now = self.clock()
+        if self.client is not None and self._client_since is None:
+            self._client_since = now
+        for direction, frames in list(self.inject.items()):
+            if self._client_since is None or now < self._client_since + self.inject_after_s:
+                self._inject_t[direction] = now  # start when a client has been here a while
+                continue
+            due = int((now - self._inject_t[direction]) * self.inject_rate_per_s)
+            if due <= 0:
+                continue
+            self._inject_t[direction] += due / self.inject_rate_per_s
+            for _ in range(due):
+                item = next(frames, None)
+                if item is None:
+                    del self.inject[direction]
+                    break
+                try:
+                    if direction == "up":
+                        self.back.sendto(item[1], self.target)
+                    else:
+                        assert self.client is not None
+                        self.front.sendto(item[1], self.client)
+                    self.stats.injected[direction] += 1
+                except OSError:
+                    pass
+
+    @property
+    def injecting(self) -> bool:
+        """True while hostile frames remain to be sent."""
+        return bool(self.inject)
 
     def _schedule(self, data: bytes, direction: str) -> None:
         imp = self.imp
+        if imp.blackouts and self._blacked_out():
+            self.stats.blacked_out[direction] += 1
+            return
         if self.rng.random() < imp.loss:
             self.stats.dropped[direction] += 1
             return
@@ -113,7 +180,7 @@ class Relay:
     def run(self, stop: Callable[[], bool] = lambda: False) -> None:
         """Relay until ``stop()`` is true (checked at least every 0.1 s)."""
         while not stop():
-            wait = 0.1
+            wait = 0.005 if self.inject else 0.1
             if self._queue:
                 wait = min(wait, max(0.0, self._queue[0][0] - self.clock()))
             ready, _, _ = select.select([self.front, self.back], [], [], wait)
@@ -128,6 +195,8 @@ class Relay:
                 else:
                     self._schedule(data, "down")
             self._release()
+            if self.inject:
+                self._inject()
 
     def close(self) -> None:
         """Close both sockets."""

@@ -31,6 +31,11 @@ __all__ = ["read_param", "set_param", "download_all",
            "ParamOutcome", "UploadReport", "upload", "check_against_design",
            "rollback_path_for"]
 
+#: Per request: how long to wait for the answer (s), and how often to ask. 20 tries of
+#: 0.25 s ride out 30 % loss each way (a try fails with p = 0.51; twenty with p = 1.4e-6)
+#: and declare a dead link after 5 s.
+DEFAULT_TIMEOUT_S = 0.25
+DEFAULT_RETRIES = 20
 _INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
 _INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
@@ -64,8 +69,9 @@ def _await_value(link: Link, name: str | None, index: int | None, timeout_s: flo
         or (index is not None and m.param_index == index)), timeout_s)
 
 
-def read_param(link: Link, info: VehicleInfo, name: str, timeout_s: float = 1.0,
-               retries: int = 3) -> tuple[float, int]:
+def read_param(link: Link, info: VehicleInfo, name: str,
+               timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES
+               ) -> tuple[float, int]:
     """Current (value, MAV_PARAM_TYPE) of a parameter, by name.
 
     Raises
@@ -85,7 +91,7 @@ def read_param(link: Link, info: VehicleInfo, name: str, timeout_s: float = 1.0,
 
 
 def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int,
-              timeout_s: float = 1.0, retries: int = 3) -> float:
+              timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> float:
     """PARAM_SET and verify the echo (float32 bytewise); retried on timeout or mismatch.
 
     Returns the value the vehicle echoed.
@@ -113,14 +119,21 @@ def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int
     raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
 
 
-def download_all(link: Link, info: VehicleInfo, timeout_s: float = 1.0, retries: int = 3,
+def download_all(link: Link, info: VehicleInfo, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 retries: int = DEFAULT_RETRIES,
                  progress: Callable[[int, int], None] | None = None) -> ParamFile:
     """Every parameter of the vehicle (PARAM_REQUEST_LIST, then gaps by index)."""
     values: dict[int, tuple[str, float, int]] = {}
     count: int | None = None
-    link.send(link.mav.param_request_list_encode(info.sysid, info.compid))
-    idle_deadline = time.monotonic() + max(timeout_s, 2.0)
-    while time.monotonic() < idle_deadline and (count is None or len(values) < count):
+    asked = 0
+    idle_deadline = 0.0
+    while count is None or len(values) < count:
+        if time.monotonic() >= idle_deadline:
+            if count is not None or asked >= retries:
+                break  # the stream went quiet: fetch the gaps one by one
+            link.send(link.mav.param_request_list_encode(info.sysid, info.compid))
+            asked += 1
+            idle_deadline = time.monotonic() + max(timeout_s, 0.5)
         for msg, _ in link.recv(0.05):
             if msg.get_type() != "PARAM_VALUE" or msg.param_index == 65535:
                 continue
@@ -132,7 +145,7 @@ def download_all(link: Link, info: VehicleInfo, timeout_s: float = 1.0, retries:
             if progress is not None:
                 progress(len(values), count)
     if count is None:
-        raise LinkTimeout("no PARAM_VALUE in answer to PARAM_REQUEST_LIST")
+        raise LinkTimeout(f"no PARAM_VALUE in answer to {asked} PARAM_REQUEST_LIST")
     for idx in [i for i in range(count) if i not in values]:
         for _ in range(retries):
             link.send(link.mav.param_request_read_encode(info.sysid, info.compid, b"", idx))
@@ -214,7 +227,8 @@ def _mapping_names(flavor: Flavor) -> list[str]:
 
 
 def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: bool = False,
-           timeout_s: float = 1.0, retries: int = 3, rollback_path: Path,
+           timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
+           rollback_path: Path,
            heartbeat_timeout_s: float = 5.0,
            progress: Callable[[str], None] | None = None) -> UploadReport:
     """Upload a parameter file: read back-up, check, set and verify, re-read, roll back on failure.
@@ -270,6 +284,7 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
         try:
             o.final = set_param(link, info, o.name, o.new, ptype, timeout_s, retries)
             o.state = "set"
+            say(f"{o.name} set to {o.final:.9g}")
         except VehicleRefused as exc:
             o.state, o.final = "refused", o.old
             failure = str(exc)
@@ -314,9 +329,12 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     if restore_ok:
         report.message = f"upload failed and the old values were restored and verified: {failure}"
     else:
+        held = {"unchanged": "old", "restored": "old", "refused": "old",
+                "restore-failed": "NEW (set, not restored)", "unknown": "old or new (unknown)"}
+        where = "; ".join(f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes)
         report.message = (f"upload failed and the restore did not complete: {failure}. "
-                          f"Parameters marked restore-failed or unknown may hold either value; "
-                          f"restore them with: sitl-bridge params upload {rollback_path} "
+                          f"On the vehicle now: {where}. When the link is back, restore every "
+                          f"one of them with: sitl-bridge params upload {rollback_path} "
                           f"--connect URL --force")
     return report
 

@@ -20,6 +20,14 @@ Lockstep: physics advances one control period (1 / ``SIM_CTRL_HZ``) per received
 peer); telemetry that falls due in simulated time is sent after each advance, so a peer that
 answers every ATTITUDE drives the simulation as fast as the two processes exchange packets.
 The watchdog counts simulated time, so it cannot trip in lockstep.
+
+Hostile input: frames that fail to parse are counted (``SYS_STATUS.errors_count1``); refused
+setpoints (NaN, infinite, outside [-1, 1]) are never applied (``errors_count2``); frames refused
+by signing are counted by cause (``errors_count3`` = all of them); a message whose handling
+raised is counted (``errors_count4``) instead of stopping the vehicle. Duplicated setpoints
+(same ``time_usec``) and ones older than the newest by less than 1 s (reordered) are not
+applied. Disarming answers with the number of setpoints accepted since arming in the ACK's
+``result_param2`` and a STATUSTEXT, so a flight log records how many were lost on the way.
 """
 
 from __future__ import annotations
@@ -55,6 +63,9 @@ DEFAULT_INTERVALS_S = {
 _ID_OF = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_INTERVALS_S}
 _NAME_OF = {v: k for k, v in _ID_OF.items()}
 _PARAM_PACE = 4  # PARAM_VALUE messages sent per loop turn while a list is streaming
+_PARAM_LISTS_QUEUED = 8  # at most this many parameter lists wait to be sent (a flood is cut)
+#: A reset may ask for at most this body rate, rad/s.
+_MAX_RESET_RATE_RAD_S = 50.0
 _NOISE_BLOCK = 4096
 _G = 9.80665
 
@@ -82,6 +93,12 @@ class Stats:
     params_refused: int = 0
     failsafes: int = 0
     steps: int = 0
+    #: setpoints not applied because they repeat (duplicate) or trail (reordered) the newest
+    stale_setpoints: int = 0
+    #: received messages whose handling raised (a bug, counted instead of crashing)
+    handler_errors: int = 0
+    #: setpoints accepted since the last arming
+    setpoints_armed: int = 0
     #: the last 100,000 setpoint-to-apply latencies (real time), us
     latency_us: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
@@ -103,6 +120,7 @@ class Vehicle:
         self.armed = False
         self.offboard_cmd = (0.0, 0.0, 0.0)
         self.last_setpoint_s: float | None = None
+        self._last_setpoint_us = 0
         self.failsafe = False
         self.yaw_hold = 0.0
         self.cascade = Cascade()
@@ -116,6 +134,7 @@ class Vehicle:
         self._noise: list[float] = []
         self._t_ctrl = 0.0
         self._boot_wall = clock()
+        self._requester = (0, 0)
         self.running = True
 
     # -- helpers ----------------------------------------------------------------------
@@ -142,6 +161,11 @@ class Vehicle:
     def bad_frames(self) -> int:
         """Frames that failed to parse, over all links."""
         return sum(link.bad_frames for link in self.links)
+
+    @property
+    def signing_refused(self) -> int:
+        """Frames refused by signing (unsigned, bad signature, replayed), over all links."""
+        return sum(link.signing_stats.refused for link in self.links)
 
     # -- control ----------------------------------------------------------------------
     def _control(self) -> None:
@@ -250,8 +274,10 @@ class Vehicle:
             msg = mav.actuator_control_target_encode(
                 int(self.t_s * 1e6), 0, [tx / tm[0], ty / tm[1], tz / tm[2], 0, 0, 0, 0, 0])
         elif name == "SYS_STATUS":
-            msg = mav.sys_status_encode(0, 0, 0, 100, 12600, -1, -1, 0, self.bad_frames,
-                                        self.stats.bad_setpoints, 0, 0, 0)
+            msg = mav.sys_status_encode(0, 0, 0, 100, 12600, -1, -1, 0, 0,
+                                        *(min(v, 65535) for v in (
+                                            self.bad_frames, self.stats.bad_setpoints,
+                                            self.signing_refused, self.stats.handler_errors)))
         elif name == "SYSTEM_TIME":
             msg = mav.system_time_encode(int(time.time() * 1e6), self._ms())
         elif name == "AUTOPILOT_VERSION":
@@ -305,7 +331,8 @@ class Vehicle:
 
     # -- commands ---------------------------------------------------------------------
     def _ack(self, cmd: int, result: int, link: Link, addr: Address, param2: int = 0) -> None:
-        link.send(link.mav.command_ack_encode(cmd, result, 0, param2, 0, 0), addr)
+        """COMMAND_ACK addressed to the one who sent the command (its target fields)."""
+        link.send(link.mav.command_ack_encode(cmd, result, 0, param2, *self._requester), addr)
 
     def reset_state(self, roll: float, pitch: float, yaw: float, p: float = 0.0,
                     q: float = 0.0, r: float = 0.0) -> None:
@@ -318,6 +345,7 @@ class Vehicle:
 
     def _handle_command(self, msg: Any, addr: Address, link: Link) -> None:
         self.stats.commands += 1
+        self._requester = (msg.get_srcSystem(), msg.get_srcComponent())
         cmd = int(msg.command)
         ok, fail, unsup = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
                            mavlink.MAV_RESULT_UNSUPPORTED)
@@ -329,28 +357,34 @@ class Vehicle:
                     msg.param7]
         li = self.links.index(link)
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = vals[0] >= 0.5
+            if vals[0] not in (0.0, 1.0):  # NaN, infinite or another value: not a request
+                self._ack(cmd, fail, link, addr)
+                return
+            was_armed, self.armed = self.armed, vals[0] == 1.0
             if not self.armed:  # a flight ends: no offboard history, no failsafe
                 self.last_setpoint_s = None
                 self.failsafe = False
-            if self.armed:
+            if self.armed and not was_armed:
                 self.yaw_hold = euler_of(*self.state[:4])[2]
                 self.cascade.reset()
-            self.statustext("armed" if self.armed else "disarmed")
-            self._ack(cmd, ok, link, addr)
+                self.stats.setpoints_armed = 0
+                self._last_setpoint_us = 0
+            n = self.stats.setpoints_armed
+            self.statustext("armed" if self.armed else f"disarmed: {n} setpoints received")
+            self._ack(cmd, ok, link, addr, 0 if self.armed else n)
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = _NAME_OF.get(int(vals[0]))
-            if name is None:
+            name = _NAME_OF.get(int(vals[0])) if math.isfinite(vals[0]) else None
+            us = vals[1]
+            if name is None or not (math.isfinite(us) and us >= -1):
                 self._ack(cmd, fail, link, addr)
                 return
-            us = vals[1]
             self.intervals[li][name] = (DEFAULT_INTERVALS_S[name] if us == 0 else
-                                        0.0 if us < 0 else us * 1e-6)
+                                        0.0 if us < 0 else self._clamp_interval(us * 1e-6))
             self.next_due[li][name] = self.t_s
             self._ack(cmd, ok, link, addr)
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             name = {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
-                    **_NAME_OF}.get(int(vals[0]))
+                    **_NAME_OF}.get(int(vals[0])) if math.isfinite(vals[0]) else None
             self._ack(cmd, ok if name else fail, link, addr)
             if name:
                 self.send_message(name, link, addr)
@@ -358,10 +392,14 @@ class Vehicle:
             self._ack(cmd, ok, link, addr)
             self.send_message("AUTOPILOT_VERSION", link, addr)
         elif cmd == MAV_CMD_RESET_STATE:
-            if not all(math.isfinite(v) for v in vals[:6]):
+            if not (all(math.isfinite(v) for v in vals[:6])
+                    and abs(vals[0]) <= math.pi and abs(vals[1]) <= math.pi / 2
+                    and abs(vals[2]) <= math.pi
+                    and all(abs(v) <= _MAX_RESET_RATE_RAD_S for v in vals[3:6])):
                 self._ack(cmd, fail, link, addr)
                 return
             self.reset_state(*[float(v) for v in vals[:6]])
+            self._last_setpoint_us = 0
             self._ack(cmd, ok, link, addr, self._ms())
             self.statustext(f"reset: roll {vals[0]:.3f} pitch {vals[1]:.3f} yaw {vals[2]:.3f}")
         else:
@@ -381,9 +419,15 @@ class Vehicle:
             if not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in c[:3]):
                 self.stats.bad_setpoints += 1
                 return False
+            stamp = int(msg.time_usec)
+            if stamp and self._last_setpoint_us - 1_000_000 < stamp <= self._last_setpoint_us:
+                self.stats.stale_setpoints += 1  # a duplicate, or overtaken by a newer one
+                return False
+            self._last_setpoint_us = stamp
             self.offboard_cmd = (float(c[0]), float(c[1]), float(c[2]))
             self.last_setpoint_s = self.t_s
             self.stats.setpoints += 1
+            self.stats.setpoints_armed += 1
             if msg.time_usec:
                 self.stats.latency_us.append(time.monotonic() * 1e6 - msg.time_usec)
             if not self.cfg.lockstep:
@@ -395,7 +439,8 @@ class Vehicle:
         if t in ("COMMAND_LONG", "COMMAND_INT") and mine:
             self._handle_command(msg, addr, link)
         elif t == "PARAM_REQUEST_LIST" and mine:
-            self.param_queue.extend((i, link, addr) for i in range(len(self.params)))
+            if len(self.param_queue) < _PARAM_LISTS_QUEUED * len(self.params):
+                self.param_queue.extend((i, link, addr) for i in range(len(self.params)))
         elif t == "PARAM_REQUEST_READ" and mine:
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
             i = int(msg.param_index)
@@ -416,9 +461,21 @@ class Vehicle:
         elif t == "REQUEST_DATA_STREAM" and mine:
             li = self.links.index(link)
             for name, interval in data_stream_intervals(msg, tuple(DEFAULT_INTERVALS_S)).items():
-                self.intervals[li][name] = interval
+                self.intervals[li][name] = self._clamp_interval(interval) if interval else 0.0
                 self.next_due[li][name] = self.t_s
         return False
+
+    def handle_safely(self, msg: Any, addr: Address, link: Link) -> bool:
+        """:meth:`handle`, counting (not raising) an error in handling one message."""
+        try:
+            return self.handle(msg, addr, link)
+        except Exception:  # noqa: BLE001 - hostile input must not stop the vehicle
+            self.stats.handler_errors += 1
+            return False
+
+    def _clamp_interval(self, interval_s: float) -> float:
+        """No stream faster than the physics (one message per physics step)."""
+        return max(interval_s, 1.0 / self.cfg.physics_hz)
 
     def _apply_now(self) -> None:
         """Real-time mode: a fresh offboard setpoint takes effect at once."""
@@ -472,7 +529,7 @@ class Vehicle:
                 self._emit_batched()
             wait = max(0.0, start + self.t_s + dt - self.clock())
             for msg, addr, link in self._poll(0.0 if self.param_queue else min(wait, 0.1)):
-                self.handle(msg, addr, link)
+                self.handle_safely(msg, addr, link)
             self._drain_params()
 
     def _run_lockstep(self, stop: Callable[[], bool]) -> None:
@@ -483,7 +540,7 @@ class Vehicle:
                 next_hb = self.clock() + 1.0
             ticks = 0
             for msg, addr, link in self._poll(0.0 if self.param_queue else 0.1):
-                if self.handle(msg, addr, link):
+                if self.handle_safely(msg, addr, link):
                     ticks += 1
             for _ in range(ticks):
                 self.advance(self.control_period_s)
@@ -496,4 +553,7 @@ class Vehicle:
         return (f"sitl-bridge sim: {self.t_s:.2f} s simulated, {s.steps} physics steps, "
                 f"{s.setpoints} setpoints ({s.bad_setpoints} refused), {s.commands} commands, "
                 f"{s.params_set} parameters set ({s.params_refused} refused), "
-                f"{s.failsafes} failsafes, {self.bad_frames} bad frames")
+                f"{s.failsafes} failsafes, {self.bad_frames} bad frames, "
+                f"{s.stale_setpoints} duplicate or reordered setpoints, "
+                f"{self.signing_refused} frames refused by signing, "
+                f"{s.handler_errors} handler errors")
