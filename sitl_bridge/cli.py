@@ -173,6 +173,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise LinkError(f"--rate-hz {args.rate_hz} is outside (0, 2000]")
     if args.duration <= 0:
         raise LinkError(f"--duration {args.duration} must be positive")
+    if args.telemetry_timeout <= 0:
+        raise LinkError(f"--telemetry-timeout {args.telemetry_timeout} must be positive (s)")
     _pin(args.cpu)
     link = open_link(args.connect, signing_key=_key(args))
     recorder = None
@@ -189,7 +191,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         res = fly(design, link, mode=args.mode, duration_s=args.duration, init=init,
                   rate_hz=args.rate_hz, heartbeat_timeout_s=args.heartbeat_timeout,
                   progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
-                  recorder=recorder, upload_params=not args.no_upload)
+                  recorder=recorder, upload_params=not args.no_upload,
+                  telemetry_timeout_s=args.telemetry_timeout)
     except RecordingError:
         recorder = None  # it has stopped; the error says where the file ends
         raise
@@ -263,7 +266,8 @@ def _params_upload(args: argparse.Namespace) -> int:
     print(report.message)
     if report.ok:
         return EXIT_OK
-    if any(o.state in ("unknown", "restore-failed") for o in report.outcomes):
+    if report.failure_kind == "link" or any(o.state in ("unknown", "restore-failed")
+                                            for o in report.outcomes):
         return EXIT_LINK
     return EXIT_REFUSED
 
@@ -345,6 +349,11 @@ def _log_info(args: argparse.Namespace) -> int:
     f = log.metadata.get("mavquad.flight")
     if f:
         print("flight: " + ", ".join(f"{k} {v}" for k, v in f.items()))
+    notes = [(t, name, text) for t, _pub, name, text in log.events
+             if name in ("link", "watchdog") or "failsafe" in text or "setpoints back" in text
+             or "disarmed" in text]
+    for t, name, text in notes:  # what the link did to the flight
+        print(f"  {(t - log.events[0][0]) / 1e9:8.2f} s  {name}: {text}")
     return EXIT_OK
 
 
@@ -515,6 +524,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="onboard: fly the vehicle's current parameters (do not upload K)")
     f.add_argument("--trace", help="write the received states to this CSV")
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    f.add_argument("--telemetry-timeout", type=float, default=1.0,
+                   help="stop streaming when ATTITUDE is stale this long, s (a link outage "
+                   "shorter than this is ridden out; the vehicle fails safe meanwhile)")
     f.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
     f.set_defaults(func=_cmd_fly)

@@ -9,8 +9,10 @@ setpoints go out at that rate (and, in lockstep, drive the simulation).
 
 Hostile telemetry: an ATTITUDE with a non-finite field, or one whose time jumps more than
 :data:`MAX_TIME_JUMP_MS` ahead, is counted (``bad_telemetry``) and not used; no setpoint is
-computed from it. At the end the vehicle's count of accepted setpoints (the disarm ACK) gives
-the setpoints lost on the way, which goes into the flight record as an event.
+computed from it. A leap is believed once a second ATTITUDE continues from it (the stream
+really moved on, after an outage). At the end the vehicle's count of accepted setpoints (the
+disarm ACK) gives the setpoints lost on the way, which goes into the flight record as an event.
+A gap of :data:`OUTAGE_MS` or more in the telemetry is recorded as an event too.
 
 If the recorder fails (a full disk), streaming stops at once: the vehicle's watchdog puts it
 in its onboard level hold, and :class:`~sitl_bridge.errors.RecordingError` says what failed.
@@ -42,8 +44,10 @@ __all__ = ["FlightResult", "fly"]
 Mode = Literal["offboard", "onboard"]
 #: ATTITUDE older than this (wall clock) stops the streamer, s.
 TELEMETRY_TIMEOUT_S = 1.0
+#: A gap in ATTITUDE at least this long (vehicle time) is reported as an outage, ms.
+OUTAGE_MS = 200
 #: An ATTITUDE stamped this much later than the previous one is not believed, ms.
-MAX_TIME_JUMP_MS = 5000
+MAX_TIME_JUMP_MS = 1000
 
 
 @dataclass
@@ -106,12 +110,10 @@ def _statustext_event(recorder: Recorder, msg: Any, direction: str) -> None:
         recorder.event(text.rstrip("\x00"), _SEVERITY.get(int(msg.severity), "info"), "vehicle")
 
 
-def _believable(att: Any, last_ms: int | None) -> bool:
-    """Finite fields, and a time that does not leap ahead (a forged or corrupted frame)."""
+def _finite(att: Any) -> bool:
+    """Every field finite and of a size an attitude can have (not a corrupted frame)."""
     vals = (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
-    if not all(math.isfinite(v) and abs(v) < 1e3 for v in vals):
-        return False
-    return last_ms is None or att.time_boot_ms - last_ms <= MAX_TIME_JUMP_MS
+    return all(math.isfinite(v) and abs(v) < 1e3 for v in vals)
 
 
 def _state_of(att: Any) -> tuple[float, ...]:
@@ -127,7 +129,8 @@ def _state_of(att: Any) -> tuple[float, ...]:
 def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s: float = 10.0,
         init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
         heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None,
-        recorder: Recorder | None = None, upload_params: bool = True) -> FlightResult:
+        recorder: Recorder | None = None, upload_params: bool = True,
+        telemetry_timeout_s: float = TELEMETRY_TIMEOUT_S) -> FlightResult:
     """Fly one flight against the vehicle on ``link``.
 
     Raises
@@ -150,7 +153,7 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
         link.taps.append(lambda m, d: _statustext_event(recorder, m, d))
     try:
         return _fly(design, link, mode, duration_s, init, rate_hz, heartbeat_timeout_s, say,
-                    recorder, upload_params)
+                    recorder, upload_params, telemetry_timeout_s)
     except RecordingError:
         link.taps.clear()  # stop feeding the dead recorder; send nothing more
         if progress is not None:
@@ -161,8 +164,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
 
 def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
          init: tuple[float, float, float], rate_hz: float, heartbeat_timeout_s: float,
-         say: Callable[..., None], recorder: Recorder | None, upload_params: bool
-         ) -> FlightResult:
+         say: Callable[..., None], recorder: Recorder | None, upload_params: bool,
+         telemetry_timeout_s: float) -> FlightResult:
     info = identify(link, heartbeat_timeout_s)
     res = FlightResult(mode, info.flavor)
     say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
@@ -190,6 +193,7 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     wall0 = time.monotonic()
     last_rx = wall0
     last_ms: int | None = None
+    leap_ms: int | None = None  # a time leap not yet confirmed by the next ATTITUDE
     expected_ms = 1000.0 / rate_hz
     try:
         while True:
@@ -197,23 +201,31 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
             now = time.monotonic()
             atts = [m for m, _ in msgs if m.get_type() == "ATTITUDE"
                     and m.time_boot_ms >= t0_ms and m.get_srcSystem() == info.sysid]
-            if not atts:
-                if now - last_rx > TELEMETRY_TIMEOUT_S:
-                    res.stopped_by = "telemetry watchdog"
-                    say(f"telemetry watchdog: ATTITUDE stale for {now - last_rx:.1f} s, "
-                        "stopped streaming", "error", "watchdog")
-                    raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
-                                      "streaming")
-                continue
-            last_rx = now
+            if now - last_rx > telemetry_timeout_s:  # none arrived, or none believable
+                res.stopped_by = "telemetry watchdog"
+                say(f"telemetry watchdog: ATTITUDE stale for {now - last_rx:.1f} s, "
+                    "stopped streaming", "error", "watchdog")
+                raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
+                                  "streaming")
             for att in atts:
                 if last_ms is not None and att.time_boot_ms <= last_ms:
                     continue  # duplicate or out of order
-                if not _believable(att, last_ms):
+                if not _finite(att):
                     res.bad_telemetry += 1
                     continue
+                if last_ms is not None and att.time_boot_ms - last_ms > MAX_TIME_JUMP_MS:
+                    if leap_ms is None or not 0 < att.time_boot_ms - leap_ms <= 10 * expected_ms:
+                        leap_ms = att.time_boot_ms
+                        res.bad_telemetry += 1
+                        continue
+                leap_ms = None
+                last_rx = now
                 if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
                     res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
+                    if att.time_boot_ms - last_ms >= OUTAGE_MS:
+                        say(f"telemetry gap: no ATTITUDE for {att.time_boot_ms - last_ms} ms of "
+                            "vehicle time (an outage; the vehicle fails safe past its watchdog)",
+                            "warning", "link")
                 last_ms = att.time_boot_ms
                 res.telemetry_received += 1
                 x = _state_of(att)

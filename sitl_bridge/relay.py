@@ -1,5 +1,8 @@
 """A fault-injecting UDP relay, to rehearse bad links: loss, delay, jitter, duplicates, reordering.
 
+Jitter varies each datagram's delay but keeps their order (one path is a FIFO); only
+``--reorder`` puts a datagram behind later ones.
+
 ``sitl-bridge relay --listen udpin:127.0.0.1:14570 --to 127.0.0.1:14560 --loss 0.2
 --delay-ms 20 --jitter-ms 10 --duplicate 0.01 --reorder 0.01``: clients connect to the listen
 address; every datagram goes on to ``--to`` (and answers come back to the last client) after
@@ -99,6 +102,7 @@ class Relay:
         self.stats = RelayStats()
         self._queue: list[tuple[float, int, str, bytes]] = []
         self._n = 0
+        self._last_due = {"up": 0.0, "down": 0.0}
         self.start_s = clock()
         self.inject = dict(inject or {})
         self.inject_rate_per_s = inject_rate_per_s
@@ -157,12 +161,15 @@ class Relay:
         now = self.clock()
         for _ in range(copies):
             delay = imp.delay_ms + imp.jitter_ms * (2.0 * self.rng.random() - 1.0)
+            due = now + max(delay, 0.0) / 1000.0
             if self.rng.random() < imp.reorder:
-                delay += 2.0 * imp.jitter_ms + 5.0  # lands behind the ones sent after it
+                due += (2.0 * imp.jitter_ms + 5.0) / 1000.0  # behind the ones sent after it
                 self.stats.reordered[direction] += 1
+            else:  # jitter alone keeps the order, as on one path: FIFO behind the last one
+                due = max(due, self._last_due[direction])
+                self._last_due[direction] = due
             self._n += 1
-            heapq.heappush(self._queue, (now + max(delay, 0.0) / 1000.0, self._n, direction,
-                                         data))
+            heapq.heappush(self._queue, (due, self._n, direction, data))
 
     def _release(self) -> None:
         now = self.clock()

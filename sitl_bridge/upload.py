@@ -186,6 +186,8 @@ class UploadReport:
     outcomes: list[ParamOutcome] = field(default_factory=list)
     rollback_path: Path | None = None
     message: str = ""
+    #: why it failed: "refused" (by the vehicle or the check), "link", "mismatch"; "" if ok
+    failure_kind: str = ""
 
     def table(self) -> str:
         """A fixed-width table for the terminal."""
@@ -287,11 +289,11 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
             say(f"{o.name} set to {o.final:.9g}")
         except VehicleRefused as exc:
             o.state, o.final = "refused", o.old
-            failure = str(exc)
+            failure, report.failure_kind = str(exc), "refused"
             break
         except LinkTimeout as exc:
             o.state = "unknown"
-            failure = str(exc)
+            failure, report.failure_kind = str(exc), "link"
             break
     if not failure:
         for o in report.outcomes:
@@ -299,12 +301,14 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
                 value, _t = read_param(link, info, o.name, timeout_s, retries)
             except (LinkTimeout, VehicleRefused) as exc:
                 failure = f"verification read of {o.name} failed: {exc}"
+                report.failure_kind = "link" if isinstance(exc, LinkTimeout) else "refused"
                 o.state = "unknown"
                 break
             o.final = value
             ptype = current[o.name][1]
             if _f32(_encode(info, value, ptype)) != _f32(_encode(info, o.new, ptype)):
                 failure = f"{o.name}: re-read {value:.9g}, expected {o.new:.9g}"
+                report.failure_kind = "mismatch"
                 o.state = "mismatch"
                 break
     if not failure:
@@ -313,19 +317,25 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
         return report
     say(f"upload failed ({failure}); restoring the rollback copy")
     restore_ok = True
+    link_dead = False
     for o in report.outcomes:
         if o.state in ("pending",):
             o.state, o.final = "unchanged", o.old
             continue
         if o.state == "refused":
             continue
+        if link_dead:  # no use waiting out every parameter on a dead link
+            o.state = "restore-failed" if o.state != "unknown" else "unknown"
+            continue
         try:
             assert o.old is not None
             o.final = set_param(link, info, o.name, o.old, current[o.name][1], timeout_s, retries)
             o.state = "restored"
-        except (VehicleRefused, LinkTimeout):
-            o.state = "restore-failed"
+            say(f"{o.name} restored to {o.final:.9g}")
+        except (VehicleRefused, LinkTimeout) as exc:
+            o.state = "restore-failed" if o.state != "unknown" else "unknown"
             restore_ok = False
+            link_dead = isinstance(exc, LinkTimeout)
     if restore_ok:
         report.message = f"upload failed and the old values were restored and verified: {failure}"
     else:

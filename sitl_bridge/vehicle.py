@@ -26,8 +26,9 @@ setpoints (NaN, infinite, outside [-1, 1]) are never applied (``errors_count2``)
 by signing are counted by cause (``errors_count3`` = all of them); a message whose handling
 raised is counted (``errors_count4``) instead of stopping the vehicle. Duplicated setpoints
 (same ``time_usec``) and ones older than the newest by less than 1 s (reordered) are not
-applied. Disarming answers with the number of setpoints accepted since arming in the ACK's
-``result_param2`` and a STATUSTEXT, so a flight log records how many were lost on the way.
+applied. Disarming answers with the number of setpoints applied since arming in the ACK's
+``result_param2``, and a STATUSTEXT gives that and the stale ones (duplicates, reordered), so
+a flight log records how many were lost on the way.
 """
 
 from __future__ import annotations
@@ -135,6 +136,7 @@ class Vehicle:
         self._t_ctrl = 0.0
         self._boot_wall = clock()
         self._requester = (0, 0)
+        self._stale_armed = 0
         self.running = True
 
     # -- helpers ----------------------------------------------------------------------
@@ -368,9 +370,11 @@ class Vehicle:
                 self.yaw_hold = euler_of(*self.state[:4])[2]
                 self.cascade.reset()
                 self.stats.setpoints_armed = 0
+                self._stale_armed = 0
                 self._last_setpoint_us = 0
             n = self.stats.setpoints_armed
-            self.statustext("armed" if self.armed else f"disarmed: {n} setpoints received")
+            self.statustext("armed" if self.armed else
+                            f"disarmed: {n} setpoints applied, {self._stale_armed} stale")
             self._ack(cmd, ok, link, addr, 0 if self.armed else n)
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = _NAME_OF.get(int(vals[0])) if math.isfinite(vals[0]) else None
@@ -422,6 +426,7 @@ class Vehicle:
             stamp = int(msg.time_usec)
             if stamp and self._last_setpoint_us - 1_000_000 < stamp <= self._last_setpoint_us:
                 self.stats.stale_setpoints += 1  # a duplicate, or overtaken by a newer one
+                self._stale_armed += 1
                 return False
             self._last_setpoint_us = stamp
             self.offboard_cmd = (float(c[0]), float(c[1]), float(c[2]))
