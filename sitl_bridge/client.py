@@ -40,7 +40,11 @@ def identify(link: Link, timeout_s: float = 5.0) -> VehicleInfo:
         if time.monotonic() >= next_hb:
             link.send(link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
                                                 mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
-            next_hb = time.monotonic() + 0.5
+            # and ask for one: a lossy link need not wait out the 1 Hz heartbeats
+            link.send(link.mav.command_long_encode(0, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                   mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0,
+                                                   0, 0, 0))
+            next_hb = time.monotonic() + 0.25
         for msg, _ in link.recv(0.1):
             if msg.get_type() == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
                 ardu = msg.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA

@@ -268,9 +268,33 @@ def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckRes
     if recovered:
         notes.append(f"file was not closed cleanly: read {log.recovered_bytes} of "
                      f"{log.total_bytes} bytes, {sum(log.counts.values())} messages recovered")
+    notes += _link_notes(log)
     verdict = "PASS" if radius_ok and gamma_ok else "FAIL"
     return CheckResult(verdict, ident, matches, residues, gamma_ok, radius_ok, len(segs),
                        recovered, d, notes)
+
+
+#: Setpoints lost on the way above this share make the identification unreliable.
+LOST_SETPOINTS_WARN = 0.02
+
+
+def _link_notes(log: FlightLog) -> list[str]:
+    """Warnings from the flight's link events: the identification takes every setpoint the
+    streamer sent as applied, which a lossy link breaks (the vehicle held the previous one)."""
+    notes = []
+    for _t, _pub, name, text in log.events:
+        if name != "link" or not text.startswith("setpoints: "):
+            continue
+        try:
+            sent = int(text.split("setpoints: ")[1].split(" sent")[0])
+            lost = int(text.split("vehicle, ")[1].split(" lost")[0])
+        except (IndexError, ValueError):
+            continue
+        if sent and lost / sent > LOST_SETPOINTS_WARN:
+            notes.append(f"{lost} of {sent} setpoints ({100 * lost / sent:.1f} %) never reached "
+                         "the vehicle or were overtaken; the identification assumes each sent "
+                         "setpoint was applied, so this verdict says little about the design")
+    return notes
 
 
 def format_table(res: CheckResult) -> str:

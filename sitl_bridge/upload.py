@@ -27,7 +27,7 @@ from .link import Link
 from .paramfile import ParamFile, format_of, write_params
 from .params import Flavor
 
-__all__ = ["read_param", "set_param", "download_all",
+__all__ = ["read_param", "set_param", "download_all", "adaptive_timeout",
            "ParamOutcome", "UploadReport", "upload", "check_against_design",
            "rollback_path_for"]
 
@@ -221,6 +221,24 @@ def check_against_design(params: dict[str, float], design: LoadedDesign, flavor:
     return problems
 
 
+def adaptive_timeout(round_trip_s: float, timeout_s: float, retries: int
+                     ) -> tuple[float, int]:
+    """Per-try wait and tries for a link whose fastest answer took ``round_trip_s``.
+
+    Four round trips (at least 50 ms, at most ``timeout_s``) per try, and as many tries as
+    keep ``timeout_s * retries``, the time after which the link is declared dead.
+
+    >>> adaptive_timeout(0.04, 0.25, 20)
+    (0.16, 31)
+    >>> adaptive_timeout(0.001, 0.25, 20)
+    (0.05, 100)
+    >>> adaptive_timeout(0.3, 0.25, 20)
+    (0.25, 20)
+    """
+    per_try = min(timeout_s, max(0.05, 4.0 * round_trip_s))
+    return per_try, max(retries, int(round(timeout_s * retries / per_try)))
+
+
 def _mapping_names(flavor: Flavor) -> list[str]:
     names = []
     for angle, prefix in AXIS_NAMES[flavor]:
@@ -244,13 +262,21 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     names = list(pf.values)
     extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
     current: dict[str, tuple[float, int]] = {}
+    fastest = timeout_s
+    base_timeout_s, base_retries = timeout_s, retries
     for n in names + extra:
+        t0 = time.monotonic()
         try:
             current[n] = read_param(link, info, n, timeout_s, retries)
         except VehicleRefused:
             if n in pf.values:
                 raise
-    say(f"read {len(current)} current values")
+        # wait per try a few round trips (not the full timeout: a lossy link then costs
+        # retries, not seconds), keeping the time before a link is declared dead
+        fastest = min(fastest, time.monotonic() - t0)
+        timeout_s, retries = adaptive_timeout(fastest, base_timeout_s, base_retries)
+    say(f"read {len(current)} current values (round trip {fastest * 1000:.0f} ms: "
+        f"{timeout_s * 1000:.0f} ms per try, up to {retries} tries)")
     backup = ParamFile(sysid=info.sysid, compid=info.compid,
                        comments=[f"rollback copy written by sitl-bridge before uploading "
                                  f"{len(names)} parameters", f"vehicle: {info.flavor} "
