@@ -27,6 +27,7 @@ def files(tmp_path: Path) -> Path:
     (tmp_path / "neg.toml").write_text(TOML_NEG)
     (tmp_path / "bad.params").write_text("1\t1\tMC_ROLL_P\tabc\t9\n")
     (tmp_path / "x.mcap").write_text("not an mcap")
+    (tmp_path / "empty.key").write_text("\n")
     return tmp_path
 
 
@@ -42,6 +43,14 @@ def files(tmp_path: Path) -> Path:
     ("sitl-bridge", ("check-log", "x.mcap"), "x.mcap: not an MCAP file", 2),
     ("sitl-bridge", ("fly", "--design", "future.json"), "unknown design schema", 2),
     ("mavquad", ("plots", "--design", "corrupt.json"), "not valid JSON", 2),
+    ("sitl-bridge", ("sim", "--signing-key", "empty.key"),
+     "--signing-key empty.key: empty; put a 32-byte key or a passphrase in it", 2),
+    ("sitl-bridge", ("sim", "--signing-key", "none.key"), "--signing-key none.key: cannot read", 2),
+    ("sitl-bridge", ("relay", "--blackout", "5"), "--blackout '5': give START:DURATION", 2),
+    ("sitl-bridge", ("relay", "--blackout", "5:-1"), "duration > 0", 2),
+    ("sitl-bridge", ("fuzz", "--kinds", "random,nonsense"), "--kinds: unknown nonsense", 2),
+    ("sitl-bridge", ("params", "download", "--connect", "udpout:no.such.host.invalid:14560",
+                     "-o", "x.params"), "host 'no.such.host.invalid' does not resolve", 2),
 ])
 def test_mistake_is_one_clear_line(files: Path, tool: str, args: tuple[str, ...], culprit: str,
                                    code: int) -> None:
