@@ -367,7 +367,10 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     else:
         held = {"unchanged": "old", "restored": "old", "refused": "old",
                 "restore-failed": "NEW (set, not restored)", "unknown": "old or new (unknown)"}
-        where = "; ".join(f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes)
+        odd = [f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes
+               if held.get(o.state) != "old"]
+        n_old = len(report.outcomes) - len(odd)
+        where = "; ".join(odd + ([f"the other {n_old}: old"] if n_old else []))
         report.message = (f"upload failed and the restore did not complete: {failure}. "
                           f"On the vehicle now: {where}. When the link is back, restore every "
                           f"one of them with: sitl-bridge params upload {rollback_path} "

@@ -158,8 +158,12 @@ def test_link_that_never_returns_says_which_parameters_hold_what(design_json: Pa
         now = _download(vport, tmp_path / "now.params")
         assert up.returncode == 4, out + err
         held = out.split("On the vehicle now: ")[1].split(". When the link")[0]
-        states = dict(item.split(": ", 1) for item in held.split("; "))
-        assert set(states) == set(new)
+        items = held.split("; ")  # the odd ones by name, then "the other N: old"
+        rest = [i for i in items if i.startswith("the other ")]
+        states = dict(i.split(": ", 1) for i in items if not i.startswith("the other "))
+        n_rest = int(rest[0].split()[2].rstrip(":")) if rest else 0
+        assert len(states) + n_rest == len(new)
+        states.update({n: "old" for n in new if n not in states})
         for name, state in states.items():  # what the tool says is what the vehicle holds
             if state == "old":
                 assert now[name] == before[name], name
