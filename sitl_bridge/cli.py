@@ -122,9 +122,28 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         for lk in links:
             lk.close()
         raise
+    if args.lockstep_timeout_ms < 0:
+        raise LinkError(f"--lockstep-timeout-ms {args.lockstep_timeout_ms} must be >= 0")
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
-                        args.noise == "default")
+                        args.noise == "default", args.lockstep_timeout_ms / 1000.0)
     veh = Vehicle(cfg, links)
+    for text in args.param:
+        name, sep, value = text.partition("=")
+        why = "give NAME=VALUE" if not sep else ""
+        if not why:
+            try:
+                i = veh.params.index.get(name.strip())
+                if i is None:
+                    why = f"unknown parameter {name.strip()!r}"
+                else:
+                    why = veh.params.set(name.strip(), float(value),
+                                         veh.params.defs[i].ptype)
+            except ValueError:
+                why = f"{value!r} is not a number"
+        if why:
+            for lk in links:
+                lk.close()
+            raise LinkError(f"--param {text!r}: {why}")
     stop = _Stop()
     print(f"sitl-bridge sim: {args.flavor} quadrotor on {', '.join([args.listen, *args.gcs])} "
           f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics"
@@ -142,6 +161,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                 "commands": st.commands, "params_set": st.params_set,
                 "params_refused": st.params_refused, "failsafes": st.failsafes,
                 "handler_errors": st.handler_errors, "bad_frames": veh.bad_frames,
+                "held_periods": st.held_periods,
                 "datagrams_rx": sum(lk.datagrams_rx for lk in links),
                 "signing": {k: sum(getattr(lk.signing_stats, k) for lk in links)
                             for k in ("unsigned", "bad_signature", "replayed", "accepted")},
@@ -471,6 +491,57 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import CampaignConfig, run_campaign
+    from .campaign_report import write_report
+
+    design_path = Path(args.design)
+    _load_design(args.design)  # one clear line for a bad design, before any cluster starts
+    if args.workers is not None and args.workers < 1:
+        raise LinkError(f"--workers {args.workers} must be at least 1")
+    cfg = CampaignConfig(args.flights, args.vary, args.seed, args.sampler, args.duration,
+                         _parse_init(args.init), args.timeout)
+    out = Path(args.out)
+    client = cluster = None
+    try:
+        if args.scheduler == "none":
+            pass
+        else:
+            from dask.distributed import Client, LocalCluster
+
+            if args.scheduler:
+                try:
+                    client = Client(args.scheduler, timeout=args.connect_timeout)
+                except (OSError, TimeoutError) as exc:
+                    raise LinkError(f"--scheduler {args.scheduler}: cannot connect ({exc})"
+                                    ) from None
+            else:
+                cluster = LocalCluster(n_workers=args.workers or (os.cpu_count() or 1),
+                                       threads_per_worker=1, processes=False,
+                                       dashboard_address=None)
+                client = Client(cluster)
+        where = ("this process, no Dask" if client is None else
+                 args.scheduler or f"LocalCluster, {len(client.scheduler_info()['workers'])} "
+                 "workers")
+        print(f"sitl-bridge campaign: {args.flights} flights on {where}; results in {out}",
+              file=sys.stderr, flush=True)
+        design, dims, rows = run_campaign(
+            client, cfg, design_path, out, pin=not args.no_pin,
+            progress=lambda line: print(f"\r  {line}", end="", file=sys.stderr, flush=True))
+        print(file=sys.stderr)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    s = write_report(out, cfg, design, dims, rows)
+    print(f"{s['checked']} of {s['flights']} flights checked: PASS {s['passed']}, FAIL "
+          f"{s['failed']}, crashed {s['crashed']}, timed out {s['timeout']}; theory and flight "
+          f"agree on {s['theory']['agree']}")
+    print(f"report: {out / 'report.md'}, {out / 'results.csv'}, {out / 'poles.png'}")
+    return EXIT_OK
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -507,6 +578,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
     s.add_argument("--stats", help="write run statistics (JSON) here at exit")
     s.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
+    s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="start with this parameter value (repeatable), e.g. SIM_NOISE_ATT=0.002")
+    s.add_argument("--lockstep-timeout-ms", type=float, default=0.0,
+                   help="lockstep: after this much silence advance one period holding the last "
+                   "setpoint, as a lost packet does (0: wait for every tick)")
     s.add_argument("--cpu", type=int, help="pin to this CPU (give the streamer the same one "
                    "in lockstep)")
     s.set_defaults(func=_cmd_sim)
@@ -598,6 +674,27 @@ def build_parser() -> argparse.ArgumentParser:
     fz.add_argument("--seed", type=int, default=0)
     fz.add_argument("--kinds", help="comma-separated subset of the frame kinds (default: all)")
     fz.set_defaults(func=_cmd_fuzz)
+    cp = sub.add_parser("campaign", help="many lockstep flights over a sampled uncertainty set, "
+                        "on Dask, with a fleet report")
+    cp.add_argument("--design", required=True)
+    cp.add_argument("--flights", type=int, default=20)
+    cp.add_argument("--vary", default="ixx=10%,iyy=10%,izz=10%",
+                    help="NAME=P%% or NAME=LO:HI, comma-separated; names: ixx iyy izz arm "
+                    "omega_r noise lag loss (see sitl_bridge.vary)")
+    cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--sampler", choices=("lhs", "sobol"), default="lhs")
+    cp.add_argument("--scheduler", help="tcp://HOST:8786 of a running Dask scheduler "
+                    "(default: a LocalCluster here; 'none': a plain loop, no Dask)")
+    cp.add_argument("--workers", type=int, help="LocalCluster workers (default: one per CPU)")
+    cp.add_argument("--out", default="out/campaign")
+    cp.add_argument("--duration", type=float, default=10.0, help="simulated s per flight")
+    cp.add_argument("--init", default="0.3,-0.2,0.1", help="initial roll,pitch,yaw (rad)")
+    cp.add_argument("--timeout", type=float, default=120.0, help="wall s per flight")
+    cp.add_argument("--connect-timeout", type=float, default=10.0,
+                    help="s to reach --scheduler")
+    cp.add_argument("--no-pin", action="store_true",
+                    help="do not pin each worker's flights to the CPU of its slot number")
+    cp.set_defaults(func=_cmd_campaign)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")
     dm.set_defaults(func=_cmd_demo)

@@ -19,7 +19,11 @@ Lockstep: physics advances one control period (1 / ``SIM_CTRL_HZ``) per received
 ``SET_ACTUATOR_CONTROL_TARGET`` (offboard) or ``SYSTEM_TIME`` (a tick from an onboard-mode
 peer); telemetry that falls due in simulated time is sent after each advance, so a peer that
 answers every ATTITUDE drives the simulation as fast as the two processes exchange packets.
-The watchdog counts simulated time, so it cannot trip in lockstep.
+The watchdog counts simulated time, so it cannot trip in lockstep. With
+``lockstep_timeout_s`` set, a lockstep vehicle that hears no tick for that long (wall time)
+while flying offboard advances one control period holding the last setpoint: what a lost
+setpoint or a lost ATTITUDE does to a real loop, in simulated time (and the watchdog can
+then trip). Without it, a lost packet stalls a lockstep flight.
 
 Hostile input: frames that fail to parse are counted (``SYS_STATUS.errors_count1``); refused
 setpoints (NaN, infinite, outside [-1, 1]) are never applied (``errors_count2``); frames refused
@@ -81,6 +85,8 @@ class VehicleConfig:
     lockstep: bool = False
     seed: int = 0
     noise: bool = True
+    #: lockstep: advance one period holding the setpoint after this much silence (0 = wait)
+    lockstep_timeout_s: float = 0.0
 
 
 @dataclass
@@ -100,6 +106,8 @@ class Stats:
     handler_errors: int = 0
     #: setpoints accepted since the last arming
     setpoints_armed: int = 0
+    #: lockstep periods advanced without a tick (lockstep_timeout_s)
+    held_periods: int = 0
     #: the last 100,000 setpoint-to-apply latencies (real time), us
     latency_us: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
@@ -539,14 +547,24 @@ class Vehicle:
 
     def _run_lockstep(self, stop: Callable[[], bool]) -> None:
         next_hb = self.clock()
+        timeout_s = self.cfg.lockstep_timeout_s
+        last_tick = self.clock()
         while self.running and not stop():
             if self.clock() >= next_hb:  # heartbeats keep the wall clock, not the sim's
                 self.send_message("HEARTBEAT")
                 next_hb = self.clock() + 1.0
             ticks = 0
-            for msg, addr, link in self._poll(0.0 if self.param_queue else 0.1):
+            wait = 0.0 if self.param_queue else (min(0.1, timeout_s) if timeout_s else 0.1)
+            for msg, addr, link in self._poll(wait):
                 if self.handle_safely(msg, addr, link):
                     ticks += 1
+            if ticks:
+                last_tick = self.clock()
+            elif (timeout_s and self.armed and self.last_setpoint_s is not None
+                  and self.clock() - last_tick >= timeout_s):
+                ticks = 1  # a lost packet: the loop holds its last setpoint for a period
+                self.stats.held_periods += 1
+                last_tick = self.clock()
             for _ in range(ticks):
                 self.advance(self.control_period_s)
                 self._emit_batched()

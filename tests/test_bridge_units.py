@@ -80,3 +80,10 @@ def test_port_in_use_is_a_clear_error() -> None:
             open_link(f"udpin:127.0.0.1:{port}")
     finally:
         a.close()
+
+
+def test_cli_upload_defaults_are_the_uploaders() -> None:
+    from sitl_bridge import cli, upload
+
+    assert (cli.DEFAULT_TIMEOUT_S, cli.DEFAULT_RETRIES) == (upload.DEFAULT_TIMEOUT_S,
+                                                            upload.DEFAULT_RETRIES)
