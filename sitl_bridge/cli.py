@@ -492,7 +492,7 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import CampaignConfig, run_campaign
+    from .campaign import CampaignConfig, prepare, run_campaign
     from .campaign_report import write_report
 
     design_path = Path(args.design)
@@ -502,6 +502,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     cfg = CampaignConfig(args.flights, args.vary, args.seed, args.sampler, args.duration,
                          _parse_init(args.init), args.timeout)
     out = Path(args.out)
+    prepare(cfg, design_path, out)  # a DIR of another campaign is refused before any cluster
     client = cluster = None
     try:
         if args.scheduler == "none":

@@ -560,11 +560,13 @@ class Vehicle:
                     ticks += 1
             if ticks:
                 last_tick = self.clock()
-            elif (timeout_s and self.armed and self.last_setpoint_s is not None
-                  and self.clock() - last_tick >= timeout_s):
-                ticks = 1  # a lost packet: the loop holds its last setpoint for a period
-                self.stats.held_periods += 1
+            elif timeout_s and self.armed and self.clock() - last_tick >= timeout_s:
                 last_tick = self.clock()
+                if self.last_setpoint_s is None:  # the first ATTITUDE was lost: offer again
+                    self.send_message("ATTITUDE")
+                else:  # a lost packet: the loop holds its last setpoint for a period
+                    ticks = 1
+                    self.stats.held_periods += 1
             for _ in range(ticks):
                 self.advance(self.control_period_s)
                 self._emit_batched()

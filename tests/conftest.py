@@ -36,3 +36,13 @@ def design_json(default_design: DesignResult, tmp_path_factory: pytest.TempPathF
     path = tmp_path_factory.mktemp("design") / "design.json"
     path.write_text(json.dumps(design_to_dict(default_design)))
     return path
+
+
+@pytest.fixture(scope="session")
+def loaded_design(design_json):  # type: ignore[no-untyped-def]
+    """The default design as read back from its design.json (a LoadedDesign)."""
+    import json
+
+    from mavquad.design import design_from_dict
+
+    return design_from_dict(json.loads(design_json.read_text()))

@@ -1,0 +1,170 @@
+"""Robustness campaigns (#7): SPEC parsing and sampling, theory, and a 20-flight campaign on a
+Dask LocalCluster with 2 workers whose report is checked against the per-flight results."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sitl_procs import bridge
+
+from mavquad.airframe import Airframe
+from mavquad.design import LoadedDesign
+from sitl_bridge.campaign import predicted_poles
+from sitl_bridge.campaign_report import BINS, summarize
+from sitl_bridge.vary import VaryError, airframe_for, parse_spec, sample
+
+SPEC = "ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.015:0.025,loss=0:0.03"
+
+
+def test_spec_ranges_are_absolute_and_named() -> None:
+    af = Airframe.paper()
+    dims = {d.name: d for d in parse_spec(SPEC, af)}
+    assert list(dims) == ["ixx", "iyy", "izz", "arm", "omega_r", "noise", "lag", "loss"]
+    assert dims["ixx"].lo == pytest.approx(0.9 * af.ixx_kg_m2, rel=1e-12)
+    assert dims["ixx"].hi == pytest.approx(1.1 * af.ixx_kg_m2, rel=1e-12)
+    assert (dims["omega_r"].lo, dims["omega_r"].hi) == (-0.6, 0.6)
+    assert dims["noise"].unit == "x default"
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("mass=10%", "NAME one of ixx"),
+    ("ixx=0.1:0.2", "give ixx as a percentage"),
+    ("loss=0:1.5", "loss must be within [0, 1)"),
+    ("noise=2:1", "need finite LO <= HI"),
+    ("lag=-1:0", "lag cannot be negative"),
+    ("ixx=10%,ixx=5%", "ixx is given twice"),
+    ("omega_r=fast", "give a range LO:HI or a percentage"),
+    ("izz=120%", "percentage must be in [0, 100)"),
+])
+def test_bad_specs_say_what_to_write(spec: str, message: str) -> None:
+    with pytest.raises(VaryError, match=re.escape(message)):
+        parse_spec(spec, Airframe.paper())
+
+
+@pytest.mark.parametrize("sampler", ["lhs", "sobol"])
+def test_sample_is_seeded_and_inside_the_box(sampler: str) -> None:
+    dims = parse_spec(SPEC, Airframe.paper())
+    a = sample(dims, 20, seed=3, sampler=sampler)
+    assert a == sample(dims, 20, seed=3, sampler=sampler)
+    assert a != sample(dims, 20, seed=4, sampler=sampler)
+    for d in dims:
+        v = np.array([p[d.name] for p in a])
+        assert np.all((v >= d.lo) & (v <= d.hi))
+
+
+def test_latin_hypercube_puts_one_flight_in_every_stratum() -> None:
+    dims = parse_spec("ixx=10%,omega_r=-0.6:0.6", Airframe.paper())
+    pts = sample(dims, 16, seed=0)
+    for d in dims:
+        strata = sorted(int((p[d.name] - d.lo) / (d.hi - d.lo) * 16) for p in pts)
+        assert strata == list(range(16))
+
+
+def test_airframe_for_replaces_only_what_is_varied() -> None:
+    af = Airframe.paper()
+    got = airframe_for({"ixx": 7e-5, "noise": 2.0, "loss": 0.1}, af)
+    assert got.ixx_kg_m2 == 7e-5
+    assert (got.iyy_kg_m2, got.arm_m, got.actuator_tau_s) == (af.iyy_kg_m2, af.arm_m,
+                                                              af.actuator_tau_s)
+
+
+def test_predicted_poles_without_lag_are_the_design_poles(loaded_design: LoadedDesign) -> None:
+    from dataclasses import replace
+
+    af = replace(loaded_design.airframe, actuator_tau_s=0.0, omega_r_rad_s=0.0)
+    pred = predicted_poles(loaded_design, af)
+    for d in loaded_design.desired:  # the design retains them within its radius
+        assert min(abs(p - d) for p in pred) <= loaded_design.radius
+    lagged = predicted_poles(loaded_design, loaded_design.airframe)
+    assert lagged.shape == (6,)
+    assert np.all(lagged.real < 0)
+
+
+def _row(i: int, verdict: str, ixx: float, gamma_ok: bool = True, pred_ok: bool = False
+         ) -> dict[str, object]:
+    return {"index": i, "status": "ok", "verdict": verdict, "vary_ixx": ixx,
+            "rightmost_re": -1.0 - i, "max_retained_error": 0.01 * i, "gamma_ok": gamma_ok,
+            "radius_ok": verdict == "PASS", "pred_ok": pred_ok, "pred_match": verdict == "PASS"}
+
+
+def test_summary_numbers_follow_the_rows(loaded_design: LoadedDesign) -> None:
+    dims = parse_spec("ixx=10%", loaded_design.airframe)
+    lo, hi = dims[0].lo, dims[0].hi
+    rows = [_row(0, "PASS", lo), _row(1, "FAIL", hi, gamma_ok=False, pred_ok=True),
+            _row(2, "PASS", lo + 0.6 * (hi - lo), pred_ok=True),
+            {"index": 3, "status": "timeout", "verdict": "", "vary_ixx": lo}]
+    s = summarize(rows, dims, loaded_design)
+    assert (s["flights"], s["checked"], s["passed"], s["failed"], s["timeout"]) == (4, 3, 2, 1, 1)
+    assert s["pass_rate"] == pytest.approx(2 / 3)
+    assert s["gamma_violations"] == 1
+    assert s["boundary"]["ixx"] == (hi, hi)
+    bins = s["bins"]["ixx"]
+    assert len(bins) == BINS
+    assert [b["flights"] for b in bins] == [1, 0, 1, 1]
+    assert bins[3]["worst_re"] == -2.0
+    assert s["theory"] == {"pred_ok": 2, "pred_match": 2, "agree": 1, "pred_ok_flew_fail": 1,
+                           "pred_fail_flew_ok": 1}
+
+
+def _report_number(report: str, pattern: str) -> float:
+    m = re.search(pattern, report)
+    assert m is not None, pattern
+    return float(m.group(1))
+
+
+def test_20_flight_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path) -> None:
+    out = tmp_path / "campaign"
+    args = ("campaign", "--design", str(design_json), "--flights", "20", "--vary", SPEC,
+            "--seed", "7", "--workers", "2", "--out", str(out))
+    run = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=600, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "LocalCluster, 2 workers" in run.stderr
+    assert "20/20 flights (0 already done)" in run.stderr  # the progress line's last state
+    rows = [json.loads(p.read_text()) for p in sorted((out / "flights").glob("flight_????.json"))]
+    assert [r["index"] for r in rows] == list(range(20))
+    assert all((out / r["mcap"]).exists() for r in rows)
+    with open(out / "results.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [int(t["index"]) for t in table] == list(range(20))
+    assert [t["verdict"] for t in table] == [r["verdict"] for r in rows]
+    checked = [r for r in rows if r["status"] == "ok"]
+    passed = sum(r["verdict"] == "PASS" for r in checked)
+    assert len(checked) >= 18  # crashes and timeouts are results, but should be rare here
+    report = (out / "report.md").read_text()
+    assert _report_number(report, r"flown and pole-checked: (\d+) of 20") == len(checked)
+    assert _report_number(report, r"\*\*PASS (\d+), FAIL") == passed
+    assert _report_number(report, r"FAIL (\d+): pass rate") == len(checked) - passed
+    rate = _report_number(report, r"pass rate ([\d.]+) %")
+    assert rate == pytest.approx(100 * passed / len(checked), abs=0.01)
+    gamma_bad = sum(not r["gamma_ok"] for r in checked)
+    assert _report_number(report, r"residues right of gamma: (\d+) flights") == gamma_bad
+    pred_ok = sum(r["pred_ok"] for r in checked)
+    assert _report_number(report, r"exactly\): (\d+) of") == pred_ok
+    # the ixx bins of the report, recomputed from the CSV
+    ixx = [(float(t["vary_ixx"]), t["verdict"]) for t in table if t["status"] == "ok"]
+    ixx_dim = parse_spec(SPEC, Airframe.paper())[0]
+    lo, hi = ixx_dim.lo, ixx_dim.hi
+    counts = [0] * BINS
+    for v, _verdict in ixx:
+        counts[min(BINS - 1, int((v - lo) / (hi - lo) * BINS))] += 1
+    section = report.split("### ixx")[1].split("###")[0]
+    got = [int(line.split("|")[2]) for line in section.splitlines() if line.startswith("| [")]
+    assert got == counts
+    assert (out / "poles.png").stat().st_size > 10_000
+    # resumable: the same command skips everything; a lost result is flown again
+    (out / "flights" / "flight_0004.json").unlink()
+    again = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=300,
+                           check=False)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "20/20 flights (19 already done)" in again.stderr
+    assert json.loads((out / "flights" / "flight_0004.json").read_text())["index"] == 4
+    other = subprocess.run(bridge(*args[:-2], "--out", str(out), "--seed", "8"),
+                           capture_output=True, text=True, timeout=60, check=False)
+    assert other.returncode == 2
+    assert "holds another campaign (differs in seed)" in other.stderr
