@@ -11,19 +11,35 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix
 from .errors import DesignInputError, StructureError
 from .model import UNCERTAINTY_POSITIONS, nominal_a
 
-__all__ = ["GainStructure", "ClosedLoopPolynomial", "closed_loop_polynomial", "S"]
+__all__ = ["GainStructure", "ClosedLoopPolynomial", "closed_loop_polynomial"]  # and S (lazy)
 
 #: The Laplace variable.
-S = sp.Symbol("s")
+if TYPE_CHECKING:
+    import sympy as sp
+
+
+@lru_cache(maxsize=1)
+def _s() -> Any:
+    """The Laplace variable ``s`` (sympy is imported on first use: it costs 0.2 s, and
+    reading a design or flying one needs no symbolic algebra)."""
+    import sympy as sp
+
+    return sp.Symbol("s")
+
+
+def __getattr__(name: str) -> Any:
+    if name == "S":
+        return _s()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -120,11 +136,16 @@ class ClosedLoopPolynomial:
 
     def expr(self) -> sp.Expr:
         """The polynomial as one sympy expression in :data:`S`."""
+        import sympy as sp
+
         n = self.degree
+        S = _s()  # noqa: N806 - the Laplace variable
         return sp.Add(*[c * S ** (n - i) for i, c in enumerate(self.coefficients)])
 
     def is_multiaffine(self) -> bool:
         """True when every coefficient has degree <= 1 in each gain and each q."""
+        import sympy as sp
+
         variables = (*self.gains, *self.q)
         for c in self.coefficients:
             poly = sp.Poly(sp.expand(c), *variables) if variables else None
@@ -176,6 +197,9 @@ class ClosedLoopPolynomial:
 def _build(layout: tuple[tuple[str | None, ...], ...], b_key: tuple[float, ...] | None,
            model: str | None, fixed_key: tuple[tuple[str, float], ...]
            ) -> ClosedLoopPolynomial:
+    import sympy as sp
+
+    S = _s()  # noqa: N806 - the Laplace variable
     structure = GainStructure(layout)
     gsyms = {n: sp.Symbol(n, real=True) for n in structure.names}
     fixed = dict(fixed_key)

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_matrix
 from .airframe import Airframe, BConvention
 from .errors import DesignInputError
+
+if TYPE_CHECKING:
+    import sympy as sp
 
 __all__ = [
     "STATE_NAMES",
@@ -97,6 +99,8 @@ def f(x: ArrayLike, u: ArrayLike, airframe: Airframe,
 def symbolic_f() -> tuple[sp.Matrix, tuple[sp.Symbol, ...], tuple[sp.Symbol, ...],
                           dict[str, sp.Symbol]]:
     """Equations (2) in sympy: ``(f, x_symbols, u_symbols, parameter_symbols)``."""
+    import sympy as sp
+
     xs = sp.symbols("x1:7", real=True)
     us = sp.symbols("u1:4", real=True)
     names = ("a1", "a2", "a3", "a4", "a5", "b1", "b2", "b3", "Omega_r")
@@ -134,6 +138,8 @@ def linearise(airframe: Airframe, *, keep_gyro: bool = False,
     (A, B) : tuple of numpy.ndarray
         Shapes (6, 6) in 1/s and (6, 3) in 1/(kg m).
     """
+    import sympy as sp
+
     fx, xs, us, ps = symbolic_f()
     a = airframe.a_constants()
     b = airframe.b(convention)

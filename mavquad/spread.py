@@ -16,8 +16,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ._checks import as_matrix
 from .charpoly import GainStructure
@@ -51,6 +49,9 @@ def closed_loop_matrices(a: ArrayLike, b_matrix: ArrayLike, k: ArrayLike) -> NDA
 
 def diagonal_blocks(pattern: NDArray[np.bool_]) -> list[NDArray[np.intp]]:
     """Index sets of the strongly connected blocks of a square sparsity pattern."""
+    from scipy.sparse import csr_matrix  # here: scipy.sparse costs 0.1 s to import
+    from scipy.sparse.csgraph import connected_components
+
     n, labels = connected_components(csr_matrix(pattern.astype(np.int8)), directed=True,
                                      connection="strong")
     return [np.flatnonzero(labels == i) for i in range(n)]

@@ -209,7 +209,8 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
         sim_args += ["--lockstep-timeout-ms", str(_LOCKSTEP_TIMEOUT_MS)]
     pin = [] if cpu is None else ["--cpu", str(cpu)]
     row: dict[str, Any] = {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
-                           "seed": plan.seed, "status": "", "verdict": "", "detail": "",
+                           "seed": plan.seed, "cpu": cpu, "status": "", "verdict": "",
+                           "detail": "",
                            "mcap": str(mcap.relative_to(out))}
     t0 = time.monotonic()
     sim = relay = None
@@ -366,6 +367,8 @@ def _worker_cpu() -> int | None:
         name = get_worker().name
     except (ImportError, ValueError):
         return None
+    if isinstance(name, str) and name.isdigit():  # `dask worker --name 1`
+        name = int(name)
     n = os.cpu_count() or 1
     return name if isinstance(name, int) and 0 <= name < n and n > 1 else None
 

@@ -168,3 +168,41 @@ def test_20_flight_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path
                            capture_output=True, text=True, timeout=60, check=False)
     assert other.returncode == 2
     assert "holds another campaign (differs in seed)" in other.stderr
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_campaign_on_an_existing_dask_cluster(design_json: Path, tmp_path: Path) -> None:
+    import sys
+
+    port = _free_tcp_port()
+    dask = [str(Path(sys.executable).with_name("dask"))]  # the venv's Dask command
+    procs = [subprocess.Popen([*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
+    try:
+        for name in ("0", "1"):
+            procs.append(subprocess.Popen([*dask, "worker", f"tcp://127.0.0.1:{port}",
+                                           "--nthreads", "1", "--name", name, "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        out = tmp_path / "remote"
+        run = subprocess.run(bridge("campaign", "--design", str(design_json), "--flights", "2",
+                                    "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out),
+                                    "--connect-timeout", "30"),
+                             capture_output=True, text=True, timeout=300, check=False)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert f"on tcp://127.0.0.1:{port}" in run.stderr
+    rows = [json.loads(p.read_text()) for p in sorted((out / "flights").glob("flight_????.json"))]
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert sorted(r["cpu"] for r in rows) in ([0, 1], [0, 0], [1, 1])  # pinned by worker name
