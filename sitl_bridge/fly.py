@@ -62,6 +62,8 @@ class FlightResult:
     telemetry_received: int = 0
     late_or_lost: int = 0
     bad_telemetry: int = 0
+    #: setpoints sent again because the vehicle offered the same ATTITUDE again
+    setpoints_resent: int = 0
     #: setpoints the vehicle accepted (from the disarm ACK; None if it did not say)
     setpoints_accepted: int | None = None
     wall_s: float = 0.0
@@ -194,6 +196,7 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     last_rx = wall0
     last_ms: int | None = None
     leap_ms: int | None = None  # a time leap not yet confirmed by the next ATTITUDE
+    last_setpoint: Any = None  # the last SET_ACTUATOR_CONTROL_TARGET, to answer a repeat
     expected_ms = 1000.0 / rate_hz
     try:
         while True:
@@ -208,6 +211,13 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                 raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
                                   "streaming")
             for att in atts:
+                if att.time_boot_ms == last_ms and last_setpoint is not None:
+                    # the vehicle offers the same sample again (lockstep, our answer was
+                    # lost): answer again, with the same stamp, so it is applied at most once
+                    link.send(last_setpoint)
+                    res.setpoints_resent += 1
+                    last_rx = now
+                    continue
                 if last_ms is not None and att.time_boot_ms <= last_ms:
                     continue  # duplicate or out of order
                 if not _finite(att):
@@ -236,9 +246,10 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                 if mode == "offboard":
                     ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
                             for row in scaled]
-                    link.send(link.mav.set_actuator_control_target_encode(
+                    last_setpoint = link.mav.set_actuator_control_target_encode(
                         int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
-                        ctrl + [0.0] * 5))
+                        ctrl + [0.0] * 5)
+                    link.send(last_setpoint)
                     res.setpoints_sent += 1
                     if recorder is not None:
                         recorder.torque(att.time_boot_ms / 1000.0,
