@@ -72,8 +72,12 @@ def wait_for(link: Link, pred: Callable[[Any], bool], timeout_s: float) -> Any:
 
 
 def command(link: Link, info: VehicleInfo, cmd: int, params: list[float],
-            timeout_s: float = 1.0, retries: int = 3) -> Any:
+            timeout_s: float = 0.25, retries: int = 20) -> Any:
     """COMMAND_LONG retried until its COMMAND_ACK; returns the ack.
+
+    Twenty tries of 0.25 s ride out a lossy link (at 20 % loss each way a try fails with
+    p = 0.36, all twenty with p = 1e-9) and give up on a dead one after 5 s; the commands
+    sent here (arm, reset, message interval) may be repeated safely.
 
     Raises
     ------

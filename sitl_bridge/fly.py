@@ -262,8 +262,8 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     finally:
         res.wall_s = time.monotonic() - wall0
     try:
-        ack = command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.5,
-                      retries=5)
+        ack = command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.25,
+                      retries=8)
         res.setpoints_accepted = int(getattr(ack, "result_param2", 0) or 0)
     except (LinkTimeout, VehicleRefused):
         say("disarm was not acknowledged: the vehicle may still be armed", "warning")
