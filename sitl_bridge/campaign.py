@@ -30,11 +30,12 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from .errors import BridgeError
 from .vary import Dimension, airframe_for, parse_spec, sample
 
 __all__ = ["CampaignError", "CampaignConfig", "FlightPlan", "plan_flights", "run_flight",
-           "predicted_poles", "run_campaign", "load_results", "CSV_FIELDS"]
+           "predicted_poles", "run_campaign", "load_results", "stop_all", "CSV_FIELDS"]
 
 #: Default noise levels of the vehicle (SIM_NOISE_ATT rad, SIM_NOISE_GYR rad/s); ``noise``
 #: multiplies them.
@@ -148,15 +149,51 @@ def _bridge(*args: str) -> list[str]:
     return [sys.executable, "-m", "sitl_bridge.cli", *args]
 
 
+#: Every flight process this process started and has not reaped (for :func:`stop_all`).
+_LIVE: set[subprocess.Popen[bytes]] = set()
+_LIVE_LOCK = threading.Lock()
+_STOPPING = threading.Event()
+
+
+def _start(cmd: list[str], log: IO[bytes]) -> subprocess.Popen[bytes]:
+    if _STOPPING.is_set():
+        raise CampaignError("the campaign is stopping")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    with _LIVE_LOCK:
+        _LIVE.add(proc)
+    return proc
+
+
 def _stop(proc: subprocess.Popen[bytes] | None) -> None:
-    if proc is None or proc.poll() is not None:
+    if proc is None:
         return
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    with _LIVE_LOCK:
+        _LIVE.discard(proc)
+
+
+def stop_all() -> int:
+    """Stop every flight process of this process's workers (Ctrl-C, SIGTERM); returns how
+    many were still running. Flights cut short this way leave no result: a rerun flies them.
+    """
+    _STOPPING.set()
+    with _LIVE_LOCK:
+        procs = list(_LIVE)
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return sum(p.returncode not in (0, None) for p in procs)
 
 
 def _tail(path: Path, n: int = 3) -> str:
@@ -217,30 +254,33 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
     logs = {n: fdir / f"{plan.stem}.{n}.log" for n in ("sim", "fly", "relay")}
     try:
         with open(logs["sim"], "wb") as sim_log:
-            sim = subprocess.Popen(_bridge(*sim_args, *pin), stdout=sim_log,
-                                   stderr=subprocess.STDOUT)
+            sim = _start(_bridge(*sim_args, *pin), sim_log)
         port = vport
         if loss > 0:
             port = _free_port()
             with open(logs["relay"], "wb") as relay_log:
-                relay = subprocess.Popen(_bridge(
+                relay = _start(_bridge(
                     "relay", "--listen", f"udpin:127.0.0.1:{port}", "--to",
                     f"127.0.0.1:{vport}", "--loss", repr(loss), "--seed", str(plan.seed)),
-                    stdout=relay_log, stderr=subprocess.STDOUT)
+                    relay_log)
         init = ",".join(repr(v) for v in cfg.init_rad)
         with open(logs["fly"], "wb") as fly_log:
+            fly = _start(_bridge(
+                "fly", "--design", str(design_path), "--connect", f"udpout:127.0.0.1:{port}",
+                "--duration", repr(cfg.duration_s), "--init", init, "--record", str(mcap),
+                *pin), fly_log)
             try:
-                fly = subprocess.run(_bridge(
-                    "fly", "--design", str(design_path), "--connect", f"udpout:127.0.0.1:{port}",
-                    "--duration", repr(cfg.duration_s), "--init", init, "--record", str(mcap),
-                    *pin), stdout=fly_log, stderr=subprocess.STDOUT, timeout=cfg.timeout_s,
-                    check=False, start_new_session=True)
-                code: int | None = fly.returncode
+                code: int | None = fly.wait(timeout=cfg.timeout_s)
             except subprocess.TimeoutExpired:
                 code = None
+            finally:
+                _stop(fly)
     finally:
         _stop(relay)
         _stop(sim)
+    if code in (130, -signal.SIGINT, -signal.SIGTERM) or _STOPPING.is_set():
+        row["status"] = "interrupted"  # no result file: a rerun flies it again
+        return row
     row["wall_s"] = round(time.monotonic() - t0, 3)
     if code is None:
         row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
@@ -429,6 +469,8 @@ def run_campaign(client: Any, cfg: CampaignConfig, design_path: Path, out: Path,
                    for p in todo]
         results = (f.result() for f in as_completed(futures))
     for row in results:
+        if row.get("status") == "interrupted":
+            continue
         done[int(row["index"])] = row
         prog.add(row)
         say(prog.line())

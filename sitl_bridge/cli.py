@@ -492,7 +492,7 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import CampaignConfig, prepare, run_campaign
+    from .campaign import CampaignConfig, prepare, run_campaign, stop_all
     from .campaign_report import write_report
 
     design_path = Path(args.design)
@@ -526,9 +526,17 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                  "workers")
         print(f"sitl-bridge campaign: {args.flights} flights on {where}; results in {out}",
               file=sys.stderr, flush=True)
-        design, dims, rows = run_campaign(
-            client, cfg, design_path, out, pin=not args.no_pin,
-            progress=lambda line: print(f"\r  {line}", end="", file=sys.stderr, flush=True))
+        signal.signal(signal.SIGTERM, _raise_interrupt)
+        try:
+            design, dims, rows = run_campaign(
+                client, cfg, design_path, out, pin=not args.no_pin,
+                progress=lambda line: print(f"\r  {line}", end="", file=sys.stderr,
+                                            flush=True))
+        except KeyboardInterrupt:
+            stop_all()
+            print(f"\nsitl-bridge campaign: interrupted; the flights done are kept in {out}: "
+                  "the same command resumes", file=sys.stderr)
+            raise
         print(file=sys.stderr)
     finally:
         if client is not None:

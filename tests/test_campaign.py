@@ -206,3 +206,46 @@ def test_campaign_on_an_existing_dask_cluster(design_json: Path, tmp_path: Path)
     rows = [json.loads(p.read_text()) for p in sorted((out / "flights").glob("flight_????.json"))]
     assert [r["status"] for r in rows] == ["ok", "ok"]
     assert sorted(r["cpu"] for r in rows) in ([0, 1], [0, 0], [1, 1])  # pinned by worker name
+
+
+def _flight_processes(out: Path) -> list[str]:
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(out) in cmd and "sitl_bridge.cli" in cmd and "campaign" not in cmd:
+            found.append(cmd)
+    return found
+
+
+def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
+                                                           tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "cut"
+    args = ("campaign", "--design", str(design_json), "--flights", "8", "--workers", "2",
+            "--out", str(out))
+    proc = subprocess.Popen(bridge(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("flights/flight_????.json"))) < 2:
+        assert time.monotonic() < deadline
+        assert proc.poll() is None
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "the same command resumes" in err
+    assert _flight_processes(out) == []  # no vehicle, streamer or relay left behind
+    kept = len(list(out.glob("flights/flight_????.json")))
+    assert 2 <= kept < 8
+    again = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=300,
+                           check=False)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"8/8 flights ({kept} already done)" in again.stderr
+    rows = [json.loads(p.read_text()) for p in sorted(out.glob("flights/flight_????.json"))]
+    assert [r["index"] for r in rows] == list(range(8))
+    assert all(r["status"] == "ok" for r in rows)  # the cut flights were flown again
