@@ -1,9 +1,9 @@
-"""The ``sitl-bridge`` command: sim and fly (params, upload, check-log, demo to come).
+"""The ``sitl-bridge`` command: sim, fly, params, check-log, log, relay, fuzz, campaign, demo.
 
-Thin: parsing, printing and exit codes. Exit codes: 0 done; 2 bad input (one line naming
-the culprit); 3 no vehicle heartbeat; 4 the link failed mid-flight; 5 the vehicle refused a
-command or parameter; 6 the flight record could not be written (a full disk); 130
-interrupted.
+Thin: parsing, printing and exit codes. Exit codes: 0 done; 1 a pole check FAILed; 2 bad
+input (one line naming the culprit); 3 no vehicle heartbeat; 4 the link failed (mid-flight,
+mid-upload); 5 the vehicle refused a command or parameter; 6 the flight record could not be
+written (a full disk); 130 interrupted.
 """
 
 from __future__ import annotations

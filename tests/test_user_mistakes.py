@@ -49,6 +49,9 @@ def files(tmp_path: Path) -> Path:
     ("sitl-bridge", ("relay", "--blackout", "5"), "--blackout '5': give START:DURATION", 2),
     ("sitl-bridge", ("relay", "--blackout", "5:-1"), "duration > 0", 2),
     ("sitl-bridge", ("fuzz", "--kinds", "random,nonsense"), "--kinds: unknown nonsense", 2),
+    ("sitl-bridge", ("campaign", "--design", "corrupt.json", "--out", "c"), "not valid JSON", 2),
+    ("sitl-bridge", ("campaign", "--design", "future.json", "--out", "c"),
+     "unknown design schema", 2),
     ("sitl-bridge", ("params", "download", "--connect", "udpout:no.such.host.invalid:14560",
                      "-o", "x.params"), "host 'no.such.host.invalid' does not resolve", 2),
 ])
@@ -79,3 +82,23 @@ def test_port_in_use(tmp_path: Path) -> None:
     assert out.returncode == 2
     assert "address already in use" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(("args", "culprit"), [
+    (("--vary", "mass=10%"), "--vary 'mass=10%': use NAME=P% or NAME=LO:HI"),
+    (("--vary", "loss=0:2"), "loss must be within [0, 1)"),
+    (("--flights", "0"), "--flights 0: must be positive"),
+    (("--workers", "0"), "--workers 0 must be at least 1"),
+    (("--duration", "-1"), "--duration and --timeout must be positive"),
+    (("--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1"),
+     "--scheduler tcp://127.0.0.1:1: cannot connect"),
+])
+def test_campaign_mistakes(tmp_path: Path, design_json: Path, args: tuple[str, ...],
+                           culprit: str) -> None:
+    out = _run("sitl-bridge", "campaign", "--design", str(design_json), "--out", "c", *args,
+               cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert culprit in out.stderr
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "c").exists() or "scheduler" in culprit  # nothing flown
