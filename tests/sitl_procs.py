@@ -59,3 +59,25 @@ def fly(port: int, design: Path, *extra: str, timeout: float = 60.0
     return subprocess.run(bridge("fly", "--design", str(design), "--connect",
                                  f"udpout:127.0.0.1:{port}", *extra),
                           capture_output=True, text=True, timeout=timeout, check=False)
+
+
+@contextlib.contextmanager
+def running_relay(vport: int, rport: int, *impairments: str) -> Iterator[Sim]:
+    """A relay process from udpin:127.0.0.1:RPORT to the vehicle on VPORT, stopped at the
+    end (continued first if a test stopped it); its output is on the returned object."""
+    import os
+    import signal
+
+    proc = subprocess.Popen(bridge("relay", "--listen", f"udpin:127.0.0.1:{rport}", "--to",
+                                   f"127.0.0.1:{vport}", *impairments),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    relay = Sim(proc)
+    try:
+        time.sleep(0.5)
+        yield relay
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGCONT)
+            proc.terminate()
+        relay.stdout, relay.stderr = proc.communicate(timeout=10)
+        relay.returncode = proc.returncode

@@ -13,7 +13,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from sitl_procs import bridge, fly, free_udp_port, running_sim
+from sitl_procs import bridge, fly, free_udp_port, running_relay, running_sim
 
 from sitl_bridge.fuzz import GROUND_MESSAGES, KINDS, hostile_frames
 from sitl_bridge.link import mavlink
@@ -83,19 +83,12 @@ def test_streamer_survives_100k_fuzzed_frames_mid_flight(design_json: Path,
     vport, rport = free_udp_port(), free_udp_port()
     log = tmp_path / "fuzzed.mcap"
     with running_sim(vport):
-        relay = subprocess.Popen(bridge("relay", "--listen", f"udpin:127.0.0.1:{rport}", "--to",
-                                        f"127.0.0.1:{vport}", "--fuzz-down", str(FRAMES),
-                                        "--fuzz-rate", "20000", "--fuzz-after", "1",
-                                        "--seed", "12"),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
+        with running_relay(vport, rport, "--fuzz-down", str(FRAMES), "--fuzz-rate", "20000",
+                           "--fuzz-after", "1", "--seed", "12") as relay:
             out = fly(rport, design_json, "--duration", "8", "--record", str(log))
-        finally:
-            relay.terminate()
-            rout, _ = relay.communicate(timeout=10)
         after = fly(vport, design_json, "--duration", "10", "--record",
                     str(tmp_path / "after.mcap"))
-    assert f"{FRAMES} hostile frames injected" in rout  # all of them, during the flight
+    assert f"{FRAMES} hostile frames injected" in relay.stdout  # all of them, during the flight
     assert out.returncode == 0, out.stderr
     assert "Traceback" not in out.stderr
     counters = next(line for line in out.stderr.splitlines() if line.startswith("link: "))

@@ -12,28 +12,11 @@ import resource
 import signal
 import subprocess
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-from sitl_procs import bridge, fly, free_udp_port, running_sim
+from sitl_procs import bridge, fly, free_udp_port, running_relay, running_sim
 
 from sitl_bridge.paramfile import read_params
-
-
-@contextmanager
-def relay(vport: int, rport: int, *impairments: str) -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(bridge("relay", "--listen", f"udpin:127.0.0.1:{rport}", "--to",
-                                   f"127.0.0.1:{vport}", *impairments),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        time.sleep(0.5)
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGCONT)
-            proc.terminate()
-        proc.communicate(timeout=10)
 
 
 def _download(port: int, path: Path) -> dict[str, float]:
@@ -57,7 +40,7 @@ def test_outage_past_the_watchdog_fails_safe_and_recovers(design_json: Path,
     vport, rport = free_udp_port(), free_udp_port()
     stats, log = tmp_path / "stats.json", tmp_path / "outage.mcap"
     with running_sim(vport, "--stats", str(stats)), \
-            relay(vport, rport, "--blackout", "3.5:2.0"):
+            running_relay(vport, rport, "--blackout", "3.5:2.0"):
         out = fly(rport, design_json, "--duration", "10", "--init", "0.3,-0.2,0.1",
                   "--telemetry-timeout", "5", "--record", str(log))
     assert out.returncode == 0, out.stderr
@@ -76,7 +59,7 @@ def test_lossy_flight_log_says_how_many_setpoints_were_lost(design_json: Path,
                                                             tmp_path: Path) -> None:
     vport, rport = free_udp_port(), free_udp_port()
     log = tmp_path / "lossy.mcap"
-    with running_sim(vport), relay(vport, rport, "--loss", "0.2", "--delay-ms", "20",
+    with running_sim(vport), running_relay(vport, rport, "--loss", "0.2", "--delay-ms", "20",
                                    "--jitter-ms", "10", "--seed", "9"):
         out = fly(rport, design_json, "--duration", "6", "--record", str(log))
     assert out.returncode == 0, out.stderr
@@ -98,7 +81,7 @@ def test_upload_through_30_percent_loss_completes_and_verifies(design_json: Path
     vport, rport = free_udp_port(), free_udp_port()
     params = _export(design_json, tmp_path)
     want = read_params(params).values
-    with running_sim(vport), relay(vport, rport, "--loss", "0.3", "--delay-ms", "20",
+    with running_sim(vport), running_relay(vport, rport, "--loss", "0.3", "--delay-ms", "20",
                                    "--jitter-ms", "10", "--seed", "4"):
         before = _download(vport, tmp_path / "before.params")
         assert any(before[n] != v for n, v in want.items())  # the upload changes something
@@ -131,11 +114,11 @@ def test_link_killed_mid_upload_and_back_leaves_the_old_values(design_json: Path
     params = _export(design_json, tmp_path)
     with running_sim(vport):
         before = _download(vport, tmp_path / "before.params")
-        with relay(vport, rport, "--delay-ms", "40") as rl:
+        with running_relay(vport, rport, "--delay-ms", "40") as rl:
             up = _upload_until_first_set(params, design_json, rport)
-            os.kill(rl.pid, signal.SIGSTOP)  # the link dies mid-upload...
+            os.kill(rl.proc.pid, signal.SIGSTOP)  # the link dies mid-upload...
             time.sleep(3.0)  # ...longer than 0.2 s x 10 tries...
-            os.kill(rl.pid, signal.SIGCONT)  # ...and comes back
+            os.kill(rl.proc.pid, signal.SIGCONT)  # ...and comes back
             out, err = up.communicate(timeout=60)
         after = _download(vport, tmp_path / "after.params")
     assert up.returncode == 4, out + err  # a link failure, not a refusal
@@ -151,9 +134,9 @@ def test_link_that_never_returns_says_which_parameters_hold_what(design_json: Pa
     new = read_params(params).values
     with running_sim(vport):
         before = _download(vport, tmp_path / "before.params")
-        with relay(vport, rport, "--delay-ms", "40") as rl:
+        with running_relay(vport, rport, "--delay-ms", "40") as rl:
             up = _upload_until_first_set(params, design_json, rport)
-            rl.kill()  # gone for good
+            rl.proc.kill()  # gone for good
             out, err = up.communicate(timeout=120)
         now = _download(vport, tmp_path / "now.params")
         assert up.returncode == 4, out + err

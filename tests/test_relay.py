@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_procs import bridge, fly, free_udp_port, running_sim
+from sitl_procs import fly, free_udp_port, running_relay, running_sim
 
 from sitl_bridge.relay import Impairments
 
@@ -23,17 +22,11 @@ def test_offboard_flight_through_20_percent_loss_and_20ms_delay(design_json: Pat
                                                                  tmp_path: Path) -> None:
     vport, rport = free_udp_port(), free_udp_port()
     trace = tmp_path / "trace.csv"
-    with running_sim(vport):
-        relay = subprocess.Popen(bridge("relay", "--listen", f"udpin:127.0.0.1:{rport}", "--to",
-                                        f"127.0.0.1:{vport}", "--loss", "0.2", "--delay-ms", "20",
-                                        "--jitter-ms", "10", "--duplicate", "0.01", "--reorder",
-                                        "0.01", "--seed", "5"),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            out = fly(rport, design_json, "--duration", "10", "--trace", str(trace))
-        finally:
-            relay.terminate()
-            rout, _ = relay.communicate(timeout=10)
+    with running_sim(vport), running_relay(
+            vport, rport, "--loss", "0.2", "--delay-ms", "20", "--jitter-ms", "10",
+            "--duplicate", "0.01", "--reorder", "0.01", "--seed", "5") as relay:
+        out = fly(rport, design_json, "--duration", "10", "--trace", str(trace))
+    rout = relay.stdout
     assert out.returncode == 0, out.stderr
     lost = int(out.stdout.split(" late or lost")[0].split()[-1])
     assert lost > 100  # the summary says how much telemetry the link lost
