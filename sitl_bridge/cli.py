@@ -528,9 +528,11 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
         signal.signal(signal.SIGTERM, _raise_interrupt)
         try:
+            tty = sys.stderr.isatty()  # a terminal gets one line redrawn, a log one per flight
             design, dims, rows = run_campaign(
                 client, cfg, design_path, out, pin=not args.no_pin,
-                progress=lambda line: print(f"\r  {line}", end="", file=sys.stderr,
+                progress=lambda line: print(f"\r  {line}" if tty else f"  {line}",
+                                            end="" if tty else "\n", file=sys.stderr,
                                             flush=True))
         except KeyboardInterrupt:
             stop_all()

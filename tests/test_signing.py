@@ -121,3 +121,39 @@ def _wait_value(link: Link, info: object, value: float) -> bool:
             if m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLL_P":
                 return abs(m.param_value - value) < 1e-6
     return False
+
+
+def test_signed_upload_and_an_unsigned_one(design_json: Path, key_file: Path,
+                                           tmp_path: Path) -> None:
+    port = free_udp_port()
+    params = tmp_path / "d.params"
+    subprocess.run(bridge("params", "export", str(design_json), "-o", str(params)), check=True,
+                   capture_output=True, timeout=60)
+    connect = ("--connect", f"udpout:127.0.0.1:{port}")
+    with running_sim(port, "--signing-key", str(key_file)):
+        unsigned = subprocess.run(bridge("params", "upload", str(params), "--design",
+                                         str(design_json), *connect),
+                                  capture_output=True, text=True, timeout=60, check=False)
+        signed = subprocess.run(bridge("params", "upload", str(params), "--design",
+                                       str(design_json), *connect, "--signing-key",
+                                       str(key_file)),
+                                capture_output=True, text=True, timeout=60, check=False)
+    assert unsigned.returncode == 3  # the vehicle never answers an unsigned peer
+    assert "no heartbeat" in unsigned.stderr
+    assert signed.returncode == 0, signed.stdout + signed.stderr
+    assert "parameters set and verified" in signed.stdout
+
+
+def test_everything_a_keyed_vehicle_sends_is_signed(key_file: Path) -> None:
+    port = free_udp_port()
+    key = load_signing_key(str(key_file))
+    with running_sim(port, "--signing-key", str(key_file)):
+        gcs = open_link(f"udpout:127.0.0.1:{port}", signing_key=key)
+        try:
+            identify(gcs, 5.0)
+            got = _received(gcs, 0.5)
+        finally:
+            gcs.close()
+    assert {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"} <= set(got)
+    assert gcs.signing_stats.unsigned == 0  # a keyed link refuses unsigned frames...
+    assert gcs.signing_stats.accepted >= len(got)  # ...and every one it took was signed
