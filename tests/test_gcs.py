@@ -134,36 +134,52 @@ def test_conventions(tmp_path: Path) -> None:
             conn.close()  # type: ignore[attr-defined]
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
-                    reason="MAVProxy is a test extra; `make test` installs it")
+_NO_MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None
+
+
+class _MAVProxy:
+    """MAVProxy on a GCS port, driven through its stdin and read from its stdout."""
+
+    def __init__(self, gport: int, cwd: Path) -> None:
+        mavproxy = str(Path(sys.executable).parent / "mavproxy.py")
+        self.proc = subprocess.Popen([mavproxy, f"--master=udpout:127.0.0.1:{gport}",
+                                      f"--state-basedir={cwd}", "--logfile=mav.tlog"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, cwd=cwd)
+        self.lines: queue.Queue[str] = queue.Queue()
+        out = self.proc.stdout
+        assert out is not None
+        threading.Thread(target=lambda: [self.lines.put(ln) for ln in out], daemon=True).start()
+
+    def wait_for(self, text: str, seconds: float) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                if text in self.lines.get(timeout=0.2):
+                    return True
+            except queue.Empty:
+                continue
+        return False
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.communicate(timeout=10)
+
+
+@pytest.mark.skipif(_NO_MAVPROXY, reason="MAVProxy is a test extra; `make test` installs it")
 def test_mavproxy_detects_downloads_and_sets(tmp_path: Path) -> None:
     api, gport = free_udp_port(), free_udp_port()
-    mavproxy = str(Path(sys.executable).parent / "mavproxy.py")
     with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}"):
-        proc = subprocess.Popen([mavproxy, f"--master=udpout:127.0.0.1:{gport}",
-                                 f"--state-basedir={tmp_path}", "--logfile=mav.tlog"],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
-        lines: queue.Queue[str] = queue.Queue()
-        assert proc.stdout is not None
-        threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
-
-        def wait_for(text: str, seconds: float) -> bool:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                try:
-                    if text in lines.get(timeout=0.2):
-                        return True
-                except queue.Empty:
-                    continue
-            return False
-
+        mp = _MAVProxy(gport, tmp_path)
         try:
-            assert wait_for("Detected vehicle 1:1", 30)
-            assert wait_for("Received 23 parameters", 30)
-            assert proc.stdin is not None
-            proc.stdin.write("param set SIM_WDOG_S 0.35\n")
-            proc.stdin.flush()
+            assert mp.wait_for("Detected vehicle 1:1", 30)
+            assert mp.wait_for("Received 23 parameters", 30)
+            mp.send("param set SIM_WDOG_S 0.35")
             time.sleep(1.5)
             conn = _gcs(api)
             try:
@@ -176,5 +192,30 @@ def test_mavproxy_detects_downloads_and_sets(tmp_path: Path) -> None:
                 conn.close()  # type: ignore[attr-defined]
             assert m.param_value == pytest.approx(0.35)
         finally:
-            proc.kill()
-            proc.communicate(timeout=10)
+            mp.close()
+
+
+@pytest.mark.skipif(_NO_MAVPROXY, reason="MAVProxy is a test extra; `make test` installs it")
+def test_mavproxy_with_the_signing_key(tmp_path: Path) -> None:
+    api, gport = free_udp_port(), free_udp_port()
+    key = tmp_path / "key.txt"
+    key.write_text("staple\n")  # MAVProxy's `signing key` takes one word
+    stats = tmp_path / "stats.json"
+    with running_sim(api, "--gcs", f"udpin:127.0.0.1:{gport}", "--signing-key", str(key),
+                     "--stats", str(stats)):
+        mp = _MAVProxy(gport, tmp_path)
+        try:
+            assert not mp.wait_for("Detected vehicle", 3)  # unsigned: the vehicle stays silent
+            mp.send("signing key staple")
+            assert mp.wait_for("Detected vehicle 1:1", 30)
+            assert mp.wait_for("Received 23 parameters", 30)
+            mp.send("param set SIM_WDOG_S 0.33")
+            time.sleep(1.0)
+            mp.send("param show SIM_WDOG_S")
+            assert mp.wait_for("SIM_WDOG_S       0.33", 10)
+        finally:
+            mp.close()
+    st = json.loads(stats.read_text())
+    assert st["params_set"] == 1
+    assert st["signing"]["unsigned"] > 0  # what MAVProxy sent before it had the key
+    assert st["signing"]["accepted"] > 5  # its signed list request, set and show
