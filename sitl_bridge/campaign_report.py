@@ -93,6 +93,54 @@ def _nominal_line(design: LoadedDesign) -> str:
             f"poles sit up to {worst:.3f} from the desired ones (radius {design.radius:g}).")
 
 
+def theory_boundary(design: LoadedDesign, dim: Dimension, points: int = 241
+                    ) -> tuple[float, float, float | None]:
+    """Where, moving ``dim`` alone from the nominal airframe, the predicted residues first
+    cross gamma: ``(scan_lo, scan_hi, crossing)`` over three times the sampled range
+    (crossing None when none is found; the value nearest the nominal when several are).
+    """
+    from dataclasses import replace
+
+    from .campaign import predicted_poles
+    from .vary import NAMES
+
+    field = NAMES[dim.name][0]
+    width = dim.hi - dim.lo
+    lo, hi = dim.lo - width, dim.hi + width
+    if dim.name in ("ixx", "iyy", "izz", "arm", "lag"):
+        lo = max(lo, 1e-9 if dim.name != "lag" else 0.0)
+    if field is None or width <= 0:
+        return lo, hi, None
+    nominal = float(getattr(design.airframe, field))
+    grid = np.linspace(lo, hi, points)
+    margin = []
+    for v in grid:
+        pred = list(predicted_poles(design, replace(design.airframe, **{field: float(v)})))
+        for d in design.desired:  # the retained ones are not residues
+            pred.pop(int(np.argmin([abs(p - d) for p in pred])))
+        margin.append(max(p.real for p in pred) - design.gamma)
+    m = np.array(margin)
+    crossings = [float(grid[i] + (grid[i + 1] - grid[i]) * m[i] / (m[i] - m[i + 1]))
+                 for i in range(len(m) - 1) if (m[i] < 0) != (m[i + 1] < 0)]
+    if not crossings:
+        return lo, hi, None
+    return lo, hi, min(crossings, key=lambda c: abs(c - nominal))
+
+
+def _theory_boundary_text(design: LoadedDesign, dim: Dimension) -> str:
+    if dim.name == "noise":
+        return "not in the linear model (noise moves the measurement, not the plant)"
+    if dim.name == "loss":
+        return "not in the linear model (a lost setpoint holds the last one for a period)"
+    lo, hi, c = theory_boundary(design, dim)
+    if c is None:
+        return (f"the residues stay left of gamma from {lo:.4g} to {hi:.4g} {dim.unit} "
+                "(no boundary there)")
+    where = "inside" if dim.lo <= c <= dim.hi else "outside"
+    return (f"the residues cross gamma at {c:.4g} {dim.unit}, {where} the sampled "
+            f"[{dim.lo:.4g}, {dim.hi:.4g}]")
+
+
 def _fmt(v: float) -> str:
     return "-" if not math.isfinite(v) else f"{v:.4g}"
 
@@ -222,6 +270,10 @@ def write_report(out: Path, cfg: CampaignConfig, design: LoadedDesign,
             rng = s["boundary"][d.name]
             lines.append(f"- {d.name}: [{rng[0]:.4g}, {rng[1]:.4g}] {d.unit} of the sampled "
                          f"[{d.lo:.4g}, {d.hi:.4g}]" if rng else f"- {d.name}: none")
+    lines += ["", "In theory (the sampled plant's predicted poles, one quantity moved from the "
+              "nominal airframe at a time, over three times the sampled range):", ""]
+    for d in dims:
+        lines.append(f"- {d.name}: {_theory_boundary_text(design, d)}")
     broken = [r for r in rows if r.get("status") != "ok"]
     if broken:
         lines += ["", "## Flights without a verdict", ""]

@@ -249,3 +249,43 @@ def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
     rows = [json.loads(p.read_text()) for p in sorted(out.glob("flights/flight_????.json"))]
     assert [r["index"] for r in rows] == list(range(8))
     assert all(r["status"] == "ok" for r in rows)  # the cut flights were flown again
+
+
+def test_theory_boundary_is_where_the_predicted_residues_cross_gamma(
+        loaded_design: LoadedDesign) -> None:
+    from dataclasses import replace
+
+    from sitl_bridge.campaign_report import theory_boundary
+
+    dim = parse_spec("lag=0:0.2", loaded_design.airframe)[0]
+    lo, hi, c = theory_boundary(loaded_design, dim)
+    assert (lo, hi) == (0.0, 0.4)
+    assert c is not None
+
+    def residue_margin(lag: float) -> float:
+        pred = list(predicted_poles(loaded_design,
+                                    replace(loaded_design.airframe, actuator_tau_s=lag)))
+        for d in loaded_design.desired:
+            pred.pop(int(np.argmin([abs(p - d) for p in pred])))
+        return max(p.real for p in pred) - loaded_design.gamma
+
+    assert residue_margin(c - 0.003) * residue_margin(c + 0.003) < 0  # a sign change at c
+    assert residue_margin(loaded_design.airframe.actuator_tau_s) < 0  # nominal: left of gamma
+    none = theory_boundary(loaded_design, parse_spec("ixx=10%", loaded_design.airframe)[0])
+    assert none[2] is None
+
+
+def test_a_flight_that_times_out_is_a_recorded_result(design_json: Path, tmp_path: Path) -> None:
+    out = tmp_path / "slow"
+    run = subprocess.run(bridge("campaign", "--design", str(design_json), "--flights", "2",
+                                "--scheduler", "none", "--timeout", "0.3", "--out", str(out)),
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "timed out 2" in run.stdout
+    rows = [json.loads(p.read_text()) for p in sorted(out.glob("flights/flight_????.json"))]
+    assert [r["status"] for r in rows] == ["timeout", "timeout"]
+    assert all(r["detail"] == "no end within 0.3 s" for r in rows)
+    report = (out / "report.md").read_text()
+    assert "flown and pole-checked: 0 of 2 (crashed 0, timed out 2" in report
+    assert "flights/flight_0001.mcap: timeout: no end within 0.3 s" in report
+    assert _flight_processes(out) == []  # the timed-out processes were stopped
