@@ -23,11 +23,11 @@ Workers of a remote cluster need this package installed and DIR on a shared file
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -132,10 +132,23 @@ def predicted_poles(design: LoadedDesign, airframe: Airframe) -> np.ndarray:
     return poles[np.lexsort((poles.real, poles.imag))]
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+class _NoPort(RuntimeError):
+    """A flight process ended before saying which port it bound."""
+
+
+def _read_port(path: Path, proc: subprocess.Popen[bytes], log: Path,
+               timeout_s: float = 30.0) -> int:
+    """The port a process wrote to ``path`` (``--port-file``), once it has."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            return int(path.read_text())
+        except (OSError, ValueError):
+            pass
+        if proc.poll() is not None:
+            raise _NoPort(f"exit {proc.returncode} before binding: {_tail(log)}")
+        time.sleep(0.01)
+    raise _NoPort(f"no port after {timeout_s:g} s")
 
 
 def _toml(airframe: Airframe) -> str:
@@ -232,10 +245,15 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
     stats = fdir / f"{plan.stem}.stats.json"
     for stale in (mcap, stats):
         stale.unlink(missing_ok=True)
-    vport = _free_port()
     loss = plan.point.get("loss", 0.0)
-    sim_args = ["sim", "--listen", f"udpin:127.0.0.1:{vport}", "--lockstep", "--airframe",
-                str(toml), "--seed", str(plan.seed), "--stats", str(stats)]
+    ports = {n: fdir / f"{plan.stem}.{n}.port" for n in ("sim", "relay")}
+    for stale in ports.values():
+        stale.unlink(missing_ok=True)
+    # port 0: the vehicle binds a free port itself and says which (no probe-then-bind race
+    # between workers)
+    sim_args = ["sim", "--listen", "udpin:127.0.0.1:0", "--port-file", str(ports["sim"]),
+                "--lockstep", "--airframe", str(toml), "--seed", str(plan.seed), "--stats",
+                str(stats)]
     noise = plan.point.get("noise")
     if noise is not None:
         from .params import definitions
@@ -252,17 +270,19 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
     t0 = time.monotonic()
     sim = relay = None
     logs = {n: fdir / f"{plan.stem}.{n}.log" for n in ("sim", "fly", "relay")}
+    code: int | None = None
+    failure = ""
     try:
         with open(logs["sim"], "wb") as sim_log:
             sim = _start(_bridge(*sim_args, *pin), sim_log)
-        port = vport
+        vport = port = _read_port(ports["sim"], sim, logs["sim"])
         if loss > 0:
-            port = _free_port()
             with open(logs["relay"], "wb") as relay_log:
                 relay = _start(_bridge(
-                    "relay", "--listen", f"udpin:127.0.0.1:{port}", "--to",
-                    f"127.0.0.1:{vport}", "--loss", repr(loss), "--seed", str(plan.seed)),
-                    relay_log)
+                    "relay", "--listen", "udpin:127.0.0.1:0", "--port-file", str(ports["relay"]),
+                    "--to", f"127.0.0.1:{vport}", "--loss", repr(loss), "--seed",
+                    str(plan.seed)), relay_log)
+            port = _read_port(ports["relay"], relay, logs["relay"])
         init = ",".join(repr(v) for v in cfg.init_rad)
         with open(logs["fly"], "wb") as fly_log:
             fly = _start(_bridge(
@@ -270,11 +290,13 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
                 "--duration", repr(cfg.duration_s), "--init", init, "--record", str(mcap),
                 *pin), fly_log)
             try:
-                code: int | None = fly.wait(timeout=cfg.timeout_s)
+                code = fly.wait(timeout=cfg.timeout_s)
             except subprocess.TimeoutExpired:
                 code = None
             finally:
                 _stop(fly)
+    except _NoPort as exc:
+        failure = f"{'relay' if sim is not None and relay is not None else 'vehicle'}: {exc}"
     finally:
         _stop(relay)
         _stop(sim)
@@ -282,7 +304,9 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
         row["status"] = "interrupted"  # no result file: a rerun flies it again
         return row
     row["wall_s"] = round(time.monotonic() - t0, 3)
-    if code is None:
+    if failure:
+        row["status"], row["detail"] = "crashed", failure
+    elif code is None:
         row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
     elif code != 0:
         row["status"] = "crashed"
@@ -464,8 +488,11 @@ def run_campaign(client: Any, cfg: CampaignConfig, design_path: Path, out: Path,
     else:
         from distributed import as_completed
 
+        # a key per campaign directory and settings: two campaigns on one cluster never share
+        tag = hashlib.sha256(json.dumps([str(out.resolve()), cfg.identity(design.doc)],
+                                        sort_keys=True).encode()).hexdigest()[:12]
         futures = [client.submit(_flight_task, p, cfg, design_text, str(out.resolve()), pin,
-                                 key=f"mavquad-flight-{p.stem}-{p.seed}", pure=False)
+                                 key=f"mavquad-flight-{tag}-{p.index}", pure=False)
                    for p in todo]
         results = (f.result() for f in as_completed(futures))
     for row in results:

@@ -83,6 +83,14 @@ def _link_counters(link: Any) -> str:
     return text
 
 
+def _write_port(path: str, port: int) -> None:
+    """Say which port was bound (``--listen ...:0``), atomically: a reader sees all or none."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(f"{port}\n")
+    os.replace(tmp, path)
+
+
 def _load_design(path: str) -> Any:
     from mavquad.design import design_from_dict
     from mavquad.errors import MavquadError
@@ -127,6 +135,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
                         args.noise == "default", args.lockstep_timeout_ms / 1000.0)
     veh = Vehicle(cfg, links)
+    if args.port_file:
+        _write_port(args.port_file, links[0].sock.getsockname()[1])
     for text in args.param:
         name, sep, value = text.partition("=")
         why = "give NAME=VALUE" if not sep else ""
@@ -451,6 +461,8 @@ def _cmd_relay(args: argparse.Namespace) -> int:
         raise LinkError(str(exc)) from None
     except OSError as exc:
         raise LinkError(f"{args.listen}: {exc.strerror}") from None
+    if args.port_file:
+        _write_port(args.port_file, relay.front.getsockname()[1])
     stop = _Stop()
     print(f"sitl-bridge relay: {args.listen} -> {args.to}, loss {imp.loss:g}, delay "
           f"{imp.delay_ms:g} +- {imp.jitter_ms:g} ms, duplicate {imp.duplicate:g}, reorder "
@@ -591,6 +603,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="start with this parameter value (repeatable), e.g. SIM_NOISE_ATT=0.002")
+    s.add_argument("--port-file", help="write the port bound by --listen here (use port 0 to "
+                   "let the system choose a free one)")
     s.add_argument("--lockstep-timeout-ms", type=float, default=0.0,
                    help="lockstep: after this much silence advance one period holding the last "
                    "setpoint, as a lost packet does (0: wait for every tick)")
@@ -676,6 +690,7 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--fuzz-up", type=int, default=0, metavar="N",
                     help="inject N hostile frames towards the vehicle")
     rl.add_argument("--fuzz-rate", type=float, default=10_000.0, help="frames/s injected")
+    rl.add_argument("--port-file", help="write the port bound by --listen here")
     rl.add_argument("--fuzz-after", type=float, default=0.0,
                     help="start injecting this many s after the first client datagram")
     rl.set_defaults(func=_cmd_relay)
