@@ -241,65 +241,16 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
     af = airframe_for(plan.point, design.airframe)
     toml = fdir / f"{plan.stem}.toml"
     toml.write_text(_toml(af))
-    mcap = fdir / f"{plan.stem}.mcap"
-    stats = fdir / f"{plan.stem}.stats.json"
-    for stale in (mcap, stats):
+    files = {n: fdir / f"{plan.stem}.{n}" for n in (
+        "mcap", "stats.json", "sim.port", "relay.port", "sim.log", "fly.log", "relay.log")}
+    for stale in files.values():
         stale.unlink(missing_ok=True)
-    loss = plan.point.get("loss", 0.0)
-    ports = {n: fdir / f"{plan.stem}.{n}.port" for n in ("sim", "relay")}
-    for stale in ports.values():
-        stale.unlink(missing_ok=True)
-    # port 0: the vehicle binds a free port itself and says which (no probe-then-bind race
-    # between workers)
-    sim_args = ["sim", "--listen", "udpin:127.0.0.1:0", "--port-file", str(ports["sim"]),
-                "--lockstep", "--airframe", str(toml), "--seed", str(plan.seed), "--stats",
-                str(stats)]
-    noise = plan.point.get("noise")
-    if noise is not None:
-        from .params import definitions
-
-        defaults = {d.name: d.default for d in definitions("px4")}
-        sim_args += [a for n in _NOISE_PARAMS for a in ("--param", f"{n}={defaults[n] * noise}")]
-    if loss > 0:
-        sim_args += ["--lockstep-timeout-ms", str(_LOCKSTEP_TIMEOUT_MS)]
-    pin = [] if cpu is None else ["--cpu", str(cpu)]
+    mcap, stats = files["mcap"], files["stats.json"]
     row: dict[str, Any] = {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
                            "seed": plan.seed, "cpu": cpu, "status": "", "verdict": "",
-                           "detail": "",
-                           "mcap": str(mcap.relative_to(out))}
+                           "detail": "", "mcap": str(mcap.relative_to(out))}
     t0 = time.monotonic()
-    sim = relay = None
-    logs = {n: fdir / f"{plan.stem}.{n}.log" for n in ("sim", "fly", "relay")}
-    code: int | None = None
-    failure = ""
-    try:
-        with open(logs["sim"], "wb") as sim_log:
-            sim = _start(_bridge(*sim_args, *pin), sim_log)
-        vport = port = _read_port(ports["sim"], sim, logs["sim"])
-        if loss > 0:
-            with open(logs["relay"], "wb") as relay_log:
-                relay = _start(_bridge(
-                    "relay", "--listen", "udpin:127.0.0.1:0", "--port-file", str(ports["relay"]),
-                    "--to", f"127.0.0.1:{vport}", "--loss", repr(loss), "--seed",
-                    str(plan.seed)), relay_log)
-            port = _read_port(ports["relay"], relay, logs["relay"])
-        init = ",".join(repr(v) for v in cfg.init_rad)
-        with open(logs["fly"], "wb") as fly_log:
-            fly = _start(_bridge(
-                "fly", "--design", str(design_path), "--connect", f"udpout:127.0.0.1:{port}",
-                "--duration", repr(cfg.duration_s), "--init", init, "--record", str(mcap),
-                *pin), fly_log)
-            try:
-                code = fly.wait(timeout=cfg.timeout_s)
-            except subprocess.TimeoutExpired:
-                code = None
-            finally:
-                _stop(fly)
-    except _NoPort as exc:
-        failure = f"{'relay' if sim is not None and relay is not None else 'vehicle'}: {exc}"
-    finally:
-        _stop(relay)
-        _stop(sim)
+    code, failure, sim = _run_processes(plan, cfg, design_path, toml, files, cpu)
     if code in (130, -signal.SIGINT, -signal.SIGTERM) or _STOPPING.is_set():
         row["status"] = "interrupted"  # no result file: a rerun flies it again
         return row
@@ -310,10 +261,10 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
         row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
     elif code != 0:
         row["status"] = "crashed"
-        row["detail"] = f"fly exit {code}: {_tail(logs['fly'])}"
+        row["detail"] = f"fly exit {code}: {_tail(files['fly.log'])}"
     elif sim is not None and sim.returncode not in (0, -signal.SIGTERM):
         row["status"] = "crashed"
-        row["detail"] = f"vehicle exit {sim.returncode}: {_tail(logs['sim'])}"
+        row["detail"] = f"vehicle exit {sim.returncode}: {_tail(files['sim.log'])}"
     try:
         st = json.loads(stats.read_text())
         row["held_periods"] = st.get("held_periods", 0)
@@ -330,6 +281,63 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
             row["status"], row["detail"] = "check-failed", str(exc)
     _write_json_atomically(fdir / f"{plan.stem}.json", row)
     return row
+
+
+def _run_processes(plan: FlightPlan, cfg: CampaignConfig, design_path: Path, toml: Path,
+                   files: dict[str, Path], cpu: int | None
+                   ) -> tuple[int | None, str, subprocess.Popen[bytes] | None]:
+    """Vehicle, relay (lossy SPEC) and streamer of one flight, all stopped on return.
+
+    Returns the streamer's exit code (None: timed out), why the flight could not start
+    ("" if it did), and the vehicle process (exited).
+    """
+    loss = plan.point.get("loss", 0.0)
+    # port 0: the vehicle binds a free port itself and says which (no probe-then-bind race
+    # between workers)
+    sim_args = ["sim", "--listen", "udpin:127.0.0.1:0", "--port-file", str(files["sim.port"]),
+                "--lockstep", "--airframe", str(toml), "--seed", str(plan.seed), "--stats",
+                str(files["stats.json"])]
+    noise = plan.point.get("noise")
+    if noise is not None:
+        from .params import definitions
+
+        defaults = {d.name: d.default for d in definitions("px4")}
+        sim_args += [a for n in _NOISE_PARAMS for a in ("--param", f"{n}={defaults[n] * noise}")]
+    if loss > 0:
+        sim_args += ["--lockstep-timeout-ms", str(_LOCKSTEP_TIMEOUT_MS)]
+    pin = [] if cpu is None else ["--cpu", str(cpu)]
+    sim = relay = None
+    code: int | None = None
+    failure = ""
+    try:
+        with open(files["sim.log"], "wb") as sim_log:
+            sim = _start(_bridge(*sim_args, *pin), sim_log)
+        vport = port = _read_port(files["sim.port"], sim, files["sim.log"])
+        if loss > 0:
+            with open(files["relay.log"], "wb") as relay_log:
+                relay = _start(_bridge(
+                    "relay", "--listen", "udpin:127.0.0.1:0", "--port-file",
+                    str(files["relay.port"]), "--to", f"127.0.0.1:{vport}", "--loss",
+                    repr(loss), "--seed", str(plan.seed)), relay_log)
+            port = _read_port(files["relay.port"], relay, files["relay.log"])
+        init = ",".join(repr(v) for v in cfg.init_rad)
+        with open(files["fly.log"], "wb") as fly_log:
+            fly = _start(_bridge(
+                "fly", "--design", str(design_path), "--connect", f"udpout:127.0.0.1:{port}",
+                "--duration", repr(cfg.duration_s), "--init", init, "--record",
+                str(files["mcap"]), *pin), fly_log)
+            try:
+                code = fly.wait(timeout=cfg.timeout_s)
+            except subprocess.TimeoutExpired:
+                code = None
+            finally:
+                _stop(fly)
+    except _NoPort as exc:
+        failure = f"{'relay' if sim is not None and relay is not None else 'vehicle'}: {exc}"
+    finally:
+        _stop(relay)
+        _stop(sim)
+    return code, failure, sim
 
 
 def _add_check(row: dict[str, Any], res: Any) -> None:
@@ -439,7 +447,21 @@ def _worker_cpu() -> int | None:
 
 def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
                  pin: bool) -> dict[str, Any]:
-    return run_flight(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
+    """A flight on a Dask worker: whatever goes wrong there is a result, not a lost flight."""
+    try:
+        return run_flight(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
+    except Exception as exc:  # noqa: BLE001 - reported as the flight's result
+        if _STOPPING.is_set():
+            return {"index": plan.index, "status": "interrupted"}
+        row = {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
+               "seed": plan.seed, "status": "crashed", "verdict": "",
+               "detail": f"on the worker: {type(exc).__name__}: {exc}",
+               "mcap": f"flights/{plan.stem}.mcap"}
+        try:
+            _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
+        except OSError:
+            pass
+        return row
 
 
 def prepare(cfg: CampaignConfig, design_path: Path, out: Path
