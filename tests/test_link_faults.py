@@ -70,10 +70,12 @@ def test_lossy_flight_log_says_how_many_setpoints_were_lost(design_json: Path,
     applied = int(line.split("sent, ")[1].split(" applied")[0])
     lost = int(line.split("vehicle, ")[1].split(" lost")[0])
     assert sent - applied == lost
-    vline = next(s for s in info.stdout.splitlines() if "vehicle: disarmed:" in s)
-    assert int(vline.split("disarmed: ")[1].split(" setpoints")[0]) == applied
-    stale = int(vline.split("applied, ")[1].split(" stale")[0])
-    assert 0.12 * sent < lost - stale < 0.28 * sent  # 20 % loss on the way up
+    assert 0.12 * sent < lost < 0.28 * sent  # 20 % loss on the way up (jitter keeps order)
+    # the vehicle's own STATUSTEXT says the same, when the 20 % loss lets it through
+    vline = [s for s in info.stdout.splitlines() if "vehicle: disarmed:" in s]
+    if vline:
+        assert int(vline[0].split("disarmed: ")[1].split(" setpoints")[0]) == applied
+        assert vline[0].endswith("applied, 0 stale")
 
 
 def test_upload_through_30_percent_loss_completes_and_verifies(design_json: Path,
