@@ -246,9 +246,7 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
     for stale in files.values():
         stale.unlink(missing_ok=True)
     mcap, stats = files["mcap"], files["stats.json"]
-    row: dict[str, Any] = {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
-                           "seed": plan.seed, "cpu": cpu, "status": "", "verdict": "",
-                           "detail": "", "mcap": str(mcap.relative_to(out))}
+    row = _base_row(plan, cpu)
     t0 = time.monotonic()
     code, failure, sim = _run_processes(plan, cfg, design_path, toml, files, cpu)
     if code in (130, -signal.SIGINT, -signal.SIGTERM) or _STOPPING.is_set():
@@ -281,6 +279,13 @@ def run_flight(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir:
             row["status"], row["detail"] = "check-failed", str(exc)
     _write_json_atomically(fdir / f"{plan.stem}.json", row)
     return row
+
+
+def _base_row(plan: FlightPlan, cpu: int | None) -> dict[str, Any]:
+    """The result row of a flight before it is flown: what was planned, no outcome yet."""
+    return {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
+            "seed": plan.seed, "cpu": cpu, "status": "", "verdict": "", "detail": "",
+            "mcap": f"flights/{plan.stem}.mcap"}
 
 
 def _run_processes(plan: FlightPlan, cfg: CampaignConfig, design_path: Path, toml: Path,
@@ -453,10 +458,8 @@ def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_di
     except Exception as exc:  # noqa: BLE001 - reported as the flight's result
         if _STOPPING.is_set():
             return {"index": plan.index, "status": "interrupted"}
-        row = {"index": plan.index, **{f"vary_{k}": v for k, v in plan.point.items()},
-               "seed": plan.seed, "status": "crashed", "verdict": "",
-               "detail": f"on the worker: {type(exc).__name__}: {exc}",
-               "mcap": f"flights/{plan.stem}.mcap"}
+        row = _base_row(plan, None)
+        row["status"], row["detail"] = "crashed", f"on the worker: {type(exc).__name__}: {exc}"
         try:
             _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
         except OSError:

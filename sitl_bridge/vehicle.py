@@ -104,8 +104,9 @@ class Stats:
     stale_setpoints: int = 0
     #: received messages whose handling raised (a bug, counted instead of crashing)
     handler_errors: int = 0
-    #: setpoints accepted since the last arming
+    #: setpoints accepted, and stale ones not applied, since the last arming
     setpoints_armed: int = 0
+    stale_armed: int = 0
     #: lockstep periods advanced without a tick (lockstep_timeout_s)
     held_periods: int = 0
     #: the last 100,000 setpoint-to-apply latencies (real time), us
@@ -144,7 +145,6 @@ class Vehicle:
         self._t_ctrl = 0.0
         self._boot_wall = clock()
         self._requester = (0, 0)
-        self._stale_armed = 0
         self.running = True
 
     # -- helpers ----------------------------------------------------------------------
@@ -378,11 +378,11 @@ class Vehicle:
                 self.yaw_hold = euler_of(*self.state[:4])[2]
                 self.cascade.reset()
                 self.stats.setpoints_armed = 0
-                self._stale_armed = 0
+                self.stats.stale_armed = 0
                 self._last_setpoint_us = 0
             n = self.stats.setpoints_armed
             self.statustext("armed" if self.armed else
-                            f"disarmed: {n} setpoints applied, {self._stale_armed} stale")
+                            f"disarmed: {n} setpoints applied, {self.stats.stale_armed} stale")
             self._ack(cmd, ok, link, addr, 0 if self.armed else n)
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = _NAME_OF.get(int(vals[0])) if math.isfinite(vals[0]) else None
@@ -434,7 +434,7 @@ class Vehicle:
             stamp = int(msg.time_usec)
             if stamp and self._last_setpoint_us - 1_000_000 < stamp <= self._last_setpoint_us:
                 self.stats.stale_setpoints += 1  # a duplicate, or overtaken by a newer one
-                self._stale_armed += 1
+                self.stats.stale_armed += 1
                 return False
             self._last_setpoint_us = stamp
             self.offboard_cmd = (float(c[0]), float(c[1]), float(c[2]))
