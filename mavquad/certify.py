@@ -34,7 +34,7 @@ from .charpoly import ClosedLoopPolynomial
 from .errors import StructureError
 from .spread import box_vertices
 
-__all__ = ["CertificateResult", "certify_box", "CONDITION"]
+__all__ = ["CertificateResult", "certify_box", "certify_coefficients", "CONDITION"]
 
 #: One-line name of the sufficient condition, recorded in design documents.
 CONDITION = ("zero exclusion on the boundary of the retention disks and the gamma line, "
@@ -218,12 +218,8 @@ def certify_box(poly: ClosedLoopPolynomial, lo: ArrayLike, hi: ArrayLike, *,
         raise StructureError("coefficients are not multiaffine in (k, q); the mapping "
                              "theorem does not apply")
     lo_a, hi_a = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    des = np.asarray(desired, dtype=complex).ravel()
     qb = None if q_bounds is None else np.asarray(q_bounds, dtype=float)
     verts = _vertex_coefficients(poly, lo_a, hi_a, qb)
-    abs_max = np.abs(verts).max(axis=0)
-    bound = _fujiwara(abs_max) * 1.001 + 1e-9
-    nv = verts.shape[0]
     if poly.q:
         if qb is None:
             raise StructureError("polynomial depends on q but no q bounds were given")
@@ -231,9 +227,40 @@ def certify_box(poly: ClosedLoopPolynomial, lo: ArrayLike, hi: ArrayLike, *,
         nom_coeffs = poly.evaluate(np.asarray(nominal, dtype=float), qn)[0]
     else:
         nom_coeffs = poly.evaluate(np.asarray(nominal, dtype=float))[0]
-    why = _nominal_counts_ok(nom_coeffs, des, radius, gamma)
-    if why:
-        return CertificateResult(False, why, 0, 0.0, bound, nv)
+    return certify_coefficients(verts, nom_coeffs, desired, radius, gamma)
+
+
+def certify_coefficients(verts: ArrayLike, nominal_coeffs: ArrayLike | None, desired: ArrayLike,
+                         radius: float, gamma: float) -> CertificateResult:
+    """Zero exclusion on the boundary for a family given by its vertex coefficients.
+
+    Parameters
+    ----------
+    verts : array_like, shape (n_vertices, degree + 1)
+        Coefficients (descending, leading 1) of the family at every vertex of a box in which
+        they are multiaffine; the caller vouches for multiaffinity.
+    nominal_coeffs : array_like, shape (m + 1,), or None
+        A member whose root counts are checked (one root in each disk, the rest left of
+        gamma); it may be the product of this family with other factors. None skips the count
+        (for one factor of a product whose counts are checked on the product).
+    desired : array_like of complex
+        Retention disk centres, rad/s.
+    radius, gamma : float
+        Disk radius and gamma line, rad/s.
+
+    Returns
+    -------
+    CertificateResult
+    """
+    verts = np.asarray(verts, dtype=float)
+    des = np.asarray(desired, dtype=complex).ravel()
+    abs_max = np.abs(verts).max(axis=0)
+    bound = _fujiwara(abs_max) * 1.001 + 1e-9
+    nv = verts.shape[0]
+    if nominal_coeffs is not None:
+        why = _nominal_counts_ok(np.asarray(nominal_coeffs, dtype=float), des, radius, gamma)
+        if why:
+            return CertificateResult(False, why, 0, 0.0, bound, nv)
     ids, tmid, thalf = _boundary_curves(des, radius, gamma, bound)
     n = verts.shape[1] - 1
     deriv_w = np.arange(n, 0, -1).astype(float)

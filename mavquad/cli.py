@@ -21,7 +21,7 @@ import numpy as np
 from . import __version__
 from .airframe import Airframe, load_airframe
 from .errors import DesignInputError, MavquadError
-from .model import UncertaintySet
+from .model import UncertaintyModel, UncertaintySet
 
 EXIT_OK = 0
 EXIT_RUNTIME = 1
@@ -85,20 +85,26 @@ def _airframe(path: str | None) -> Airframe:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from .design import design_to_dict, run_design
-    from .retention import DEFAULT_DESIRED, DesignSpec
+    from .design import default_spec, design_to_dict, run_design
+    from .retention import DEFAULT_DESIRED
 
     af = _airframe(args.airframe)
     desired = parse_desired(args.desired) if args.desired else DEFAULT_DESIRED
     q = float(args.q_bound)
     if not (np.isfinite(q) and q >= 0):
         raise DesignInputError(f"--q-bound must be finite and >= 0, got {args.q_bound}")
-    spec = DesignSpec(af, desired, float(args.gamma), float(args.radius), parse_fix(args.fix),
-                      UncertaintySet(args.uncertainty, ((-q, q), (-q, q))))
+    model: UncertaintyModel = args.uncertainty or ("gyro" if args.plant == "flown" else "paper")
+    spec = default_spec(af, plant=args.plant, lag_s=args.lag_s, rate_hz=args.rate_hz,
+                        delay_periods=args.delay_periods,
+                        inertia_rel=None if args.inertia_pct is None else args.inertia_pct / 100,
+                        arm_rel=args.arm_pct / 100, lag_range_s=_lag_range(args.lag_range),
+                        desired=desired, gamma=float(args.gamma), radius=float(args.radius),
+                        fixed=parse_fix(args.fix),
+                        uncertainty=UncertaintySet(model, ((-q, q), (-q, q))))
     t0 = time.perf_counter()
     print(f"mavquad design: {af.name}, desired {args.desired or '-2+2i,-2-2i,-3'}, gamma "
-          f"{spec.gamma:g}, radius {spec.radius:g}, uncertainty {args.uncertainty} "
-          f"|q| <= {q:g}", file=sys.stderr)
+          f"{spec.gamma:g}, radius {spec.radius:g}, uncertainty {model} "
+          f"|q| <= {q:g}, plant {args.plant}", file=sys.stderr)
     res = run_design(spec, samples=args.samples, seed=args.seed, progress=_progress)
     doc = design_to_dict(res)
     _write_atomic(Path(args.output), json.dumps(doc, indent=2) + "\n")
@@ -114,11 +120,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
     sampled = cert["sampled"]
     print(f"certificate: {'PASSED' if cert['passed'] else 'FAILED ' + cert['reason']} "
           f"({cert['segments']} boundary segments, {cert['vertices']} vertices)")
+    print(f"certified: {doc['certified']}")
     print(f"sampled check: {sampled['vertices']} vertices + {sampled['random']} random members: "
           f"worst retained shift {sampled['worst_retained_shift']:.4f} (radius {spec.radius:g}), "
           f"worst residue real part {sampled['worst_residue_real']:.4f} (gamma {spec.gamma:g}), "
           f"violations {sampled['violations']}")
     return EXIT_OK if cert["passed"] and sampled["violations"] == 0 else EXIT_RUNTIME
+
+
+def _lag_range(text: str | None) -> tuple[float, float] | None:
+    """``"0.018:0.022"`` -> (lo, hi) in s."""
+    if text is None:
+        return None
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return (float(lo), float(hi))
+    except ValueError:
+        raise DesignInputError(f"--lag-range {text!r} is not LO:HI in seconds, e.g. "
+                               "0.018:0.022") from None
 
 
 def _cmd_audit(args: argparse.Namespace) -> int:
@@ -195,8 +216,23 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--gamma", type=float, default=-3.0, help="gamma line sigma (rad/s)")
     d.add_argument("--radius", type=float, default=0.1, help="retention radius rho (rad/s)")
     d.add_argument("--fix", default="", help="fixed gains, e.g. k1=0.005,k2=0.003")
-    d.add_argument("--uncertainty", choices=("paper", "gyro"), default="paper",
-                   help="where q enters A(q): as printed in (24), or the gyroscopic coupling")
+    d.add_argument("--uncertainty", choices=("paper", "gyro"), default=None,
+                   help="where q enters A(q): as printed in (24), or the gyroscopic coupling "
+                        "(default: gyro on the flown plant, paper on the ideal one)")
+    d.add_argument("--plant", choices=("flown", "ideal"), default="flown",
+                   help="design for the plant that flies (actuator lag, sampled control, "
+                        "delay; default) or the paper's (7)-(8)")
+    d.add_argument("--lag-s", type=float, default=None,
+                   help="actuator lag (s; default the airframe's actuator_tau_s)")
+    d.add_argument("--rate-hz", type=float, default=250.0,
+                   help="control rate with zero-order hold (Hz; 0 = continuous)")
+    d.add_argument("--delay-periods", type=int, default=0,
+                   help="transport delay in control periods (0 in lockstep)")
+    d.add_argument("--inertia-pct", type=float, default=None,
+                   help="each inertia within +- this %% (default 1)")
+    d.add_argument("--arm-pct", type=float, default=0.0, help="arm length within +- this %%")
+    d.add_argument("--lag-range", default=None,
+                   help="actuator lag range LO:HI in s (default the lag +- 0.002)")
     d.add_argument("--q-bound", type=float, default=0.6, help="|q_i| bound (1/s), (25)")
     d.add_argument("--samples", type=int, default=100_000,
                    help="random members in the sampled check (>= 1e5 recommended)")

@@ -3,7 +3,7 @@
 ``run_design(spec)`` chains: nominal retention -> uniform box certified -> per-gain growth
 judged on vertices -> back-off to 90 % -> final certificate -> sampled check (all vertices
 and random members of box x q-set). ``design_to_dict`` / ``design_from_dict`` give and read the
-``mavquad.design/1`` document the rest of the pipeline carries.
+``mavquad.design/2`` document the rest of the pipeline carries (``/1`` files still read).
 """
 
 from __future__ import annotations
@@ -21,14 +21,23 @@ from . import __version__
 from .airframe import Airframe, airframe_from_mapping
 from .certify import CertificateResult, certify_box
 from .charpoly import GainStructure, closed_loop_polynomial
-from .errors import DesignFileError, InfeasibleDesign
+from .errors import DesignFileError, DesignInputError, InfeasibleDesign
+from .flown import (
+    ZOH_MARGIN_FLOOR,
+    PhysicalSet,
+    certified_statement,
+    certify_flown_box,
+    member_poles,
+)
 from .model import UncertaintySet, input_matrix
+from .plant import FlownPlant
 from .retention import (
     DesignSpec,
     Retention,
     design_retention,
     retention_margins,
     vertex_box_ok,
+    vertex_half_width,
 )
 from .spread import box_samples, box_vertices, pole_spread
 
@@ -42,9 +51,15 @@ __all__ = [
     "design_to_dict",
     "design_from_dict",
     "design_hash",
+    "certified_statement_of",
+    "schema_note",
+    "zoh_margin",
+    "default_spec",
 ]
 
-SCHEMA = "mavquad.design/1"
+SCHEMA = "mavquad.design/2"
+#: Older schemas still read: /1 designs were made for the paper's plant (no lag, no hold).
+OLD_SCHEMAS = ("mavquad.design/1",)
 #: Random members of box x q-set in the sampled check (the issue asks for >= 1e5).
 DEFAULT_SAMPLES = 100_000
 #: Largest relative half-width a single gain may grow to.
@@ -81,6 +96,13 @@ class DesignResult:
     uniform_half_width: float
     certificate: CertificateResult
     sampled: SampledCheck
+    #: rad/s by which the certificate tightened radius and gamma for the hold (flown plant)
+    zoh_margin: float = 0.0
+
+    @property
+    def statement(self) -> str:
+        """One line: what is certified."""
+        return certified_statement_of(self.spec)
 
     @property
     def gains(self) -> dict[str, float]:
@@ -98,8 +120,18 @@ def _q_array(unc: UncertaintySet) -> NDArray[np.float64]:
 
 
 def certify_design_box(spec: DesignSpec, gains: Mapping[str, float],
-                       box: Mapping[str, tuple[float, float]]) -> CertificateResult:
-    """Run :func:`mavquad.certify.certify_box` on a box of the spec's free gains."""
+                       box: Mapping[str, tuple[float, float]], *,
+                       margin: float = 0.0) -> CertificateResult:
+    """Certify a box of the spec's free gains (with q and, on the flown plant, the physical
+    set); ``margin`` (rad/s) tightens the radius and the gamma line (the hold's error)."""
+    if not spec.plant.is_ideal:
+        st = spec.structure
+        return certify_flown_box(
+            st.layout, st.names, box, gains,
+            spec.physical.b_bounds(spec.airframe, spec.convention),
+            spec.physical.lam_bounds(spec.plant), _q_array(spec.uncertainty),
+            spec.uncertainty.model, spec.desired, spec.radius - margin, spec.gamma - margin,
+            spec.b, np.full(3, 1.0 / spec.plant.equivalent_lag_s()))
     poly = closed_loop_polynomial(spec.structure, spec.b, uncertainty=spec.uncertainty.model,
                                   fixed=dict(spec.fixed))
     names = [str(g) for g in poly.gains]
@@ -126,7 +158,13 @@ def _box_from_widths(spec: DesignSpec, gains: Mapping[str, float],
 
 def sampled_check(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
                   samples: int = DEFAULT_SAMPLES, seed: int = 0) -> SampledCheck:
-    """All vertices and ``samples`` random members of box x q-set, worst case reported."""
+    """All vertices and ``samples`` random members of box x q-set, worst case reported.
+
+    On the flown plant the members also draw each axis's b and lag from the physical set, and
+    their poles are the exact ones of the sampled loop.
+    """
+    if not spec.plant.is_ideal:
+        return _sampled_check_flown(spec, box, samples=samples, seed=seed)
     st = spec.structure
     lo = np.array([box[n][0] for n in st.names] + [b[0] for b in spec.uncertainty.q_bounds])
     hi = np.array([box[n][1] for n in st.names] + [b[1] for b in spec.uncertainty.q_bounds])
@@ -144,6 +182,70 @@ def sampled_check(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
     return SampledCheck(n_vert, samples, seed, worst_shift, worst_res, bad)
 
 
+def _flown_members(spec: DesignSpec, box: Mapping[str, tuple[float, float]], samples: int,
+                   rng: np.random.Generator) -> tuple[NDArray[np.float64], ...]:
+    """Vertices (gains x q x joint physical corners) and random members of the flown set:
+    (gains, q, b, lag_s) rows, and how many rows are vertices."""
+    st = spec.structure
+    glo = np.array([box[n][0] for n in st.names])
+    ghi = np.array([box[n][1] for n in st.names])
+    qb = _q_array(spec.uncertainty)
+    gv = box_vertices(np.r_[glo, qb[:, 0]], np.r_[ghi, qb[:, 1]])
+    lag_lo, lag_hi = spec.physical.lag_range(spec.plant)
+    bb = spec.physical.b_bounds(spec.airframe, spec.convention)
+    corners = [(spec.b, spec.plant.lag_s)] + [(bb[:, i], lag) for i in (0, 1)
+                                               for lag in (lag_lo, lag_hi)]
+    rows_g, rows_q, rows_b, rows_l = [], [], [], []
+    for b, lag in corners:
+        rows_g.append(gv[:, :6])
+        rows_q.append(gv[:, 6:])
+        rows_b.append(np.tile(b, (gv.shape[0], 1)))
+        rows_l.append(np.full((gv.shape[0], 3), lag))
+    n_vert = sum(r.shape[0] for r in rows_g)
+    rows_g.append(rng.uniform(glo, ghi, (samples, 6)))
+    rows_q.append(rng.uniform(qb[:, 0], qb[:, 1], (samples, 2)))
+    rows_b.append(rng.uniform(bb[:, 0], bb[:, 1], (samples, 3)))
+    rows_l.append(rng.uniform(lag_lo, lag_hi, (samples, 3)))
+    return (np.vstack(rows_g), np.vstack(rows_q), np.vstack(rows_b), np.vstack(rows_l),
+            np.array([n_vert]))
+
+
+def _sampled_check_flown(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
+                         samples: int, seed: int) -> SampledCheck:
+    st = spec.structure
+    g, q, b, lag, nv = _flown_members(spec, box, samples, np.random.default_rng(seed))
+    worst_shift, worst_res, bad = 0.0, -np.inf, 0
+    for idx in np.array_split(np.arange(g.shape[0]), max(1, g.shape[0] // 20_000)):
+        poles = member_poles(st.layout, st.names, g[idx], q[idx], b[idx], None,
+                             spec.uncertainty.model, plant=spec.plant, lag_s=lag[idx],
+                             exact=True)
+        shift, res = retention_margins(poles, spec.desired)
+        worst_shift = max(worst_shift, float(shift.max()))
+        worst_res = max(worst_res, float(res.max()))
+        bad += int(np.sum((shift >= spec.radius) | (res >= spec.gamma)))
+    return SampledCheck(int(nv[0]), samples, seed, worst_shift, worst_res, bad)
+
+
+def zoh_margin(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
+               samples: int = 2000, seed: int = 1) -> float:
+    """Largest distance (rad/s) between a pole of the exact sampled loop near the requirement
+    (within 3 radii of a desired pole, or right of gamma - 1) and the nearest pole of the
+    continuous equivalent, over the flown set's vertices and ``samples`` random members; the
+    certificate's margin is 1.5 x that, at least :data:`ZOH_MARGIN_FLOOR`."""
+    st = spec.structure
+    g, q, b, lag, _ = _flown_members(spec, box, samples, np.random.default_rng(seed))
+    exact = member_poles(st.layout, st.names, g, q, b, None, spec.uncertainty.model,
+                         plant=spec.plant, lag_s=lag, exact=True)
+    lam = 1.0 / (lag + spec.plant.equivalent_lag_s(0.0))
+    equiv = member_poles(st.layout, st.names, g, q, b, lam, spec.uncertainty.model)
+    des = np.asarray(spec.desired, dtype=complex)
+    near = (np.min(np.abs(exact[:, :, None] - des[None, None, :]), axis=2) < 3 * spec.radius) \
+        | (exact.real > spec.gamma - 1.0)
+    dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
+    worst = float(np.max(np.where(near, dist, 0.0)))
+    return max(ZOH_MARGIN_FLOOR, 1.5 * worst)
+
+
 def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 0,
                progress: Callable[[str], None] | None = None) -> DesignResult:
     """Design, certify and check a robust box of gains for ``spec``.
@@ -159,10 +261,19 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
     ret = design_retention(spec, progress=say)
     gains = ret.gains
     free = spec.free_names
-    # 1. uniform box, certified
+    # 1. uniform box, certified (on the flown plant: judged; certified at the end)
     w_u = ret.uniform_half_width
-    cert = certify_design_box(spec, gains, _box_from_widths(spec, gains, dict.fromkeys(free, w_u)))
-    if not cert.passed:
+    flown = not spec.plant.is_ideal
+    if flown:
+        w_u = vertex_half_width(spec, gains)
+        if w_u <= 0:
+            raise InfeasibleDesign(
+                "the nominal gains retain the poles on the flown plant, but a corner of the "
+                "physical set (inertia, arm, lag) with q moves a retained pole out of the "
+                "radius or a residue across gamma: shrink the uncertainty")
+    cert = None if flown else certify_design_box(
+        spec, gains, _box_from_widths(spec, gains, dict.fromkeys(free, w_u)))
+    if cert is not None and not cert.passed:
         lo_w, hi_w = 0.0, w_u
         for _ in range(_BISECT_STEPS):
             mid = 0.5 * (lo_w + hi_w)
@@ -173,7 +284,7 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
     if w_u <= 0:
         raise InfeasibleDesign("the nominal design retains the poles but no box of positive "
                                "width could be certified around it")
-    say(f"uniform box certified at +-{w_u:.4%} of each free gain")
+    say(f"uniform box {'judged' if flown else 'certified'} at +-{w_u:.4%} of each free gain")
     # 2. grow each gain in turn, judged on vertices
     widths = dict.fromkeys(free, w_u)
     for name in free:
@@ -190,25 +301,87 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
     # 3. back off by a stated safety factor, certify; shrink further until it passes
     widths = {n: _BACK_OFF * w for n, w in widths.items()}
     box = _box_from_widths(spec, gains, widths)
-    cert = certify_design_box(spec, gains, box)
+    margin = zoh_margin(spec, box) if flown else 0.0
+    if flown:
+        say(f"continuous equivalent vs exact sampled loop: margin {margin:.4f} rad/s")
+    cert = certify_design_box(spec, gains, box, margin=margin)
     factor = 1.0
     while not cert.passed and factor > 1e-3:
         factor *= _BACK_OFF
         box = _box_from_widths(spec, gains, {n: factor * w for n, w in widths.items()})
-        cert = certify_design_box(spec, gains, box)
+        cert = certify_design_box(spec, gains, box, margin=margin)
     say(f"certificate: {'passed' if cert.passed else 'FAILED: ' + cert.reason} "
         f"({cert.segments} boundary segments)")
     say(f"sampled check: all vertices and {samples} random members of box x q-set")
     check = sampled_check(spec, box, samples=samples, seed=seed)
-    return DesignResult(spec, ret, box, w_u, cert, check)
+    return DesignResult(spec, ret, box, w_u, cert, check, margin)
+
+
+#: Default physical set of a flown-plant design (``mavquad design``, the demo): each inertia
+#: within +-1 %, actuator lag in [18, 22] ms around the airframe's 20 ms, gyroscopic |q| <= 0.6
+#: (the paper's (25)); measured: the default design certifies +-0.64 % on the free gains with
+#: it, and +-2 % inertia with a [15, 25] ms lag is infeasible at the radius 0.1 (README).
+DEFAULT_INERTIA_REL = 0.01
+DEFAULT_LAG_SPREAD_S = 0.002
+
+
+def default_spec(airframe: Airframe, *, plant: str = "flown", lag_s: float | None = None,
+                 rate_hz: float = 250.0, delay_periods: int = 0,
+                 inertia_rel: float | None = None, arm_rel: float = 0.0,
+                 lag_range_s: tuple[float, float] | None = None, **spec_args: Any) -> DesignSpec:
+    """The DesignSpec ``mavquad design`` makes: flown plant and physical set by default.
+
+    Parameters
+    ----------
+    airframe : Airframe
+        The vehicle; its ``actuator_tau_s`` is the default lag, s.
+    plant : {"flown", "ideal"}
+        Design for the flown plant (lag, hold, delay) or the paper's (7)-(8).
+    lag_s, rate_hz, delay_periods : float, float, int
+        Flown plant: actuator lag (s; default the airframe's), control rate (Hz), delay
+        (control periods).
+    inertia_rel, arm_rel : float
+        Physical set: inertia and arm within +- these fractions (default 1 %, 0).
+    lag_range_s : (float, float), optional
+        Physical set: the lag range, s (default the lag +- 2 ms).
+    spec_args : dict
+        Passed to :class:`mavquad.retention.DesignSpec` (desired, gamma, radius, fixed,
+        uncertainty, ...). On the flown plant the default uncertainty is the gyroscopic
+        coupling with the paper's bounds (25).
+    """
+    if plant == "ideal":
+        return DesignSpec(airframe, **spec_args)
+    if plant != "flown":
+        raise DesignInputError(f"unknown plant {plant!r}; use 'flown' or 'ideal'")
+    lag = airframe.actuator_tau_s if lag_s is None else lag_s
+    fp = FlownPlant(lag, rate_hz, delay_periods)
+    if lag_range_s is None:
+        lag_range_s = (max(lag - DEFAULT_LAG_SPREAD_S, 1e-4), lag + DEFAULT_LAG_SPREAD_S) \
+            if lag > 0 else None
+    phys = PhysicalSet(DEFAULT_INERTIA_REL if inertia_rel is None else inertia_rel, arm_rel,
+                       lag_range_s)
+    spec_args.setdefault("uncertainty", UncertaintySet("gyro"))
+    return DesignSpec(airframe, plant=fp, physical=phys, **spec_args)
 
 
 def _pole_list(poles: Any) -> list[list[float]]:
     return [[float(np.real(z)), float(np.imag(z))] for z in np.asarray(poles, dtype=complex)]
 
 
+def certified_statement_of(spec: DesignSpec) -> str:
+    """One line saying what a design of ``spec`` certifies, in physical units."""
+    q_bound = float(np.max(np.abs(_q_array(spec.uncertainty))))
+    if spec.plant.is_ideal:
+        return (f"retained poles within {spec.radius:g} and residues left of {spec.gamma:g} "
+                f"rad/s for every gain in the box and |q| <= {q_bound:g} 1/s "
+                f"({spec.uncertainty.model} A(q)), on the paper's plant (7)-(8): no actuator "
+                "lag, continuous control")
+    return certified_statement(spec.radius, spec.gamma, spec.physical, spec.plant, q_bound,
+                               spec.airframe)
+
+
 def design_to_dict(res: DesignResult) -> dict[str, Any]:
-    """The ``mavquad.design/1`` document of a design."""
+    """The ``mavquad.design/2`` document of a design."""
     spec = res.spec
     st = spec.structure
     k = res.k_matrix()
@@ -233,10 +406,15 @@ def design_to_dict(res: DesignResult) -> dict[str, Any]:
         "radius": spec.radius,
         "residue_band": list(spec.band),
         "uncertainty": spec.uncertainty.to_dict(),
+        "plant": {"model": "ideal" if spec.plant.is_ideal else "flown",
+                  **spec.plant.to_dict()},
+        "physical": spec.physical.to_dict(),
+        "certified": res.statement,
         "objective": res.retention.objective,
         "certificate": {
             **res.certificate.to_dict(),
             "uniform_half_width": res.uniform_half_width,
+            "zoh_margin": res.zoh_margin,
             "sampled": res.sampled.to_dict(),
         },
     }
@@ -266,17 +444,19 @@ class LoadedDesign:
     gamma: float
     radius: float
     uncertainty: UncertaintySet
+    plant: FlownPlant = FlownPlant.ideal()
+    physical: PhysicalSet = PhysicalSet()
 
     def spec(self) -> DesignSpec:
         """The DesignSpec this document was made from."""
         return DesignSpec(self.airframe, self.desired, self.gamma, self.radius,
                           dict(self.doc.get("fixed", {})), self.uncertainty,
                           convention=self.doc.get("b_convention", "arm_over_inertia"),
-                          structure=self.structure)
+                          structure=self.structure, plant=self.plant, physical=self.physical)
 
 
 def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
-    """Validate and type a ``mavquad.design/1`` document.
+    """Validate and type a ``mavquad.design/2`` (or ``/1``) document.
 
     Raises
     ------
@@ -286,9 +466,9 @@ def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
     if not isinstance(doc, dict):
         raise DesignFileError(f"{source}: a design document is a JSON object")
     schema = doc.get("schema")
-    if schema != SCHEMA:
+    if schema != SCHEMA and schema not in OLD_SCHEMAS:
         raise DesignFileError(f"{source}: unknown design schema {schema!r}; this tool reads "
-                              f"{SCHEMA!r}")
+                              f"{', '.join(repr(x) for x in (SCHEMA, *OLD_SCHEMAS))}")
     for key in _REQUIRED:
         if key not in doc:
             raise DesignFileError(f"{source}: missing key {key!r}")
@@ -307,6 +487,15 @@ def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
         qb = tuple((float(a), float(b)) for a, b in unc_doc["q_bounds"])
         unc = UncertaintySet(unc_doc["model"], (qb[0], qb[1]))
         gamma, radius = float(doc["gamma"]), float(doc["radius"])
+        plant_doc = doc.get("plant") or {"lag_s": 0.0, "rate_hz": 0.0, "delay_periods": 0}
+        plant = FlownPlant(float(plant_doc["lag_s"]), float(plant_doc["rate_hz"]),
+                           int(plant_doc["delay_periods"]))
+        phys_doc = doc.get("physical") or {}
+        lag_rng = phys_doc.get("lag_s")
+        physical = PhysicalSet(float(phys_doc.get("inertia_rel", 0.0)),
+                               float(phys_doc.get("arm_rel", 0.0)),
+                               None if lag_rng is None else (float(lag_rng[0]),
+                                                             float(lag_rng[1])))
     except DesignFileError:
         raise
     except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -316,4 +505,13 @@ def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
         if not lo <= gains[n] <= hi:
             raise DesignFileError(f"{source}: gain {n}={gains[n]} lies outside its box "
                                   f"[{lo}, {hi}]")
-    return LoadedDesign(doc, af, st, k, gains, box, desired, gamma, radius, unc)
+    return LoadedDesign(doc, af, st, k, gains, box, desired, gamma, radius, unc, plant, physical)
+
+
+def schema_note(design: LoadedDesign) -> str:
+    """A one-line note for a design read from an older schema ("" for the current one)."""
+    if design.doc.get("schema") == "mavquad.design/1":
+        return ("note: this is a mavquad.design/1 file, designed and certified for the paper's "
+                "plant (no actuator lag, continuous control); remake it with `mavquad design` "
+                "to certify the flown plant")
+    return ""

@@ -243,8 +243,9 @@ def closed_loop_poles(k: ArrayLike, b: ArrayLike, plant: FlownPlant, *,
         z = z.astype(complex)
         nonzero = z != 0
         poles = np.where(nonzero, np.log(np.where(nonzero, z, 1.0)) / t, -np.inf)
-    idx = np.lexsort((poles.imag, np.round(poles.real, 9)), axis=-1)
-    return np.take_along_axis(poles, idx, axis=1)
+    out = np.asarray(poles, dtype=complex)
+    idx = np.lexsort((out.imag, np.round(out.real, 9)), axis=-1)
+    return np.take_along_axis(out, idx, axis=1)
 
 
 def _polymul(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -16,6 +16,7 @@ sane (the box grows without bound as residues go to -infinity).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 from collections.abc import Callable, Mapping, Sequence
@@ -27,7 +28,9 @@ from numpy.typing import NDArray
 from .airframe import Airframe, BConvention
 from .charpoly import GainStructure
 from .errors import DesignInputError, InfeasibleDesign, StructureError
+from .flown import ZOH_MARGIN_FLOOR, PhysicalSet, axis_options, member_poles
 from .model import UncertaintySet, input_matrix
+from .plant import FlownPlant, closed_loop_poles
 from .spread import box_vertices, pole_spread
 
 __all__ = [
@@ -39,7 +42,9 @@ __all__ = [
     "retention_margins",
     "vertex_half_width",
     "vertex_box_ok",
+    "physical_corners",
     "design_retention",
+    "nominal_poles",
 ]
 
 log = logging.getLogger(__name__)
@@ -79,6 +84,13 @@ class DesignSpec:
         The b convention of :meth:`Airframe.b`.
     structure : GainStructure
         Layout of K; pole retention supports the decoupled (9) (the default).
+    plant : FlownPlant
+        The plant designed for: the paper's (7)-(8) (``FlownPlant.ideal()``, the default here)
+        or the flown plant with actuator lag, sampled control and delay, on which retention is
+        exact and the certificate covers :attr:`physical` too.
+    physical : PhysicalSet
+        Physical uncertainty of the flown plant (inertia, arm, lag range); ignored for the
+        ideal plant.
     """
 
     airframe: Airframe
@@ -91,6 +103,8 @@ class DesignSpec:
     band_margin: float = 0.5
     convention: BConvention = "arm_over_inertia"
     structure: GainStructure = field(default_factory=GainStructure.paper)
+    plant: FlownPlant = field(default_factory=FlownPlant.ideal)
+    physical: PhysicalSet = field(default_factory=PhysicalSet)
 
     def __post_init__(self) -> None:
         des = [complex(d) for d in self.desired]
@@ -276,6 +290,24 @@ def _assignments(desired: tuple[complex, ...]) -> list[tuple[tuple[complex, ...]
     return sorted(out, key=lambda a: [[(z.real, z.imag) for z in p] for p in a])
 
 
+def _options(spec: DesignSpec, i: int, b: float, angle: float | None, rate: float | None,
+             retained: tuple[complex, ...]
+             ) -> tuple[list[tuple[float, float, tuple[complex, ...]]], str]:
+    """(k_angle, k_rate, residues) options of axis ``i`` on the spec's plant, or why none."""
+    if not spec.plant.is_ideal:
+        grid = np.linspace(spec.band[1], spec.band[0], _BAND_POINTS)
+        opts, why = axis_options(b, spec.plant, angle, rate, retained, grid)
+        return opts, (f"{AXES[i]} axis: {why}" if why else "")
+    residue_sets, why = _axis_options(AXES[i], b, angle, rate, retained, spec.band)
+    out = []
+    for residues in residue_sets:
+        roots = (*retained, *residues)
+        c1 = -sum(roots).real
+        c0 = np.prod(roots).real
+        out.append((float(c0 / b), float(c1 / b), residues))
+    return out, why
+
+
 def plan_axes(spec: DesignSpec) -> list[list[list[AxisPlan]]]:
     """For each feasible assignment, the candidate plans of each axis.
 
@@ -295,23 +327,20 @@ def plan_axes(spec: DesignSpec) -> list[list[list[AxisPlan]]]:
             ang_name, rate_name = layout[i]
             angle = _gain_value(ang_name, spec.fixed)
             rate = _gain_value(rate_name, spec.fixed)
-            options, why = _axis_options(AXES[i], float(b[i]), angle, rate, retained, spec.band)
+            options = _options(spec, i, float(b[i]), angle, rate, retained)
+            why = options[1]
             plans = []
-            for residues in options:
+            for k_angle, k_rate, residues in options[0]:
                 if any(z.real >= spec.gamma for z in residues):
                     bad = max(residues, key=lambda z: z.real)
                     why = (f"{AXES[i]} axis: residue pole {_fmt(complex(np.round(bad, 4)))} is "
                            f"not left of the gamma line {spec.gamma:g}"
-                           + (" (set by fixed gains)" if len(options) == 1 else ""))
+                           + (" (set by fixed gains)" if len(options[0]) == 1 else ""))
                     continue
                 if any(abs(z - d) <= spec.radius for z in residues for d in spec.desired):
                     why = f"{AXES[i]} axis: a residue pole falls inside a retention disk"
                     continue
-                roots = (*retained, *residues)
-                c1 = -sum(roots).real
-                c0 = np.prod(roots).real
-                plans.append(AxisPlan(AXES[i], retained, residues, float(c0 / b[i]),
-                                      float(c1 / b[i])))
+                plans.append(AxisPlan(AXES[i], retained, residues, k_angle, k_rate))
             if not plans:
                 break
             per_axis.append(plans)
@@ -374,9 +403,34 @@ def vertex_box_ok(spec: DesignSpec, gains: Mapping[str, float],
     verts = box_vertices(centre - half, centre + half)
     g = np.repeat(verts, qv.shape[0], axis=0)
     q = np.tile(qv, (verts.shape[0], 1))
-    poles = pole_spread(st, input_matrix(spec.b), g, spec.uncertainty, q)
+    if spec.plant.is_ideal:
+        poles = pole_spread(st, input_matrix(spec.b), g, spec.uncertainty, q)
+        shift, res = retention_margins(poles, spec.desired)
+        return bool(np.all(shift < spec.radius) and np.all(res < spec.gamma))
+    corners = physical_corners(spec)
+    n = g.shape[0]
+    g = np.tile(g, (len(corners), 1))
+    q = np.tile(q, (len(corners), 1))
+    b = np.repeat(np.array([c[0] for c in corners]), n, axis=0)
+    lam = np.repeat(np.array([c[1] for c in corners]), n, axis=0)
+    poles = member_poles(st.layout, st.names, g, q, b, lam, spec.uncertainty.model)
     shift, res = retention_margins(poles, spec.desired)
-    return bool(np.all(shift < spec.radius) and np.all(res < spec.gamma))
+    return bool(np.all(shift < spec.radius - ZOH_MARGIN_FLOOR)
+                and np.all(res < spec.gamma - ZOH_MARGIN_FLOOR))
+
+
+def physical_corners(spec: DesignSpec) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """(b, lambda) at the nominal vehicle and the joint corners of the physical set.
+
+    The search's judge (and only it) uses these: every axis at once at the low or high end of
+    b and of lambda. The certificate covers each axis independently.
+    """
+    bb = spec.physical.b_bounds(spec.airframe, spec.convention)
+    lb = spec.physical.lam_bounds(spec.plant)
+    nominal = (spec.b, np.full(3, 1.0 / spec.plant.equivalent_lag_s()))
+    if spec.physical.is_point:
+        return [nominal]
+    return [nominal] + [(bb[:, i], lb[:, j]) for i in (0, 1) for j in (0, 1)]
 
 
 def vertex_half_width(spec: DesignSpec, gains: Mapping[str, float], *, upper: float = 0.5,
@@ -411,6 +465,19 @@ def _score(spec: DesignSpec, plans: Sequence[AxisPlan]) -> tuple[float, float]:
     return (round(width, 3), min(margin, 0.5 * spec.band_width))
 
 
+def nominal_poles(spec: DesignSpec, gains: Mapping[str, float]) -> NDArray[np.complex128]:
+    """Closed-loop poles of the nominal vehicle with ``gains`` on the spec's plant, rad/s.
+
+    Ideal plant: the 6 poles of (11). Flown plant: the exact poles of the sampled loop with the
+    airframe's lag (9, plus 3 per period of delay).
+    """
+    st = spec.structure
+    if spec.plant.is_ideal:
+        return pole_spread(st, input_matrix(spec.b), [gains[n] for n in st.names])[0]
+    k = st.matrix([gains[n] for n in st.names])
+    return closed_loop_poles(k, spec.b, spec.plant, model=spec.uncertainty.model)[0]
+
+
 def design_retention(spec: DesignSpec, progress: Callable[[str], None] | None = None
                      ) -> Retention:
     """Choose the assignment and residue poles that maximise the vertex-judged box.
@@ -420,10 +487,13 @@ def design_retention(spec: DesignSpec, progress: Callable[[str], None] | None = 
     keeping the candidate with the widest uniform box.
     """
     feasible = plan_axes(spec)
+    # the residue search judges boxes on the nominal vehicle (cheap); the physical set is
+    # judged when the box grows and certified at the end (mavquad.design)
+    spec_search = dataclasses.replace(spec, physical=PhysicalSet())
     best: tuple[tuple[float, float], list[AxisPlan]] | None = None
     for n_assign, per_axis in enumerate(feasible, start=1):
         choice = [opts[0] for opts in per_axis]
-        score = _score(spec, choice)
+        score = _score(spec_search, choice)
         for _sweep in range(2):
             for i, opts in enumerate(per_axis):
                 if len(opts) == 1:
@@ -431,7 +501,7 @@ def design_retention(spec: DesignSpec, progress: Callable[[str], None] | None = 
                 for cand in opts:
                     trial = list(choice)
                     trial[i] = cand
-                    s = _score(spec, trial)
+                    s = _score(spec_search, trial)
                     if s > score:
                         score, choice = s, trial
         if progress is not None:
@@ -442,8 +512,7 @@ def design_retention(spec: DesignSpec, progress: Callable[[str], None] | None = 
     plans = best[1]
     width = vertex_half_width(spec, _gains_from_plans(spec, plans))
     gains = _gains_from_plans(spec, plans)
-    st = spec.structure
-    poles = pole_spread(st, input_matrix(spec.b), [gains[n] for n in st.names])[0]
+    poles = nominal_poles(spec, gains)
     shift, _ = retention_margins(poles, spec.desired)
     taken = np.zeros(poles.size, dtype=bool)
     for d in spec.desired:

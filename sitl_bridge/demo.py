@@ -59,9 +59,8 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     """Run the loop into ``out``; returns what the report holds."""
     from mavquad.airframe import Airframe
     from mavquad.audit import run_audit
-    from mavquad.design import design_from_dict, design_to_dict, run_design
+    from mavquad.design import default_spec, design_from_dict, design_to_dict, run_design
     from mavquad.plots import write_figures
-    from mavquad.retention import DesignSpec
 
     from . import __version__
     from .fly import fly
@@ -76,7 +75,7 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     t_all = time.perf_counter()
     result: dict[str, Any] = {"files": {}}
     _step(say, "1/8 design with defaults (certified box, 1e5 sampled members)")
-    res = run_design(DesignSpec(Airframe.paper()))
+    res = run_design(default_spec(Airframe.paper()))
     doc = design_to_dict(res)
     (out / "design.json").write_text(json.dumps(doc, indent=2) + "\n")
     design = design_from_dict(doc)
@@ -167,6 +166,9 @@ def _report(r: dict[str, Any]) -> str:
         lo, hi = doc["box"][n]
         lines.append(f"| {n} | {g:.6g} | {lo:.6g} | {hi:.6g} |")
     cert = doc["certificate"]
+    poles = ", ".join(f"{re:.3f}{im:+.3f}i" if im else f"{re:.3f}" for re, im in doc["poles"])
+    lines += ["", f"Certified: {doc['certified']}.", "",
+              f"Flown-plant poles of the nominal design ({doc['plant']['model']} plant): {poles}."]
     lines += ["", f"Certificate: {'passed' if cert['passed'] else 'FAILED'} ({cert['condition']}); "
               f"sampled check over {cert['sampled']['vertices']} vertices and "
               f"{cert['sampled']['random']} random members: worst retained shift "

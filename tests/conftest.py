@@ -17,8 +17,16 @@ def paper_airframe() -> Airframe:
 
 @pytest.fixture(scope="session")
 def default_design(paper_airframe: Airframe) -> DesignResult:
-    """The design `mavquad design` makes with no options (100k sampled members)."""
+    """The paper's-plant design (`mavquad design --plant ideal`, 100k sampled members)."""
     return run_design(DesignSpec(paper_airframe))
+
+
+@pytest.fixture(scope="session")
+def flown_design(paper_airframe: Airframe) -> DesignResult:
+    """The design `mavquad design` makes with no options: the flown plant (20k members)."""
+    from mavquad.design import default_spec
+
+    return run_design(default_spec(paper_airframe), samples=20_000)
 
 
 @pytest.fixture

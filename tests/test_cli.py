@@ -31,7 +31,9 @@ def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_design_writes_a_versioned_document(design_file: Path) -> None:
     doc = json.loads(design_file.read_text())
-    assert doc["schema"] == "mavquad.design/1"
+    assert doc["schema"] == "mavquad.design/2"
+    assert doc["plant"]["model"] == "flown"
+    assert doc["plant"]["rate_hz"] == 250.0
     assert doc["certificate"]["passed"] is True
 
 
@@ -69,11 +71,17 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: tuple[st
     assert not (tmp_path / "d.json").exists()
 
 
-def test_infeasible_design_exits_2_naming_axis_and_pole(tmp_path: Path) -> None:
-    out = run("design", "--fix", "k1=0.005,k2=0.003", "-o", "d.json", cwd=tmp_path)
+@pytest.mark.parametrize(("plant", "root"), [("ideal", "-2.0216"), ("flown", "-1.9982")])
+def test_infeasible_design_exits_2_naming_axis_and_pole(tmp_path: Path, plant: str,
+                                                        root: str) -> None:
+    # (20)'s fixed roll gains put a root right of gamma -3: -2.0216 on (7)-(8) (the paper's
+    # s^2 + b1 k2 s + b1 k1 by hand: -b1 k2 / 2 + sqrt(...) = -2.0216), -1.9982 with the
+    # 20 ms lag sampled at 250 Hz
+    out = run("design", "--plant", plant, "--fix", "k1=0.005,k2=0.003", "-o", "d.json",
+              cwd=tmp_path)
     assert out.returncode == 2
     assert "roll axis" in out.stderr
-    assert "-2.0216" in out.stderr
+    assert root in out.stderr
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "d.json").exists()
 

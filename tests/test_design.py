@@ -42,7 +42,7 @@ def test_box_contains_nominal_and_is_not_trivial(default_design: DesignResult) -
 
 def test_document_fields(default_design: DesignResult) -> None:
     doc = design_to_dict(default_design)
-    assert doc["schema"] == SCHEMA == "mavquad.design/1"
+    assert doc["schema"] == SCHEMA == "mavquad.design/2"
     for key in REQUIRED:
         assert key in doc
     assert len(doc["b"]) == 3
