@@ -41,7 +41,7 @@ import numpy as np
 
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign, design_from_dict, design_hash
-from mavquad.model import input_matrix
+from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant, closed_loop_poles
 
 from .errors import BridgeError
 from .vary import Dimension, airframe_for, parse_spec, sample
@@ -98,37 +98,25 @@ class FlightPlan:
 def plan_flights(cfg: CampaignConfig, design: LoadedDesign) -> tuple[list[Dimension],
                                                                      list[FlightPlan]]:
     """The dimensions of the SPEC and one plan per flight (pure, seeded)."""
-    dims = parse_spec(cfg.spec, design.airframe)
+    dims = parse_spec(cfg.spec, design.airframe, design)
     points = sample(dims, cfg.flights, cfg.seed, cfg.sampler)
     return dims, [FlightPlan(i, p, cfg.seed * 100_003 + i) for i, p in enumerate(points)]
 
 
 def predicted_poles(design: LoadedDesign, airframe: Airframe) -> np.ndarray:
-    """The six slowest closed-loop poles of ``K`` on ``airframe``, with its actuator lag and
-    its rotor gyroscopic coupling (rad/s), sorted by imaginary then real part.
+    """The six slowest closed-loop poles of ``K`` on ``airframe`` as the campaign flies it
+    (rad/s), sorted by imaginary then real part.
 
-    The plant is (7)-(8) with ``b = l / I`` and the rotor's gyroscopic coupling as the
-    simulated vehicle has it (the physical cross product: ``A[1, 3] = -Jr Omega_r / Ixx``,
-    ``A[3, 1] = +Jr Omega_r / Iyy``); the torque follows ``-K x`` through a first-order lag
-    ``actuator_tau_s`` (9 states).
+    The flown plant of :mod:`mavquad.plant`: ``b = l / I``, the airframe's actuator lag, the
+    vehicle's 250 Hz zero-order hold (lockstep, no delay), and the rotor's gyroscopic coupling
+    as the simulated vehicle has it (the physical cross product: ``A[1, 3] = -Jr Omega_r /
+    Ixx``, ``A[3, 1] = +Jr Omega_r / Iyy``).
     """
-    a = np.zeros((6, 6))
-    a[0, 1] = a[2, 3] = a[4, 5] = 1.0
     h = airframe.jr_kg_m2 * airframe.omega_r_rad_s
-    a[1, 3], a[3, 1] = -h / airframe.ixx_kg_m2, h / airframe.iyy_kg_m2
-    bm = input_matrix(airframe.b())
-    k = np.asarray(design.k, dtype=float)
-    tau = airframe.actuator_tau_s
-    if tau <= 0:
-        poles = np.linalg.eigvals(a - bm @ k)
-    else:
-        big = np.zeros((9, 9))
-        big[:6, :6] = a
-        big[:6, 6:] = bm
-        big[6:, :6] = -k / tau
-        big[6:, 6:] = -np.eye(3) / tau
-        poles = np.linalg.eigvals(big)
-        poles = poles[np.argsort(-poles.real)][:6]
+    q = (-h / airframe.ixx_kg_m2, h / airframe.iyy_kg_m2)
+    plant = FlownPlant(airframe.actuator_tau_s, DEFAULT_RATE_HZ, 0)
+    poles = closed_loop_poles(np.asarray(design.k, dtype=float), airframe.b(), plant, q=q)[0]
+    poles = poles[np.argsort(-poles.real)][:6]
     return poles[np.lexsort((poles.real, poles.imag))]
 
 

@@ -18,7 +18,11 @@ name          what                                                   nominal
 ============  =====================================================  ===========
 
 Example: ``ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.01:0.03,
-loss=0:0.05``. With Table I (``Jr / Ixx = 0.98``), ``omega_r=-0.6:0.6`` rad/s spans the
+loss=0:0.05``. ``certified`` stands for the design's certified physical set (each inertia and
+the arm within the design's +- fractions, the lag in its range, Omega_r within what the
+certified |q| bound allows), and ``certified*F`` for that set with every half-range times F
+(e.g. ``certified*2``, beyond the certificate); other items may follow it, e.g.
+``certified,noise=0.5:2``. With Table I (``Jr / Ixx = 0.98``), ``omega_r=-0.6:0.6`` rad/s spans the
 paper's ``q`` bounds of (25), +-0.6 1/s; hundreds of rad/s couple roll and pitch far beyond
 anything the design was made for. The sample is a scrambled Latin hypercube
 (``scipy.stats.qmc``; Sobol with ``sampler="sobol"``), so the same SPEC, N and seed give the
@@ -35,11 +39,12 @@ import numpy as np
 from scipy.stats import qmc
 
 from mavquad.airframe import Airframe
+from mavquad.design import LoadedDesign
 
 from .errors import BridgeError
 
 __all__ = ["VaryError", "Dimension", "parse_spec", "sample", "airframe_for", "NAMES",
-           "DEFAULT_SPEC"]
+           "DEFAULT_SPEC", "certified_spec"]
 
 #: name -> (Airframe field or None, unit, whether only +-% makes sense)
 NAMES: dict[str, tuple[str | None, str, bool]] = {
@@ -77,8 +82,71 @@ def _nominal(name: str, airframe: Airframe) -> float:
     return 1.0 if name == "noise" else 0.0
 
 
-def parse_spec(spec: str, airframe: Airframe) -> list[Dimension]:
+def certified_spec(design: LoadedDesign, factor: float = 1.0) -> str:
+    """The SPEC of a design's certified physical set, every half-range times ``factor``.
+
+    Parameters
+    ----------
+    design : LoadedDesign
+        A design; its ``physical`` set, plant lag and q bounds are read.
+    factor : float
+        Scale of each half-range (1: the certified set; 2: twice as wide).
+
+    Returns
+    -------
+    str
+        E.g. ``"ixx=1%,iyy=1%,izz=1%,lag=0.018:0.022,omega_r=-0.606:0.606"``.
+    """
+    if not (math.isfinite(factor) and factor > 0):
+        raise VaryError(f"--vary certified*{factor:g}: the factor must be positive")
+    af, phys = design.airframe, design.physical
+    items = []
+    inertia = 100 * phys.inertia_rel * factor
+    if inertia:
+        items += [f"{n}={inertia:.6g}%" for n in ("ixx", "iyy", "izz")]
+    if phys.arm_rel:
+        items.append(f"arm={100 * phys.arm_rel * factor:.6g}%")
+    lo, hi = phys.lag_range(design.plant) if not design.plant.is_ideal else (
+        af.actuator_tau_s, af.actuator_tau_s)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * factor
+    if half:
+        items.append(f"lag={max(mid - half, 0.0):.6g}:{mid + half:.6g}")
+    q_bound = max(abs(v) for pair in design.uncertainty.q_bounds for v in pair)
+    if q_bound and af.jr_kg_m2 > 0:
+        i_min = min(af.ixx_kg_m2, af.iyy_kg_m2) * (1 - phys.inertia_rel)
+        om = q_bound * i_min / af.jr_kg_m2 * factor
+        items.append(f"omega_r={-om:.6g}:{om:.6g}")
+    if not items:
+        raise VaryError("--vary certified: the design certifies no physical uncertainty "
+                        "(a point); vary something by name instead")
+    return ",".join(items)
+
+
+def _expand_certified(spec: str, design: LoadedDesign | None) -> str:
+    head, _, rest = spec.partition(",")
+    word = head.strip()
+    if not word.startswith("certified"):
+        return spec
+    if design is None:
+        raise VaryError("--vary certified needs a design")
+    factor = 1.0
+    if word != "certified":
+        if not word.startswith("certified*"):
+            raise VaryError(f"--vary {word!r}: write certified or certified*F, e.g. "
+                            "certified*2")
+        try:
+            factor = float(word[len("certified*"):])
+        except ValueError:
+            raise VaryError(f"--vary {word!r}: F in certified*F must be a number") from None
+    base = certified_spec(design, factor)
+    return base + ("," + rest if rest.strip() else "")
+
+
+def parse_spec(spec: str, airframe: Airframe, design: LoadedDesign | None = None
+               ) -> list[Dimension]:
     """The dimensions of ``spec`` (see the module docstring), in the order given.
+
+    ``design`` is needed for ``certified`` (the design's certified physical set).
 
     Raises
     ------
@@ -86,6 +154,7 @@ def parse_spec(spec: str, airframe: Airframe) -> list[Dimension]:
         An unknown name, a malformed range, a repeated name, or a range outside what the
         quantity can be (negative inertia, loss above 1).
     """
+    spec = _expand_certified(spec, design)
     dims: list[Dimension] = []
     for item in (s.strip() for s in spec.split(",")):
         if not item:
@@ -132,6 +201,7 @@ def sample(dims: list[Dimension], n: int, seed: int, sampler: str = "lhs"
     """``n`` points of the box ``dims``, seeded: a scrambled Latin hypercube or Sobol.
 
     >>> from mavquad.airframe import Airframe
+from mavquad.design import LoadedDesign
     >>> d = parse_spec("ixx=10%,loss=0:0.1", Airframe.paper())
     >>> pts = sample(d, 4, seed=1)
     >>> pts == sample(d, 4, seed=1), len(pts), sorted(pts[0])
