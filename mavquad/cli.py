@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,15 +63,9 @@ def parse_fix(text: str) -> dict[str, float]:
 
 def _write_atomic(path: Path, text: str) -> None:
     """Write a file completely or not at all."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from .api import write_atomic
+
+    write_atomic(path, text)
 
 
 def _progress(msg: str) -> None:
@@ -162,16 +154,9 @@ def _cmd_audit(args: argparse.Namespace) -> int:
 
 
 def _load(path: str) -> Any:
-    from .design import design_from_dict
+    from .api import load_design
 
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise DesignInputError(f"{p}: cannot read design: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise DesignInputError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    return design_from_dict(doc, source=str(p))
+    return load_design(path)
 
 
 def _cmd_spread(args: argparse.Namespace) -> int:

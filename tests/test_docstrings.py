@@ -8,7 +8,8 @@ import re
 
 import pytest
 
-MODULES = ["airframe", "model", "charpoly", "kharitonov", "spread", "certify", "retention",
+MODULES = ["airframe", "model", "charpoly", "kharitonov", "spread", "certify", "retention", "plant",
+           "flown", "api",
            "design", "response", "audit", "plots", "errors"]
 
 
