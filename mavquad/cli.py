@@ -79,6 +79,7 @@ def _airframe(path: str | None) -> Airframe:
 def _cmd_design(args: argparse.Namespace) -> int:
     from .design import default_spec, design_to_dict, run_design
     from .retention import DEFAULT_DESIRED
+    from .stacks import stack_limits
 
     af = _airframe(args.airframe)
     desired = parse_desired(args.desired) if args.desired else DEFAULT_DESIRED
@@ -92,7 +93,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
                         arm_rel=args.arm_pct / 100, lag_range_s=_lag_range(args.lag_range),
                         desired=desired, gamma=float(args.gamma), radius=float(args.radius),
                         fixed=parse_fix(args.fix),
-                        uncertainty=UncertaintySet(model, ((-q, q), (-q, q))))
+                        uncertainty=UncertaintySet(model, ((-q, q), (-q, q))),
+                        limits=None if args.stack is None else stack_limits(args.stack))
     t0 = time.perf_counter()
     print(f"mavquad design: {af.name}, desired {args.desired or '-2+2i,-2-2i,-3'}, gamma "
           f"{spec.gamma:g}, radius {spec.radius:g}, uncertainty {model} "
@@ -216,6 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--inertia-pct", type=float, default=None,
                    help="each inertia within +- this %% (default 1)")
     d.add_argument("--arm-pct", type=float, default=0.0, help="arm length within +- this %%")
+    d.add_argument("--stack", choices=("px4", "ardupilot"), default=None,
+                   help="keep the gains within this stack's documented angle-P and rate-P "
+                        "ranges (or say which desired pole cannot be represented)")
     d.add_argument("--lag-range", default=None,
                    help="actuator lag range LO:HI in s (default the lag +- 0.002)")
     d.add_argument("--q-bound", type=float, default=0.6, help="|q_i| bound (1/s), (25)")

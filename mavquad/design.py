@@ -409,6 +409,7 @@ def design_to_dict(res: DesignResult) -> dict[str, Any]:
         "plant": {"model": "ideal" if spec.plant.is_ideal else "flown",
                   **spec.plant.to_dict()},
         "physical": spec.physical.to_dict(),
+        "stack_limits": None if spec.limits is None else spec.limits.stack,
         "certified": res.statement,
         "objective": res.retention.objective,
         "certificate": {

@@ -31,6 +31,7 @@ from .errors import DesignInputError, InfeasibleDesign, StructureError
 from .flown import ZOH_MARGIN_FLOOR, PhysicalSet, axis_options, member_poles
 from .model import UncertaintySet, input_matrix
 from .plant import FlownPlant, closed_loop_poles
+from .stacks import CascadeLimits
 from .spread import box_vertices, pole_spread
 
 __all__ = [
@@ -91,6 +92,9 @@ class DesignSpec:
     physical : PhysicalSet
         Physical uncertainty of the flown plant (inertia, arm, lag range); ignored for the
         ideal plant.
+    limits : CascadeLimits, optional
+        A flight stack's documented angle-P and rate-P ranges the nominal gains must map into
+        (:mod:`mavquad.stacks`); None for no constraint.
     """
 
     airframe: Airframe
@@ -105,6 +109,7 @@ class DesignSpec:
     structure: GainStructure = field(default_factory=GainStructure.paper)
     plant: FlownPlant = field(default_factory=FlownPlant.ideal)
     physical: PhysicalSet = field(default_factory=PhysicalSet)
+    limits: CascadeLimits | None = None
 
     def __post_init__(self) -> None:
         des = [complex(d) for d in self.desired]
@@ -340,6 +345,12 @@ def plan_axes(spec: DesignSpec) -> list[list[list[AxisPlan]]]:
                 if any(abs(z - d) <= spec.radius for z in residues for d in spec.desired):
                     why = f"{AXES[i]} axis: a residue pole falls inside a retention disk"
                     continue
+                if spec.limits is not None:
+                    bad_param = spec.limits.violation(i, k_angle, k_rate, spec.airframe)
+                    if bad_param:
+                        held = ", ".join(_fmt(z) for z in retained) or "no desired pole"
+                        why = f"{AXES[i]} axis retaining {held}: {bad_param}"
+                        continue
                 plans.append(AxisPlan(AXES[i], retained, residues, k_angle, k_rate))
             if not plans:
                 break

@@ -9,7 +9,7 @@ import re
 import pytest
 
 MODULES = ["airframe", "model", "charpoly", "kharitonov", "spread", "certify", "retention", "plant",
-           "flown", "api",
+           "flown", "api", "stacks",
            "design", "response", "audit", "plots", "errors"]
 
 
