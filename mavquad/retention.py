@@ -31,8 +31,8 @@ from .errors import DesignInputError, InfeasibleDesign, StructureError
 from .flown import ZOH_MARGIN_FLOOR, PhysicalSet, axis_options, member_poles
 from .model import UncertaintySet, input_matrix
 from .plant import FlownPlant, closed_loop_poles
-from .stacks import CascadeLimits
 from .spread import box_vertices, pole_spread
+from .stacks import CascadeLimits
 
 __all__ = [
     "AXES",
