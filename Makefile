@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench clean venv
+.PHONY: demo test test-under-load lint typecheck unit bench mutate clean venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,8 +30,15 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad
 
+# Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
+# outcome depends on this machine's timing, one at a time. Both always run; the target fails
+# if either did. WORKERS=1 runs the first part in one process too.
+WORKERS ?= 2
 unit: $(STAMP)
-	$(BIN)/python -m pytest
+	@rc=0; \
+	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone" --durations=10 || rc=$$?; \
+	$(BIN)/python -m pytest -m alone --durations=5 || rc=$$?; \
+	exit $$rc
 
 test: lint typecheck unit
 

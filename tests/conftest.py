@@ -27,14 +27,26 @@ def rng() -> np.random.Generator:
 
 
 @pytest.fixture(scope="session")
-def design_json(default_design: DesignResult, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
-    """The default design written to a design.json file."""
+def design_json(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """The default design written to a design.json file, made once per run: pytest-xdist's
+    workers share one file (the first to ask computes it, under a lock, the others wait)."""
+    import fcntl
     import json
+    import os
 
     from mavquad.design import design_to_dict
 
-    path = tmp_path_factory.mktemp("design") / "design.json"
-    path.write_text(json.dumps(design_to_dict(default_design)))
+    root = tmp_path_factory.getbasetemp()
+    if hasattr(request.config, "workerinput"):  # an xdist worker: its parent is the run's
+        root = root.parent
+    path = root / "design.json"
+    with open(root / "design.json.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not path.exists():
+            doc = design_to_dict(request.getfixturevalue("default_design"))
+            tmp = root / "design.json.tmp"
+            tmp.write_text(json.dumps(doc))
+            os.replace(tmp, path)
     return path
 
 
