@@ -135,8 +135,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
                         args.noise == "default", args.lockstep_timeout_ms / 1000.0)
     veh = Vehicle(cfg, links)
-    if args.port_file:
-        _write_port(args.port_file, links[0].sock.getsockname()[1])
     for text in args.param:
         name, sep, value = text.partition("=")
         why = "give NAME=VALUE" if not sep else ""
@@ -155,6 +153,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                 lk.close()
             raise LinkError(f"--param {text!r}: {why}")
     stop = _Stop()
+    if args.port_file:  # written last: bound, configured and stopping cleanly on SIGTERM
+        _write_port(args.port_file, links[0].sock.getsockname()[1])
     print(f"sitl-bridge sim: {args.flavor} quadrotor on {', '.join([args.listen, *args.gcs])} "
           f"({'lockstep' if args.lockstep else 'real time'}, {args.physics_hz} Hz physics"
           f"{', signed' if key else ''})",
@@ -461,9 +461,9 @@ def _cmd_relay(args: argparse.Namespace) -> int:
         raise LinkError(str(exc)) from None
     except OSError as exc:
         raise LinkError(f"{args.listen}: {exc.strerror}") from None
-    if args.port_file:
-        _write_port(args.port_file, relay.front.getsockname()[1])
     stop = _Stop()
+    if args.port_file:  # written once SIGTERM stops the relay cleanly
+        _write_port(args.port_file, relay.front.getsockname()[1])
     print(f"sitl-bridge relay: {args.listen} -> {args.to}, loss {imp.loss:g}, delay "
           f"{imp.delay_ms:g} +- {imp.jitter_ms:g} ms, duplicate {imp.duplicate:g}, reorder "
           f"{imp.reorder:g}", file=sys.stderr, flush=True)
@@ -689,7 +689,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="inject N hostile frames towards the client, as from the vehicle")
     rl.add_argument("--fuzz-up", type=int, default=0, metavar="N",
                     help="inject N hostile frames towards the vehicle")
-    rl.add_argument("--fuzz-rate", type=float, default=10_000.0, help="frames/s injected")
+    rl.add_argument("--fuzz-rate", type=float, default=10_000.0,
+                    help="frames/s injected, at most (a busy relay sends fewer)")
     rl.add_argument("--port-file", help="write the port bound by --listen here")
     rl.add_argument("--fuzz-after", type=float, default=0.0,
                     help="start injecting this many s after the first client datagram")
