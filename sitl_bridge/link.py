@@ -40,6 +40,10 @@ Address = tuple[str, int]
 PEER_TIMEOUT_S = 5.0
 #: Frames are packed into datagrams of at most this many bytes (below a 1500-byte MTU).
 _MAX_DATAGRAM = 1400
+#: Datagrams one ``recv`` reads at most: a flood that arrives faster than it is parsed must
+#: not keep ``recv`` from returning (a streamer would stop answering, its watchdog would fire
+#: while it held fresh telemetry); the rest stays queued in the socket for the next call.
+_MAX_DRAIN = 512
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_S = 1420070400
 _UNSIGNED_OK: frozenset[int] = frozenset()  # with a key, no unsigned frame is accepted
@@ -368,9 +372,10 @@ class Link:
         self._pending.extendleft(reversed(items))
 
     def _drain(self, out: list[tuple[Any, Address]]) -> int:
-        """Read every datagram (or TCP chunk) already queued, without blocking."""
+        """Read the datagrams (or TCP chunks) already queued, without blocking; at most
+        :data:`_MAX_DRAIN` of them."""
         n = 0
-        while True:
+        while n < _MAX_DRAIN:
             try:
                 if self.endpoint.kind == "tcp":
                     data = self.sock.recv(65535)
@@ -388,6 +393,7 @@ class Link:
                 for msg, _a in got:
                     tap(msg, "rx")
             out.extend(got)
+        return n
 
     def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
         """Messages already queued, or those that arrive within ``timeout_s``."""

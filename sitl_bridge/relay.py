@@ -13,10 +13,11 @@ Outages: ``--blackout AT:FOR`` (s after the relay starts, repeatable) drops ever
 directions for ``FOR`` seconds, to rehearse a link that dies and comes back.
 
 Fuzzing through the relay: ``--fuzz-down N`` sends N hostile frames (:mod:`sitl_bridge.fuzz`)
-to the client as if from the vehicle, at ``--fuzz-rate`` frames/s, interleaved with the real
-traffic; ``--fuzz-up N`` sends them to the vehicle; both start ``--fuzz-after`` s after the first
-client datagram. The client sees them from the address it
-talks to, so they reach its parser (a stray address would be dropped unread).
+to the client as if from the vehicle, at ``--fuzz-rate`` frames/s at most (a relay that falls
+behind sends fewer, and says how many), interleaved with the real traffic; ``--fuzz-up N``
+sends them to the vehicle; both start ``--fuzz-after`` s after the first client datagram. The
+client sees them from the address it talks to, so they reach its parser (a stray address
+would be dropped unread).
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ import numpy as np
 from .link import parse_url
 
 __all__ = ["Impairments", "RelayStats", "Relay"]
+
+#: Hostile frames sent per loop turn at most, in s of the injection rate: the real traffic
+#: waits for no longer than this (plus the time to build the frames).
+_INJECT_BURST_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -123,10 +128,17 @@ class Relay:
             if self._client_since is None or now < self._client_since + self.inject_after_s:
                 self._inject_t[direction] = now  # start when a client has been here a while
                 continue
-            due = int((now - self._inject_t[direction]) * self.inject_rate_per_s)
+            rate = self.inject_rate_per_s
+            due = int((now - self._inject_t[direction]) * rate)
             if due <= 0:
                 continue
-            self._inject_t[direction] += due / self.inject_rate_per_s
+            # one burst at most per turn, and a backlog of at most one more: a relay that
+            # falls behind (a busy machine) injects fewer frames, never a burst that grows
+            # until it holds back the real traffic for seconds
+            burst = max(1, int(rate * _INJECT_BURST_S))
+            due = min(due, burst)
+            self._inject_t[direction] = max(self._inject_t[direction] + due / rate,
+                                            now - burst / rate)
             for _ in range(due):
                 item = next(frames, None)
                 if item is None:
