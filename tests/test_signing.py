@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from sitl_procs import bridge, fly, free_udp_port, running_sim
 
-from sitl_bridge.client import command, identify
+from sitl_bridge.client import command, identify, wait_for
 from sitl_bridge.errors import LinkError
 from sitl_bridge.link import Link, load_signing_key, mavlink, open_link
 from sitl_bridge.upload import read_param, set_param
@@ -66,6 +66,15 @@ def _received(link: Link, seconds: float) -> list[str]:
     return names
 
 
+def _received_until(link: Link, wanted: set[str], timeout_s: float) -> list[str]:
+    """Every message type received until all of ``wanted`` were among them (or the deadline)."""
+    end = time.monotonic() + timeout_s
+    names: list[str] = []
+    while time.monotonic() < end and not wanted <= set(names):
+        names += [m.get_type() for m, _ in link.recv(0.05)]
+    return names
+
+
 def test_intruders_cannot_set_parameters_or_inject_torque_and_replays_are_refused(
         key_file: Path, tmp_path: Path) -> None:
     port = free_udp_port()
@@ -98,11 +107,11 @@ def test_intruders_cannot_set_parameters_or_inject_torque_and_replays_are_refuse
             set_param(gcs, info, "MC_ROLL_P", before, ptype)
             intruder.send_raw(captured)
             gcs.send_raw(captured)  # even from the address that first sent it
-            time.sleep(0.3)
+            # one socket on the vehicle, read in order: the replays are handled before the read
             assert read_param(gcs, info, "MC_ROLL_P")[0] == before  # the replay was refused
-            att = [m for m, _ in gcs.recv(0.3) if m.get_type() == "ATTITUDE"]
-            assert att
-            assert abs(att[-1].roll) < 0.01
+            att = wait_for(gcs, lambda m: m.get_type() == "ATTITUDE", 10.0)
+            assert att is not None
+            assert abs(att.roll) < 0.01
         finally:
             for lk in (gcs, intruder, forger):
                 lk.close()
@@ -115,7 +124,7 @@ def test_intruders_cannot_set_parameters_or_inject_torque_and_replays_are_refuse
 
 
 def _wait_value(link: Link, info: object, value: float) -> bool:
-    end = time.monotonic() + 2.0
+    end = time.monotonic() + 10.0
     while time.monotonic() < end:
         for m, _ in link.recv(0.05):
             if m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLL_P":
@@ -151,9 +160,11 @@ def test_everything_a_keyed_vehicle_sends_is_signed(key_file: Path) -> None:
         gcs = open_link(f"udpout:127.0.0.1:{port}", signing_key=key)
         try:
             identify(gcs, 5.0)
-            got = _received(gcs, 0.5)
+            # HEARTBEAT and SYS_STATUS come at 1 Hz: wait for them, however busy the machine
+            got = _received_until(gcs, {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"}, 30.0)
         finally:
             gcs.close()
     assert {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"} <= set(got)
+    assert len(got) > 10  # ATTITUDE at 250 Hz meanwhile: many frames, each checked below
     assert gcs.signing_stats.unsigned == 0  # a keyed link refuses unsigned frames...
     assert gcs.signing_stats.accepted >= len(got)  # ...and every one it took was signed
