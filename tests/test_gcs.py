@@ -19,24 +19,52 @@ from sitl_procs import bridge, free_udp_port, running_sim
 mavlink = mavutil.mavlink
 
 
+#: How long a wait for the vehicle may take on a busy machine, s (a deadline, not a sleep).
+DEADLINE_S = 30.0
+
+
 def _gcs(port: int) -> object:
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                       dialect="common")
-    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
-    assert conn.wait_heartbeat(timeout=5) is not None
+    deadline = time.monotonic() + DEADLINE_S
+    hb = None
+    while hb is None and time.monotonic() < deadline:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+    if hb is None:
+        conn.close()
+        raise AssertionError(f"no HEARTBEAT from the vehicle on {port} in {DEADLINE_S:g} s")
     return conn
 
 
-def _rate(conn: object, msg_type: str, seconds: float) -> float:
-    while conn.recv_match(blocking=False) is not None:  # type: ignore[attr-defined]
-        pass  # what arrived before the measurement
-    t0 = time.monotonic()
-    n = 0
-    while time.monotonic() - t0 < seconds:
+def _median_gap_ms(conn: object, msg_type: str, n: int = 20) -> float:
+    """The median step of ``time_boot_ms`` between ``n + 1`` successive ``msg_type``
+    messages: the rate in the vehicle's own time, which a busy machine does not bend (a stall
+    drops a message, which the median ignores, rather than shrinking a count in wall time)."""
+    stamps: list[int] = []
+    deadline = time.monotonic() + DEADLINE_S
+    while len(stamps) <= n and time.monotonic() < deadline:
         conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # type: ignore[attr-defined]
-        if conn.recv_match(type=msg_type, blocking=True, timeout=0.05) is not None:  # type: ignore[attr-defined]
-            n += 1
-    return n / seconds
+        m = conn.recv_match(type=msg_type, blocking=True, timeout=0.05)  # type: ignore[attr-defined]
+        if m is not None:
+            stamps.append(m.time_boot_ms)
+    assert len(stamps) > n, f"{len(stamps)} {msg_type} in {DEADLINE_S:g} s"
+    return float(np.median(np.diff(stamps)))
+
+
+def _wait_gap_ms(conn: object, msg_type: str, at_least_ms: int) -> None:
+    """Wait until two successive ``msg_type`` are ``at_least_ms`` apart in vehicle time (a
+    new, slower interval took effect)."""
+    last = None
+    deadline = time.monotonic() + DEADLINE_S
+    while time.monotonic() < deadline:
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # type: ignore[attr-defined]
+        m = conn.recv_match(type=msg_type, blocking=True, timeout=0.05)  # type: ignore[attr-defined]
+        if m is not None:
+            if last is not None and m.time_boot_ms - last >= at_least_ms:
+                return
+            last = m.time_boot_ms
+    raise AssertionError(f"{msg_type} never came {at_least_ms} ms apart")
 
 
 def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) -> None:
@@ -53,7 +81,7 @@ def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) ->
             conn.mav.param_request_list_send(1, 1)  # type: ignore[attr-defined]
             names: set[str] = set()
             count = None
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + DEADLINE_S
             while time.monotonic() < deadline and (count is None or len(names) < count):
                 m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.3)  # type: ignore[attr-defined]
                 if m is not None:
@@ -62,7 +90,7 @@ def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) ->
             conn.mav.param_set_send(1, 1, b"SIM_WDOG_S", 0.35, 9)  # type: ignore[attr-defined]
             echo = None
             while echo is None or echo.param_id != "SIM_WDOG_S":
-                echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)  # type: ignore[attr-defined]
+                echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=10)  # type: ignore[attr-defined]
                 assert echo is not None
             streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
                                                f"udpout:127.0.0.1:{api}", "--duration", "10",
@@ -100,12 +128,12 @@ def test_conventions(tmp_path: Path) -> None:
         conn = _gcs(port)
         try:
             conn.mav.ping_send(123456, 7, 0, 0)  # type: ignore[attr-defined]
-            pong = conn.recv_match(type="PING", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            pong = conn.recv_match(type="PING", blocking=True, timeout=DEADLINE_S)  # type: ignore[attr-defined]
             assert pong.time_usec == 123456
             assert pong.seq == 7
             assert pong.target_system == 255
             conn.mav.timesync_send(0, 987654321)  # type: ignore[attr-defined]
-            ts = conn.recv_match(type="TIMESYNC", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            ts = conn.recv_match(type="TIMESYNC", blocking=True, timeout=DEADLINE_S)  # type: ignore[attr-defined]
             assert ts.ts1 == 987654321
             assert ts.tc1 != 0
             # MAVLink-FTP OpenFileRO of the parameter file: NAK, FileNotFound
@@ -113,21 +141,23 @@ def test_conventions(tmp_path: Path) -> None:
             payload[0:2] = (41).to_bytes(2, "little")
             payload[3] = 4
             conn.mav.file_transfer_protocol_send(0, 1, 1, list(payload))  # type: ignore[attr-defined]
-            nak = conn.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=3)  # type: ignore[attr-defined]
+            nak = conn.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True,
+                                  timeout=DEADLINE_S)  # type: ignore[attr-defined]
             assert nak.payload[3] == 129
             assert nak.payload[5] == 4
             assert nak.payload[12] == 10
             assert int.from_bytes(bytes(nak.payload[0:2]), "little") == 42
             # legacy data streams: EXTRA1 (attitude) at 10 Hz
+            assert _median_gap_ms(conn, "ATTITUDE") < 10  # 250 Hz by default...
             conn.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_EXTRA1, 10, 1)  # type: ignore[attr-defined]
-            time.sleep(0.3)
-            assert 7 <= _rate(conn, "ATTITUDE", 2.0) <= 13
+            _wait_gap_ms(conn, "ATTITUDE", 50)
+            assert _median_gap_ms(conn, "ATTITUDE") == pytest.approx(100, abs=4)  # ...then 10
             # COMMAND_INT is answered like COMMAND_LONG, UNSUPPORTED for what we do not do
             conn.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_REPOSITION, 0, 0, 0, 0, 0,  # type: ignore[attr-defined]
                                       0, 0, 0, 0)
             ack = None
             while ack is None or ack.command != mavlink.MAV_CMD_DO_REPOSITION:
-                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)  # type: ignore[attr-defined]
+                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=DEADLINE_S)  # type: ignore[attr-defined]
                 assert ack is not None
             assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
         finally:
@@ -149,7 +179,10 @@ class _MAVProxy:
         self.lines: queue.Queue[str] = queue.Queue()
         out = self.proc.stdout
         assert out is not None
-        threading.Thread(target=lambda: [self.lines.put(ln) for ln in out], daemon=True).start()
+        # the one reader of stdout, until EOF; close() waits for it and never reads stdout
+        self.reader = threading.Thread(target=lambda: [self.lines.put(ln) for ln in out],
+                                       daemon=True)
+        self.reader.start()
 
     def wait_for(self, text: str, seconds: float) -> bool:
         end = time.monotonic() + seconds
@@ -168,7 +201,15 @@ class _MAVProxy:
 
     def close(self) -> None:
         self.proc.kill()
-        self.proc.communicate(timeout=10)
+        self.proc.wait(timeout=30)
+        self.reader.join(timeout=30)  # EOF once the process is gone
+        assert not self.reader.is_alive()
+        for pipe in (self.proc.stdin, self.proc.stdout):
+            assert pipe is not None
+            try:
+                pipe.close()
+            except BrokenPipeError:  # MAVProxy died with its stdin unread
+                pass
 
 
 @pytest.mark.skipif(_NO_MAVPROXY, reason="MAVProxy is a test extra; `make test` installs it")
@@ -180,17 +221,18 @@ def test_mavproxy_detects_downloads_and_sets(tmp_path: Path) -> None:
             assert mp.wait_for("Detected vehicle 1:1", 30)
             assert mp.wait_for("Received 23 parameters", 30)
             mp.send("param set SIM_WDOG_S 0.35")
-            time.sleep(1.5)
             conn = _gcs(api)
-            try:
-                conn.mav.param_request_read_send(1, 1, b"SIM_WDOG_S", -1)  # type: ignore[attr-defined]
-                m = None
-                while m is None or m.param_id != "SIM_WDOG_S":
-                    m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)  # type: ignore[attr-defined]
-                    assert m is not None
+            try:  # read it back on the other link until MAVProxy's set has landed
+                value = None
+                deadline = time.monotonic() + DEADLINE_S
+                while (value is None or abs(value - 0.35) > 1e-6) and time.monotonic() < deadline:
+                    conn.mav.param_request_read_send(1, 1, b"SIM_WDOG_S", -1)  # type: ignore[attr-defined]
+                    m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)  # type: ignore[attr-defined]
+                    if m is not None and m.param_id == "SIM_WDOG_S":
+                        value = m.param_value
             finally:
                 conn.close()  # type: ignore[attr-defined]
-            assert m.param_value == pytest.approx(0.35)
+            assert value == pytest.approx(0.35)
         finally:
             mp.close()
 
@@ -210,9 +252,12 @@ def test_mavproxy_with_the_signing_key(tmp_path: Path) -> None:
             assert mp.wait_for("Detected vehicle 1:1", 30)
             assert mp.wait_for("Received 23 parameters", 30)
             mp.send("param set SIM_WDOG_S 0.33")
-            time.sleep(1.0)
-            mp.send("param show SIM_WDOG_S")
-            assert mp.wait_for("SIM_WDOG_S       0.33", 10)
+            shown = False
+            deadline = time.monotonic() + DEADLINE_S
+            while not shown and time.monotonic() < deadline:  # until the echo has landed
+                mp.send("param show SIM_WDOG_S")
+                shown = mp.wait_for("SIM_WDOG_S       0.33", 1.0)
+            assert shown
         finally:
             mp.close()
     st = json.loads(stats.read_text())
