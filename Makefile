@@ -42,6 +42,20 @@ unit: $(STAMP)
 
 test: lint typecheck unit
 
+# `make test` while both cores are kept busy by two other processes (what a developer's
+# machine running a SITL and a flight looks like): the suite must pass so too. The hogs are
+# killed when the run ends, however it ends, and each stops by itself after HOG_S s anyway.
+# LOADED=unit (or any target) runs that instead of `test`.
+HOG_S ?= 3600
+LOADED ?= test
+export HOG := import sys, time; end = time.monotonic() + float(sys.argv[1]); exec("while time.monotonic() < end: pass")
+test-under-load: $(STAMP)
+	@set -e; hogs=""; \
+	trap 'kill $$hogs 2>/dev/null || true' EXIT INT TERM; \
+	for i in 1 2; do $(BIN)/python -c "$$HOG" $(HOG_S) & hogs="$$hogs $$!"; done; \
+	echo "CPU load: 2 busy processes (pids$$hogs) for at most $(HOG_S) s"; \
+	$(MAKE) --no-print-directory $(LOADED)
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/spread.py
 
