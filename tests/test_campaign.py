@@ -187,10 +187,11 @@ def test_campaign_on_an_existing_dask_cluster(design_json: Path, tmp_path: Path)
                                "--no-dashboard"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
     try:
-        for name in ("0", "1"):
-            procs.append(subprocess.Popen([*dask, "worker", f"tcp://127.0.0.1:{port}",
-                                           "--nthreads", "1", "--name", name, "--no-dashboard"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        # one worker, named "1", two threads: every flight must be pinned to CPU 1 (a pin
+        # that ignored the name, or counted from 0, would say otherwise)
+        procs.append(subprocess.Popen([*dask, "worker", f"tcp://127.0.0.1:{port}",
+                                       "--nthreads", "2", "--name", "1", "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         out = tmp_path / "remote"
         run = subprocess.run(bridge("campaign", "--design", str(design_json), "--flights", "2",
                                     "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out),
@@ -205,7 +206,7 @@ def test_campaign_on_an_existing_dask_cluster(design_json: Path, tmp_path: Path)
     assert f"on tcp://127.0.0.1:{port}" in run.stderr
     rows = [json.loads(p.read_text()) for p in sorted((out / "flights").glob("flight_????.json"))]
     assert [r["status"] for r in rows] == ["ok", "ok"]
-    assert sorted(r["cpu"] for r in rows) in ([0, 1], [0, 0], [1, 1])  # pinned by worker name
+    assert [r["cpu"] for r in rows] == [1, 1]  # pinned by the worker's name
 
 
 def _flight_processes(out: Path) -> list[str]:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mavquad.plots import FIGURES
@@ -64,8 +65,9 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path, args: tuple[st
     assert out.returncode != 0
     assert culprit in out.stderr
     assert "Traceback" not in out.stderr
-    assert len(out.stderr.strip().splitlines()[-1:]) == 1
-    assert not any(line.startswith("  File ") for line in out.stderr.splitlines())
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr  # one line, no usage block, no stack
+    assert lines[0].startswith("mavquad design: error: ")
     assert not (tmp_path / "d.json").exists()
 
 
@@ -88,13 +90,27 @@ def test_audit_json(tmp_path: Path) -> None:
         assert set(c) == {"id", "where", "claim", "computed", "holds", "detail"}
 
 
+def _assert_drawn(png: Path) -> None:
+    """A PNG that decodes, of a figure's size, with data drawn on it: coloured pixels (the
+    frame, ticks and text are black or grey on white; poles and lines are in colour)."""
+    from matplotlib.image import imread
+
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rgb = imread(png)[..., :3]
+    # 6.4 x 4.8, 11 x 4.8 or 11 x 6 in at 120 dpi
+    assert rgb.shape[:2] in ((576, 768), (576, 1320), (720, 1320)), (png.name, rgb.shape)
+    ink = float(np.mean(rgb.min(axis=2) < 0.9))
+    assert 0.01 < ink < 0.6, (png.name, ink)  # neither blank nor filled
+    coloured = int(np.sum(rgb.max(axis=2) - rgb.min(axis=2) > 0.3))
+    assert coloured > 200, (png.name, coloured)  # the data, not only the frame
+
+
 def test_plots_and_spread(design_file: Path, tmp_path: Path) -> None:
     out = run("plots", "--design", str(design_file), "--out", str(tmp_path / "figs"),
               cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     for name in FIGURES:
-        png = tmp_path / "figs" / name
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        _assert_drawn(tmp_path / "figs" / name)
     sp = run("spread", "--design", str(design_file), "--samples", "5000", "--json", cwd=tmp_path)
     assert sp.returncode == 0, sp.stderr
     assert json.loads(sp.stdout)["violations"] == 0

@@ -14,6 +14,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from sitl_procs import bridge, fly, free_udp_port, running_relay, running_sim
 
 from sitl_bridge.paramfile import read_params
@@ -35,6 +36,7 @@ def _export(design_json: Path, tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.alone  # a real-time outage of 2 s, measured in the log to +-0.3 s
 def test_outage_past_the_watchdog_fails_safe_and_recovers(design_json: Path,
                                                           tmp_path: Path) -> None:
     vport, rport = free_udp_port(), free_udp_port()
@@ -58,9 +60,10 @@ def test_outage_past_the_watchdog_fails_safe_and_recovers(design_json: Path,
 def test_lossy_flight_log_says_how_many_setpoints_were_lost(design_json: Path,
                                                             tmp_path: Path) -> None:
     vport, rport = free_udp_port(), free_udp_port()
-    log = tmp_path / "lossy.mcap"
-    with running_sim(vport), running_relay(vport, rport, "--loss", "0.2", "--delay-ms", "20",
-                                   "--jitter-ms", "10", "--seed", "9"):
+    log, stats = tmp_path / "lossy.mcap", tmp_path / "stats.json"
+    with running_sim(vport, "--stats", str(stats)), \
+            running_relay(vport, rport, "--loss", "0.2", "--delay-ms", "20", "--jitter-ms", "10",
+                          "--seed", "9"):
         out = fly(rport, design_json, "--duration", "6", "--record", str(log))
     assert out.returncode == 0, out.stderr
     info = subprocess.run(bridge("log", "info", str(log)), capture_output=True, text=True,
@@ -71,6 +74,9 @@ def test_lossy_flight_log_says_how_many_setpoints_were_lost(design_json: Path,
     lost = int(line.split("vehicle, ")[1].split(" lost")[0])
     assert sent - applied == lost
     assert 0.12 * sent < lost < 0.28 * sent  # 20 % loss on the way up (jitter keeps order)
+    # what the log says was applied is what the vehicle counted (its own stats file, which
+    # no loss can drop)
+    assert json.loads(stats.read_text())["setpoints"] == applied
     # the vehicle's own STATUSTEXT says the same, when the 20 % loss lets it through
     vline = [s for s in info.stdout.splitlines() if "vehicle: disarmed:" in s]
     if vline:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.linalg import expm
 
 from mavquad.airframe import Airframe
 from mavquad.model import linearise
@@ -61,7 +62,6 @@ def test_small_motion_matches_the_linear_model() -> None:
         s = step(s, torque, 0.001)
     a, b = linearise(AF)
     u = np.array(torque) / AF.arm_m  # torque = arm * u
-    x = np.zeros(6)
     # exact for a double integrator: x = 0.5 * b * u * t^2 (angles), b * u * t (rates)
     t = 0.1
     want = (b @ u) * t
@@ -69,7 +69,14 @@ def test_small_motion_matches_the_linear_model() -> None:
     # Euler's cross terms (I_j - I_k) w_j w_k are second order: 1e-5 relative here
     np.testing.assert_allclose([s[4], s[5], s[6]], want[[1, 3, 5]], rtol=1e-5)
     np.testing.assert_allclose([roll, pitch, yaw], 0.5 * want[[1, 3, 5]] * t, rtol=1e-4)
-    assert np.all(a @ x == 0)
+    # and the linearised model itself, integrated exactly (the matrix exponential of the
+    # system augmented with the constant input): it must land where the physics did
+    aug = np.zeros((7, 7))
+    aug[:6, :6] = a
+    aug[:6, 6] = b @ u
+    x = expm(aug * t)[:6, 6]
+    np.testing.assert_allclose(x[[1, 3, 5]], [s[4], s[5], s[6]], rtol=1e-5)
+    np.testing.assert_allclose(x[[0, 2, 4]], [roll, pitch, yaw], rtol=1e-4)
 
 
 def test_saturation_and_actuator_lag() -> None:

@@ -42,6 +42,7 @@ def _check_against_design(trace: np.ndarray, design_path: Path) -> None:
     assert np.max(np.abs(late[:, [1, 3, 5]])) < SETTLED_TOL_RAD
 
 
+@pytest.mark.alone  # real time: the identified poles move when the flight shares its core
 @pytest.mark.parametrize("mode", ["offboard", "onboard"])
 def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
                                              tmp_path: Path) -> None:
@@ -50,7 +51,14 @@ def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
     with running_sim(port) as sim:
         out = fly(port, design_json, "--mode", mode, "--duration", "10", "--trace", str(trace))
         assert out.returncode == 0, out.stderr
-        assert "0 late or lost" in out.stdout or "late or lost" in out.stdout
+    received = int(out.stdout.split(" ATTITUDE received")[0].split()[-1])
+    late = int(out.stdout.split("ATTITUDE received, ")[1].split(" late or lost")[0])
+    # the count of late or lost ATTITUDE, redone from the trace's stamps: each gap of more
+    # than 1.5 periods of 4 ms (250 Hz) hides round(gap / 4 ms) - 1 of them
+    stamps_ms = np.round(_trace(trace)[:, 0] * 1000).astype(int)
+    assert len(stamps_ms) == received
+    gaps = np.diff(stamps_ms)
+    assert late == sum(round(int(g) / 4) - 1 for g in gaps if g > 6)
     summary = sim.stdout
     assert "sitl-bridge sim:" in summary
     if mode == "offboard":
@@ -60,6 +68,7 @@ def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
     _check_against_design(_trace(trace), design_json)
 
 
+@pytest.mark.alone  # "fast" is a wall time
 def test_lockstep_is_deterministic_and_fast(design_json: Path, tmp_path: Path) -> None:
     traces = []
     for n in range(2):

@@ -15,6 +15,7 @@ from sitl_procs import free_udp_port, running_sim
 from mavquad.design import design_from_dict
 from sitl_bridge.gains import k_to_params
 from sitl_bridge.paramfile import ParamFile, read_params, write_params
+from sitl_bridge.params import definitions
 
 
 def bridge(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -173,19 +174,21 @@ def test_upload_while_a_ground_station_is_connected(exported: Path, design_json:
                                          dialect="common")
         try:
             gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
-            gcs.wait_heartbeat(timeout=5)
+            assert gcs.wait_heartbeat(timeout=30) is not None
             gcs.mav.param_request_list_send(1, 1)  # the GCS is busy with its own list
             out = bridge("params", "upload", str(exported), "--connect",
                          f"udpout:127.0.0.1:{api}", "--design", str(design_json))
-            seen = []
-            deadline = time.monotonic() + 2
-            while time.monotonic() < deadline:
+            names = {d.name for d in definitions("px4")}
+            seen: set[str] = set()
+            deadline = time.monotonic() + 30
+            while seen != names and time.monotonic() < deadline:
+                gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
                 m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
                 if m is not None:
-                    seen.append(m.param_id)
+                    seen.add(m.param_id)
         finally:
             gcs.close()
     assert out.returncode == 0, out.stdout + out.stderr
     assert "18 parameters set and verified" in out.stdout
     assert "18 parameters set (0 refused)" in sim.stdout
-    assert seen  # the GCS keeps getting its parameter traffic
+    assert seen == names  # the GCS got its whole list, an upload on the other link meanwhile
