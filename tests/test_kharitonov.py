@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from mavquad.airframe import Airframe
@@ -95,15 +95,42 @@ def test_gamma_shifted_test() -> None:
     assert not kharitonov_test(POLY, g, g, sigma=-2.1).stable
 
 
+#: Halvings of the box's width allowed before an example gives up on a stable box.
+_HALVINGS = 16
+
+
+def _stable_box(decay: list[float], damping: list[float], rel: float, sigma: float
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """A box the Kharitonov test calls gamma-stable, or None: the centre is the gains of
+    stable poles per axis (a complex pair: real part sigma - ``decay`` 1/s, damping ratio
+    ``damping`` < 1), and the relative half-width ``rel`` is halved until the test passes. So
+    the box ends near the widest the test accepts, where an unsound test would show."""
+    alpha = -sigma + np.array(decay)
+    wn = alpha / np.array(damping)
+    c = np.empty(6)
+    c[0::2], c[1::2] = wn**2 / B, 2.0 * alpha / B  # s^2 + b k_even s + b k_odd per axis
+    for _ in range(_HALVINGS):
+        lo, hi = c * (1 - rel), c * (1 + rel)
+        if kharitonov_test(POLY, lo, hi, sigma=sigma).stable:
+            return lo, hi
+        rel /= 2
+    return None
+
+
+_DECAY = st.lists(st.floats(0.05, 10.0), min_size=3, max_size=3)
+_DAMPING = st.lists(st.floats(0.3, 0.99), min_size=3, max_size=3)  # a complex pair
+
+
 @settings(max_examples=60, deadline=None)
-@given(centre=st.lists(st.floats(-0.001, 0.01), min_size=6, max_size=6),
-       rel=st.floats(0.0, 0.6), sigma=st.sampled_from([0.0, -1.0, -3.0]), seed=st.integers(0, 99))
-def test_never_stable_when_sampling_finds_unstable(centre: list[float], rel: float,
-                                                   sigma: float, seed: int) -> None:
-    c = np.array(centre)
-    lo, hi = c - rel * np.abs(c), c + rel * np.abs(c)
-    if not kharitonov_test(POLY, lo, hi, sigma=sigma).stable:
+@given(decay=_DECAY, damping=_DAMPING, rel=st.floats(0.0, 0.6),
+       sigma=st.sampled_from([0.0, -1.0, -3.0]), seed=st.integers(0, 99))
+def test_never_stable_when_sampling_finds_unstable(decay: list[float], damping: list[float],
+                                                   rel: float, sigma: float, seed: int) -> None:
+    box = _stable_box(decay, damping, rel, sigma)
+    event("reached the assertion" if box is not None else "no stable box")
+    if box is None:
         return
+    lo, hi = box
     pts = np.vstack([box_vertices(lo, hi), box_samples(lo, hi, 300,
                                                        np.random.default_rng(seed))])
     coeffs = POLY.evaluate(pts)
@@ -113,3 +140,13 @@ def test_never_stable_when_sampling_finds_unstable(centre: list[float], rel: flo
     # marginal member on which floating point cannot rule either way
     tol = 1e-9 * (1.0 + max(np.abs(r).max() for r in roots))
     assert worst < sigma + tol
+
+
+def test_the_property_reaches_its_assertion_on_most_cases() -> None:
+    """The property above is about boxes the test calls stable: drawn as it draws them
+    (uniformly here), nearly all of its cases must get one."""
+    rng = np.random.default_rng(2024)
+    reached = sum(_stable_box(list(rng.uniform(0.05, 10.0, 3)), list(rng.uniform(0.3, 0.99, 3)),
+                              float(rng.uniform(0.0, 0.6)), float(rng.choice([0.0, -1.0, -3.0])))
+                  is not None for _ in range(200))
+    assert reached >= 190, reached
