@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench clean venv
+.PHONY: demo test test-under-load lint typecheck unit bench mutate clean venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,10 +30,31 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad
 
+# Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
+# outcome depends on this machine's timing, one at a time. Both always run; the target fails
+# if either did. WORKERS=1 runs the first part in one process too.
+WORKERS ?= 2
 unit: $(STAMP)
-	$(BIN)/python -m pytest
+	@rc=0; \
+	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone" --durations=10 || rc=$$?; \
+	$(BIN)/python -m pytest -m alone --durations=5 || rc=$$?; \
+	exit $$rc
 
 test: lint typecheck unit
+
+# `make test` while both cores are kept busy by two other processes (what a developer's
+# machine running a SITL and a flight looks like): the suite must pass so too. The hogs are
+# killed when the run ends, however it ends, and each stops by itself after HOG_S s anyway.
+# LOADED=unit (or any target) runs that instead of `test`.
+HOG_S ?= 3600
+LOADED ?= test
+export HOG := import sys, time; end = time.monotonic() + float(sys.argv[1]); exec("while time.monotonic() < end: pass")
+test-under-load: $(STAMP)
+	@set -e; hogs=""; \
+	trap 'kill $$hogs 2>/dev/null || true' EXIT INT TERM; \
+	for i in 1 2; do $(BIN)/python -c "$$HOG" $(HOG_S) & hogs="$$hogs $$!"; done; \
+	echo "CPU load: 2 busy processes (pids$$hogs) for at most $(HOG_S) s"; \
+	$(MAKE) --no-print-directory $(LOADED)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/spread.py
