@@ -1,6 +1,13 @@
-"""Shared fixtures: the default design is computed once per test session."""
+"""Shared fixtures: each design is computed once per test run, also across xdist workers."""
 
 from __future__ import annotations
+
+import fcntl
+import os
+import pickle
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -10,23 +17,50 @@ from mavquad.design import DesignResult, run_design
 from mavquad.retention import DesignSpec
 
 
+def _run_root(request: pytest.FixtureRequest, factory: pytest.TempPathFactory) -> Path:
+    root = factory.getbasetemp()
+    if hasattr(request.config, "workerinput"):  # an xdist worker: its parent is the run's
+        root = root.parent
+    return root
+
+
+def _once_per_run(request: pytest.FixtureRequest, factory: pytest.TempPathFactory, name: str,
+                  make: Callable[[], Any]) -> Any:
+    """``make()`` computed by the first worker that asks (under a lock), read by the others."""
+    root = _run_root(request, factory)
+    path = root / f"{name}.pickle"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not path.exists():
+            value = make()
+            tmp = root / f"{name}.tmp"
+            tmp.write_bytes(pickle.dumps(value))
+            os.replace(tmp, path)
+            return value
+    return pickle.loads(path.read_bytes())
+
+
 @pytest.fixture(scope="session")
 def paper_airframe() -> Airframe:
     return Airframe.paper()
 
 
 @pytest.fixture(scope="session")
-def default_design(paper_airframe: Airframe) -> DesignResult:
+def default_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+                   paper_airframe: Airframe) -> DesignResult:
     """The paper's-plant design (`mavquad design --plant ideal`, 100k sampled members)."""
-    return run_design(DesignSpec(paper_airframe))
+    return _once_per_run(request, tmp_path_factory, "default_design",
+                         lambda: run_design(DesignSpec(paper_airframe)))
 
 
 @pytest.fixture(scope="session")
-def flown_design(paper_airframe: Airframe) -> DesignResult:
+def flown_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+                 paper_airframe: Airframe) -> DesignResult:
     """The design `mavquad design` makes with no options: the flown plant (20k members)."""
     from mavquad.design import default_spec
 
-    return run_design(default_spec(paper_airframe), samples=20_000)
+    return _once_per_run(request, tmp_path_factory, "flown_design",
+                         lambda: run_design(default_spec(paper_airframe), samples=20_000))
 
 
 @pytest.fixture
@@ -35,26 +69,15 @@ def rng() -> np.random.Generator:
 
 
 @pytest.fixture(scope="session")
-def design_json(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
-    """The default design written to a design.json file, made once per run: pytest-xdist's
-    workers share one file (the first to ask computes it, under a lock, the others wait)."""
-    import fcntl
+def design_json(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+                default_design: DesignResult) -> Path:
+    """The default design written to a design.json file (one per worker, same content)."""
     import json
-    import os
 
     from mavquad.design import design_to_dict
 
-    root = tmp_path_factory.getbasetemp()
-    if hasattr(request.config, "workerinput"):  # an xdist worker: its parent is the run's
-        root = root.parent
-    path = root / "design.json"
-    with open(root / "design.json.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not path.exists():
-            doc = design_to_dict(request.getfixturevalue("default_design"))
-            tmp = root / "design.json.tmp"
-            tmp.write_text(json.dumps(doc))
-            os.replace(tmp, path)
+    path = tmp_path_factory.mktemp("design") / "design.json"
+    path.write_text(json.dumps(design_to_dict(default_design)))
     return path
 
 
