@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from .charpoly import GainStructure
 from .design import LoadedDesign
 from .model import UncertaintyModel, UncertaintySet, input_matrix
+from .plant import closed_loop_poles
 from .response import PAPER_X0, family_responses, linear_response, nonlinear_response
 from .spread import box_grid, box_samples, box_vertices, pole_spread
 
@@ -108,11 +109,24 @@ def _limits(ax: Axes, poles: NDArray[np.complex128], design: LoadedDesign) -> No
     ax.set_ylim(-lim, lim)
 
 
+def _design_poles(design: LoadedDesign, gains: NDArray[np.float64],
+                  unc: UncertaintySet | None = None, q: NDArray[np.float64] | None = None
+                  ) -> NDArray[np.complex128]:
+    """Poles of members on the design's plant: (7)-(8), or the exact flown plant (with its
+    lag poles) for a flown-plant design."""
+    if design.plant.is_ideal:
+        return pole_spread(design.structure, input_matrix(design.airframe.b()), gains, unc, q)
+    g = np.atleast_2d(gains)
+    n = g.shape[0] if q is None else max(g.shape[0], q.shape[0])
+    k = np.stack([design.structure.matrix(row) for row in np.broadcast_to(g, (n, g.shape[1]))])
+    return closed_loop_poles(k, design.airframe.b(), design.plant, q=q,
+                             model=(unc or design.uncertainty).model)
+
+
 def _fig4(design: LoadedDesign, out: Path, rng: np.random.Generator) -> Path:
     lo, hi = _design_box(design)
-    bm = input_matrix(design.airframe.b())
     gains = np.vstack([box_vertices(lo, hi), box_samples(lo, hi, 20_000, rng)])
-    poles = pole_spread(design.structure, bm, gains)
+    poles = _design_poles(design, gains)
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot()
     _scatter_poles(ax, poles)
@@ -147,13 +161,12 @@ def _models(design: LoadedDesign) -> list[UncertaintySet]:
 
 
 def _fig6(design: LoadedDesign, out: Path) -> Path:
-    bm = input_matrix(design.airframe.b())
-    gains = [design.gains[n] for n in design.structure.names]
+    gains = np.array([[design.gains[n] for n in design.structure.names]])
     fig = Figure(figsize=(11.0, 4.8))
     axes = fig.subplots(1, 2)
     for ax, unc in zip(axes, _models(design), strict=True):
         q = unc.grid(0.05)
-        poles = pole_spread(design.structure, bm, gains, unc, q)
+        poles = _design_poles(design, gains, unc, q)
         colours = colormaps["viridis"](np.linspace(0, 1, q.shape[0]))
         _scatter_poles(ax, poles, colour=colours)
         _limits(ax, poles, design)
