@@ -136,9 +136,8 @@ def _torque_from_cascade(params: dict[str, float], angle_err: tuple[float, float
 
 
 @pytest.mark.parametrize("rate_k", [0.5, 2.0, 3.7])
-def test_rate_k_is_honoured_by_the_mapping_as_by_the_vehicle(loaded_design, rate_k: float
-                                                              ) -> None:  # type: ignore[no-untyped-def]
-    k = loaded_design.k
+def test_rate_k_is_honoured_by_the_mapping_as_by_the_vehicle(rate_k: float) -> None:
+    k = GainStructure.paper().matrix(_gains_of_poles([(2, 2), (3, 1), (5, 5)]))
     params = k_to_params(k, AF, "px4")
     for _, prefix in AXIS_NAMES["px4"]:
         params[prefix + "K"] = rate_k  # the vehicle multiplies P (and I, D) by K
@@ -146,7 +145,7 @@ def test_rate_k_is_honoured_by_the_mapping_as_by_the_vehicle(loaded_design, rate
     # by hand: the rate loop's gain is K x P, so k_rate and k_angle = P_angle k_rate scale by K
     np.testing.assert_allclose(k_back, rate_k * k, rtol=1e-12)
     # the reference: u = -K x from params_to_k, against the vehicle's cascade, small errors
-    x = np.array([0.02, -0.1, -0.03, 0.05, 0.01, 0.2])  # phi, p, theta, q, psi, r
+    x = np.array([0.02, -0.1, -0.04, 0.05, 0.01, 0.2])  # phi, p, theta, q, psi, r
     want = _torque_from_cascade(params, (-x[0], -x[2], -x[4]), (x[1], x[3], x[5]))
     np.testing.assert_allclose(AF.arm_m * -(k_back @ x), want, rtol=1e-9)
 
