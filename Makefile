@@ -56,6 +56,14 @@ test-under-load: $(STAMP)
 	echo "CPU load: 2 busy processes (pids$$hogs) for at most $(HOG_S) s"; \
 	$(MAKE) --no-print-directory $(LOADED)
 
+# Mutation testing of the pure core (not part of `make test` nor CI; configured in
+# pyproject.toml [tool.mutmut]): a fresh run, then the survivors listed (README, Testing).
+mutate: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
+	rm -rf mutants
+	$(BIN)/mutmut run --max-children 2
+	$(BIN)/mutmut results
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/spread.py
 
