@@ -265,3 +265,97 @@ def test_paper_fixed_roll_gains_residue_from_the_quadratic_formula() -> None:
     slow = (-a + np.sqrt(a * a - 4 * c)) / 2
     assert slow == pytest.approx(-2.021564, abs=1e-6)
     assert f"{slow:.4f}" == "-2.0216"
+
+
+# -- survivors of `make mutate` (README, Testing), killed -----------------------------------
+def test_box_search_when_even_the_centre_fails() -> None:
+    c = _gains_of_poles([(2, 2), (2, 2), (2, 2)])
+    c[1] = -c[1]  # roll's rate gain negative: the centre itself is unstable
+    assert not _kharitonov_stable(c, c)
+    res = box_search(POLY, c, start=0.5)
+    assert res.half_width == 0.0
+    np.testing.assert_array_equal(res.centre, c)
+    np.testing.assert_array_equal(res.lo, c)
+    np.testing.assert_array_equal(res.hi, c)
+    assert res.history[-1] == (0.0, False)
+    assert res.iterations == len(res.history) > 1
+
+
+def test_box_search_that_passes_at_its_start_grows_to_the_largest() -> None:
+    c = CENTRES["mixed"]
+    res = box_search(POLY, c, start=1e-4)
+    assert res.history[0] == (1e-4, True)
+    assert _kharitonov_stable(res.lo, res.hi)
+    w = 1.01 * res.half_width
+    assert not _kharitonov_stable(c * (1 - w), c * (1 + w))
+    assert res.half_width == pytest.approx(box_search(POLY, c, start=0.9).half_width, rel=2e-3)
+
+
+def test_box_search_with_absolute_widths() -> None:
+    c = CENTRES["eq16"]
+    res = box_search(POLY, c, start=1e-3, relative=False)
+    np.testing.assert_allclose(res.hi - res.lo, 2 * res.half_width, rtol=1e-12)
+    assert _kharitonov_stable(res.lo, res.hi)
+    w = 1.01 * res.half_width
+    assert not _kharitonov_stable(c - w, c + w)
+
+
+def test_box_search_takes_the_q_box_into_account() -> None:
+    poly = closed_loop_polynomial(b=B, uncertainty="gyro")
+    c = CENTRES["paper poles"]
+    qb = [[-0.6, 0.6], [-0.6, 0.6]]
+    res = box_search(poly, c, start=0.9, q_bounds=qb)
+    assert kharitonov_test(poly, res.lo, res.hi, qb).stable
+    w = 1.01 * res.half_width
+    assert not kharitonov_test(poly, c * (1 - w), c * (1 + w), qb).stable
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_k_to_params_writes_exactly_the_cascade_it_maps_to(flavor: str) -> None:
+    k = GainStructure.paper().matrix(CENTRES["mixed"])
+    got = k_to_params(k, AF, flavor)  # type: ignore[arg-type]
+    want: dict[str, float] = {}
+    for i, (angle, prefix) in enumerate(AXIS_NAMES[flavor]):
+        k_angle, k_rate = k[i, 2 * i], k[i, 2 * i + 1]
+        want[angle] = k_angle / k_rate  # the docstring's formulas, by hand
+        want[prefix + "P"] = AF.arm_m * k_rate / AF.max_torque_nm[i]
+        want[prefix + "I"] = 0.0 if flavor == "px4" else 0.01  # ArduPilot's documented minimum
+        want[prefix + "D"] = 0.0
+        want[prefix + "FF"] = 0.0
+        if flavor == "px4":
+            want[prefix + "K"] = 1.0
+    assert list(got) == list(want)
+    for name, value in want.items():
+        assert got[name] == pytest.approx(value, rel=1e-12, abs=0.0), name
+        assert type(got[name]) is float, name
+
+
+def test_k_to_params_refuses_what_has_no_cascade() -> None:
+    k = GainStructure.paper().matrix(CENTRES["mixed"])
+    with pytest.raises(ValueError, match=r"^K must be 3x6, got \(6,\)$"):
+        k_to_params(CENTRES["mixed"], AF, "px4")
+    zero = k.copy()
+    zero[1, 3] = 0.0
+    with pytest.raises(ValueError, match=r"^pitch axis: k_rate = 0.0 has no cascade equivalent "
+                                         r"\(the rate gain must be positive\)$"):
+        k_to_params(zero, AF, "px4")
+
+
+def test_params_to_k_defaults_and_flavors() -> None:
+    k = GainStructure.paper().matrix(CENTRES["mixed"])
+    px4 = k_to_params(k, AF, "px4")
+    no_k = {n: v for n, v in px4.items() if not n.endswith("RATE_K")}
+    np.testing.assert_allclose(params_to_k(no_k, AF, "px4"), k, rtol=1e-12)  # K absent: 1
+    ap = k_to_params(k, AF, "ardupilot")
+    stray = dict(ap, **{prefix + "K": 2.0 for _, prefix in AXIS_NAMES["ardupilot"]})
+    np.testing.assert_allclose(params_to_k(stray, AF, "ardupilot"), k, rtol=1e-12)  # no K there
+
+
+def test_shift_coefficients_of_integers_and_by_zero() -> None:
+    from mavquad.kharitonov import shift_coefficients
+
+    np.testing.assert_allclose(shift_coefficients([1, 4, 8], -1.5), _shift(np.array([1.0, 4, 8]),
+                                                                            -1.5), rtol=1e-15)
+    np.testing.assert_array_equal(shift_coefficients([1.0, 4.0, 8.0], 0.0), [1.0, 4.0, 8.0])
+    c = _axis_product(CENTRES["fast yaw"])
+    np.testing.assert_allclose(shift_coefficients(c, -0.7), _shift(c, -0.7), rtol=1e-12)
