@@ -24,7 +24,85 @@ from numpy.typing import ArrayLike, NDArray
 from ._checks import as_matrix
 from .errors import DesignInputError
 
-__all__ = ["Identification", "identify_poles", "match_poles", "PoleMatch"]
+__all__ = ["Identification", "identify_poles", "match_poles", "PoleMatch", "RATE_FACTOR",
+           "MIN_SNR", "rate_check", "noise_level", "excitation_snr"]
+
+#: The sample rate (rad/s) must exceed the fastest pole to identify this many times.
+RATE_FACTOR = 10.0
+#: A state channel carries a response when its RMS exceeds its noise this many times.
+MIN_SNR = 5.0
+
+
+def rate_check(dt_s: float, fastest_rad_s: float, factor: float = RATE_FACTOR
+               ) -> tuple[bool, str]:
+    """Can samples ``dt_s`` apart resolve a pole of modulus ``fastest_rad_s``?
+
+    The sampling rate ``2 pi / dt_s`` (rad/s) must be at least ``factor`` times the pole's
+    modulus (at 10 the pole's oscillation or decay spans more than ten samples).
+
+    Parameters
+    ----------
+    dt_s : float
+        Sample period, s.
+    fastest_rad_s : float
+        Modulus of the fastest pole the check must identify, rad/s.
+    factor : float
+        Required ratio.
+
+    Returns
+    -------
+    (ok, message) : bool, str
+
+    Examples
+    --------
+    >>> rate_check(0.004, 50.0)[0], rate_check(0.5, 3.0)[0]
+    (True, False)
+    """
+    if not (dt_s > 0 and np.isfinite(dt_s)):
+        return False, f"the states have no usable sample period ({dt_s})"
+    ws = 2 * np.pi / dt_s
+    ok = bool(ws >= factor * fastest_rad_s)
+    msg = (f"states logged at {1 / dt_s:.3g} Hz ({ws:.3g} rad/s) against the fastest pole to "
+           f"identify, {fastest_rad_s:.3g} rad/s: " + (
+               "enough" if ok else f"needs at least {factor * fastest_rad_s / (2 * np.pi):.3g} "
+               "Hz (a higher logging rate)"))
+    return ok, msg
+
+
+def noise_level(x: ArrayLike) -> NDArray[np.float64]:
+    """White-noise level of each column from second differences (``std / sqrt 6``).
+
+    A response sampled fast is smooth, so its second differences are noise; a column that
+    is mostly noise gives its own RMS.
+    """
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.shape[0] < 4:
+        return np.full(a.shape[1], np.inf)
+    return np.asarray(np.std(np.diff(a, 2, axis=0), axis=0) / np.sqrt(6.0))
+
+
+def excitation_snr(x: ArrayLike) -> NDArray[np.float64]:
+    """Per column: RMS about the mean over :func:`noise_level` (1 or less: noise only).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> t = np.arange(2500) * 0.004
+    >>> sig = 0.3 * np.exp(-2 * t) * np.cos(2 * t)
+    >>> snr = excitation_snr(np.column_stack([sig + 0.002 * rng.standard_normal(t.size),
+    ...                                       0.002 * rng.standard_normal(t.size)]))
+    >>> bool(snr[0] > 10), bool(snr[1] < 1.5)
+    (True, True)
+    """
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    lvl = noise_level(a)
+    rms = np.sqrt(np.mean((a - a.mean(axis=0)) ** 2, axis=0))
+    return np.asarray(np.where(lvl > 0, rms / np.where(lvl > 0, lvl, 1.0), np.inf))
 
 #: Default instrument lag (samples), prediction horizon (s), bootstrap replications, and
 #: the signal-to-noise ratio below which the tail of a segment is left out.

@@ -326,6 +326,10 @@ def _params_download(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: check-log's exit code when the log cannot decide (0 PASS, 1 FAIL, 2 unusable input).
+EXIT_INCONCLUSIVE = 3
+
+
 def _cmd_check_log(args: argparse.Namespace) -> int:
     from .logcheck import LogError, check_flight, format_table, plot_check, read_log
 
@@ -344,7 +348,7 @@ def _cmd_check_log(args: argparse.Namespace) -> int:
         print(json.dumps(res.to_json(), indent=2))
     else:
         print(format_table(res))
-    return EXIT_OK if res.verdict == "PASS" else 1
+    return {"PASS": EXIT_OK, "FAIL": 1}.get(res.verdict, EXIT_INCONCLUSIVE)
 
 
 def _cmd_log(args: argparse.Namespace) -> int:

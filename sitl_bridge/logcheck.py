@@ -23,21 +23,21 @@ from mcap.stream_reader import StreamReader
 
 from mavquad.design import LoadedDesign, design_from_dict
 from mavquad.errors import MavquadError
-from mavquad.identify import Identification, identify_poles, match_poles
+from mavquad.flownid import FlownIdentification, identify_flown, regress_gains
+from mavquad.identify import MIN_SNR, Identification, excitation_snr, noise_level, rate_check
+from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant, closed_loop_poles
+from mavquad.verdict import Z_DEFAULT, decide
 
 from .errors import BridgeError
-from .physics import euler_rates
 from .record import STATE_FIELDS
 
 __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "segments_of",
-           "kinematic_split", "design_of", "format_table", "plot_check"]
+           "design_of", "format_table", "plot_check", "predicted_poles"]
 
 #: Gaps up to this many sample periods are filled by interpolation; longer ones split.
 _MAX_FILLED_GAP = 5.5
-#: Matches within radius + this many standard errors pass.
-_SIGMAS = 3.0
-#: Signal-to-noise ratio that ends the part of a segment used (see mavquad.identify).
-IDENT_SNR = 4.0
+#: The fitted model's residual may exceed the noise measured on the log by this factor.
+FIT_RATIO_MAX = 1.5
 
 
 class LogError(BridgeError, ValueError):
@@ -62,6 +62,15 @@ class FlightLog:
     recovered_bytes: int
     total_bytes: int
     schemas: dict[str, str] = field(default_factory=dict)
+    #: /torque_setpoint: vehicle time (s) and the commanded torque (N m) per axis
+    t_torque_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    torque_nm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: /excitation: vehicle time (s) and the known excitation torque (N m) in the command
+    t_excitation_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    excitation_nm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: vehicle HEARTBEATs seen, and how many of them said armed (None: no heartbeat logged)
+    heartbeats: int = 0
+    heartbeats_armed: int = 0
 
     @property
     def duration_s(self) -> float:
@@ -90,6 +99,9 @@ def read_log(path: str | Path) -> FlightLog:
     first: dict[str, int] = {}
     last: dict[str, int] = {}
     t_state, states, resets, events = [], [], [], []
+    torque: list[list[float]] = []
+    excitation: list[list[float]] = []
+    beats = [0, 0]
     metadata: dict[str, dict[str, str]] = {}
     design_blob = None
     footer = False
@@ -111,6 +123,15 @@ def read_log(path: str | Path) -> FlightLog:
                         d = json.loads(rec.data)
                         t_state.append(d["t_vehicle_s"])
                         states.append([d[f] for f in STATE_FIELDS])
+                    elif topic in ("/torque_setpoint", "/excitation"):
+                        d = json.loads(rec.data)
+                        (torque if topic == "/torque_setpoint" else excitation).append(
+                            [d["t_vehicle_s"], d["roll_nm"], d["pitch_nm"], d["yaw_nm"]])
+                    elif topic == "/mavlink/HEARTBEAT":
+                        d = json.loads(rec.data)
+                        if d.get("direction") == "rx" and d.get("autopilot", 8) != 8:
+                            beats[0] += 1
+                            beats[1] += int(bool(int(d.get("base_mode", 0)) & 128))
                     elif topic == "/events":
                         d = json.loads(rec.data)
                         events.append((rec.log_time, rec.publish_time, d.get("name", ""),
@@ -132,14 +153,18 @@ def read_log(path: str | Path) -> FlightLog:
         pos = fh.tell()
     finally:
         fh.close()
+    tq = np.asarray(torque, dtype=float).reshape(-1, 4)
+    ex = np.asarray(excitation, dtype=float).reshape(-1, 4)
     return FlightLog(p, np.asarray(t_state, dtype=float), np.asarray(states, dtype=float),
                      sorted(resets), events, counts, first, last, metadata, design_blob, footer,
                      pos if not footer else total, total,
-                     {channels.get(k, str(k)): v for k, v in schemas.items()})
+                     {channels.get(k, str(k)): v for k, v in schemas.items()},
+                     tq[:, 0], tq[:, 1:], ex[:, 0], ex[:, 1:], beats[0], beats[1])
 
 
-def segments_of(log: FlightLog) -> tuple[list[np.ndarray], float]:
-    """Free-response segments of uniformly sampled states, and the sample period, s."""
+def segments_of(log: FlightLog, with_times: bool = False) -> Any:
+    """Free-response segments of uniformly sampled states, and the sample period, s (and,
+    ``with_times``, each segment's sample times, s)."""
     if log.states.size == 0:
         raise LogError(f"{log.path}: no /state messages: nothing to identify")
     t = log.t_state_s
@@ -150,7 +175,7 @@ def segments_of(log: FlightLog) -> tuple[list[np.ndarray], float]:
     dt = float(np.median(dts))
     starts = log.resets_s or [float(t[0])]
     bounds = [*starts, np.inf]
-    segs = []
+    segs, times = [], []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         idx = np.flatnonzero((t >= a - 1e-9) & (t < b))
         if idx.size < 10:
@@ -166,17 +191,18 @@ def segments_of(log: FlightLog) -> tuple[list[np.ndarray], float]:
             grid = tp[0] + dt * np.arange(int(round((tp[-1] - tp[0]) / dt)) + 1)
             segs.append(np.column_stack([np.interp(grid, tp, log.states[part, j])
                                          for j in range(log.states.shape[1])]))
+            times.append(grid)
     if not segs:
         raise LogError(f"{log.path}: no free-response segment of at least 10 samples")
-    return segs, dt
+    return (segs, dt, times) if with_times else (segs, dt)
 
 
 @dataclass
 class CheckResult:
-    """The verdict of a pole check."""
+    """The verdict of a pole check: PASS, FAIL or INCONCLUSIVE, with the evidence."""
 
     verdict: str
-    identification: Identification
+    identification: Identification | FlownIdentification
     matches: list[dict[str, Any]]
     residues: list[dict[str, Any]]
     gamma_ok: bool
@@ -185,14 +211,27 @@ class CheckResult:
     recovered: bool
     design: LoadedDesign
     notes: list[str] = field(default_factory=list)
+    #: why the verdict is what it is (the undecided or violating poles, failed pre-checks)
+    reasons: list[str] = field(default_factory=list)
+    #: the pre-checks and what each found
+    checks: list[dict[str, Any]] = field(default_factory=list)
+    #: the design's K on the flown-plant model of the log's airframe, rad/s
+    predicted: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=complex))
+    mode: str = ""
+    z: float = Z_DEFAULT
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
         return {
             "verdict": self.verdict,
+            "reasons": self.reasons,
+            "checks": self.checks,
+            "mode": self.mode,
+            "z": self.z,
             "identified_poles": [[float(p.real), float(p.imag)]
                                  for p in self.identification.poles],
             "sigma": [float(s) for s in self.identification.sigma],
+            "predicted_poles": [[float(p.real), float(p.imag)] for p in self.predicted],
             "matches": self.matches,
             "residues": self.residues,
             "gamma_ok": self.gamma_ok,
@@ -215,63 +254,6 @@ def design_of(log: FlightLog, override: LoadedDesign | None) -> LoadedDesign:
         return design_from_dict(json.loads(log.design_json), source=f"{log.path}:design.json")
     except (json.JSONDecodeError, MavquadError) as exc:
         raise LogError(f"{log.path}: attached design is unusable: {exc}") from None
-
-
-def kinematic_split(seg: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Separate the linear dynamics from the Euler kinematics of a ``[phi, p, theta, q, psi,
-    r]`` segment.
-
-    The design is linear in (angle, body rate); the vehicle's angles integrate the Euler
-    rates, which away from hover mix the axes (at roll 0.3 rad, 30 % of the pitch rate
-    turns the yaw angle). The accumulated excess ``E = sum (euler_rate - body_rate) dt``
-    (from samples before each one, so it carries none of their own noise) is taken out of
-    the angles and given to the identification as a known input.
-    """
-    excess = np.array([np.subtract(euler_rates(x[0], x[2], x[1], x[3], x[5]), x[[1, 3, 5]])
-                       for x in seg])
-    acc = np.vstack([np.zeros(3), np.cumsum(excess[:-1], axis=0) * dt])
-    corrected = seg.copy()
-    corrected[:, [0, 2, 4]] -= acc
-    return corrected, acc
-
-
-def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckResult:
-    """Identify the closed-loop poles of a flight and compare them with its design."""
-    d = design_of(log, design)
-    segs, dt = segments_of(log)
-    split = [kinematic_split(s, dt) for s in segs]
-    try:
-        ident = identify_poles([c for c, _ in split], dt, state_blocks=[(0, 1), (2, 3), (4, 5)],
-                               inputs=[e for _, e in split], input_blocks=[(0,), (1,), (2,)],
-                               snr=IDENT_SNR)
-    except (MavquadError, np.linalg.LinAlgError) as exc:
-        raise LogError(f"{log.path}: identification failed: {exc}") from None
-    found, left = match_poles(d.desired, ident)
-    matches = []
-    radius_ok = True
-    for m in found:
-        ok = bool(m.error <= d.radius + _SIGMAS * m.sigma)
-        radius_ok = radius_ok and ok
-        matches.append({"designed": [float(m.designed.real), float(m.designed.imag)],
-                        "identified": [float(m.identified.real), float(m.identified.imag)],
-                        "error": float(m.error), "sigma": float(m.sigma), "within_radius": ok})
-    residues = []
-    gamma_ok = True
-    for p in left:
-        j = int(np.argmin(np.abs(ident.poles - p)))
-        s = float(ident.sigma[j])
-        ok = bool(p.real < d.gamma + _SIGMAS * s)
-        gamma_ok = gamma_ok and ok
-        residues.append({"pole": [float(p.real), float(p.imag)], "sigma": s, "left_of_gamma": ok})
-    notes = []
-    recovered = not log.closed_cleanly
-    if recovered:
-        notes.append(f"file was not closed cleanly: read {log.recovered_bytes} of "
-                     f"{log.total_bytes} bytes, {sum(log.counts.values())} messages recovered")
-    notes += _link_notes(log)
-    verdict = "PASS" if radius_ok and gamma_ok else "FAIL"
-    return CheckResult(verdict, ident, matches, residues, gamma_ok, radius_ok, len(segs),
-                       recovered, d, notes)
 
 
 #: Setpoints lost on the way above this share make the identification unreliable.
@@ -297,25 +279,179 @@ def _link_notes(log: FlightLog) -> list[str]:
     return notes
 
 
+def predicted_poles(d: LoadedDesign, control_hz: float = DEFAULT_RATE_HZ) -> np.ndarray:
+    """The design's K on the flown-plant model of its airframe (lag, hold, no delay), rad/s."""
+    af = d.airframe
+    b = np.asarray(d.doc.get("b", af.b()), dtype=float)
+    h = af.jr_kg_m2 * af.omega_r_rad_s
+    return np.asarray(closed_loop_poles(d.k, b, FlownPlant(af.actuator_tau_s, control_hz, 0),
+                                        q=(-h / af.ixx_kg_m2, h / af.iyy_kg_m2))[0])
+
+
+def _at(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, tol_s: float
+        ) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of ``v_src`` stamped at each ``t`` (the latest at or before it), and where
+    one was found within ``tol_s``."""
+    order = np.argsort(t_src)
+    ts = t_src[order]
+    j = np.clip(np.searchsorted(ts, t + 1e-6, side="right") - 1, 0, ts.size - 1)
+    return v_src[order][j], np.abs(ts[j] - t) < tol_s
+
+
+def _fit_data(log: FlightLog) -> tuple[np.ndarray, float, list[int], np.ndarray | None,
+                                       np.ndarray | None]:
+    """Segments concatenated, the period, where each starts, the command (N m) and the
+    known excitation (N m) at each sample (None when the log has no command)."""
+    segs, dt, times = segments_of(log, with_times=True)
+    x = np.vstack(segs)
+    t = np.concatenate(times)
+    starts = [int(v) for v in np.cumsum([0] + [s.shape[0] for s in segs[:-1]])]
+    cmd = exc = None
+    if log.t_torque_s.size >= 0.9 * x.shape[0]:
+        c, hit = _at(log.t_torque_s, log.torque_nm, t, 1.5 * dt)
+        if np.mean(hit) > 0.99:
+            cmd = c
+            exc = np.zeros_like(cmd)
+            if log.t_excitation_s.size:
+                e, ehit = _at(log.t_excitation_s, log.excitation_nm, t, 0.5 * dt)
+                exc[ehit] = e[ehit]
+    return x, dt, starts, cmd, exc
+
+
+def _prechecks(log: FlightLog, x: np.ndarray, dt: float, predicted: np.ndarray
+               ) -> list[dict[str, Any]]:
+    """Can this log support an identification at all? Each check: name, ok, message."""
+    out = []
+    said_armed = any(text.startswith("armed") for _t, _p, _n, text in log.events)
+    if log.heartbeats or said_armed:
+        armed = log.heartbeats_armed > 0 or said_armed
+        out.append({"check": "armed", "ok": armed, "message": (
+            f"armed ({log.heartbeats_armed} of {log.heartbeats} vehicle heartbeats armed"
+            f"{', the vehicle said armed' if said_armed else ''})" if armed else
+            f"the vehicle never armed ({log.heartbeats} heartbeats, none armed): nothing flew; "
+            "a flight would decide")})
+    fastest = float(np.max(np.abs(predicted[np.isfinite(predicted)])))
+    ok, msg = rate_check(dt, fastest)
+    out.append({"check": "rate", "ok": ok, "message": msg})
+    if ok and abs(dt * DEFAULT_RATE_HZ - 1.0) > 0.05:
+        out.append({"check": "control rate", "ok": False, "message": (
+            f"states every {dt * 1e3:.3g} ms but the controller runs every "
+            f"{1e3 / DEFAULT_RATE_HZ:.3g} ms: log the states at the control rate")})
+    snr = excitation_snr(x[:, [0, 2, 4]])
+    axes = ("roll", "pitch", "yaw")
+    weak = [a for a, v in zip(axes, snr, strict=True) if not v >= MIN_SNR]
+    out.append({"check": "excitation", "ok": not weak, "message": (
+        "signal-to-noise " + ", ".join(f"{a} {v:.3g}" for a, v in zip(axes, snr, strict=True))
+        + ("" if not weak else f": {', '.join(weak)} below {MIN_SNR:g}, no response to "
+           "identify (a reset to an initial condition, or excitation, would give one)"))})
+    return out
+
+
+def _empty(dt: float) -> Identification:
+    return Identification(np.zeros(0, dtype=complex), np.zeros(0), 0, dt, 0)
+
+
+def _identify(log: FlightLog, d: LoadedDesign, x: np.ndarray, dt: float, starts: list[int],
+              cmd: np.ndarray | None, exc: np.ndarray | None) -> FlownIdentification:
+    af = d.airframe
+    inertia = (af.ixx_kg_m2, af.iyy_kg_m2, af.izz_kg_m2)
+    tau0 = af.actuator_tau_s or 0.02
+    if cmd is not None and exc is not None:
+        u = cmd / af.arm_m
+        kap, _rel = regress_gains(x, u - exc / af.arm_m)
+        return identify_flown(x, dt, mode="known_input", command=u, k_applied=kap,
+                              inertia_kg_m2=inertia, tau0_s=tau0, segment_starts=starts[1:])
+    b = np.asarray(d.doc.get("b", af.b()), dtype=float)
+    g0 = np.array([[b[i] * d.k[i, 2 * i], b[i] * d.k[i, 2 * i + 1]] for i in range(3)])
+    return identify_flown(x, dt, mode="state_feedback", gains0=g0, inertia_kg_m2=inertia,
+                          tau0_s=tau0, segment_starts=starts[1:])
+
+
+def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckResult:
+    """Identify the closed-loop poles of a flight and decide PASS, FAIL or INCONCLUSIVE.
+
+    Raises
+    ------
+    LogError
+        The log has no usable states (unusable input, not a verdict).
+    """
+    d = design_of(log, design)
+    predicted = predicted_poles(d)
+    x, dt, starts, cmd, exc = _fit_data(log)
+    notes = []
+    recovered = not log.closed_cleanly
+    if recovered:
+        notes.append(f"file was not closed cleanly: read {log.recovered_bytes} of "
+                     f"{log.total_bytes} bytes, {sum(log.counts.values())} messages recovered")
+    notes += _link_notes(log)
+    checks = _prechecks(log, x, dt, predicted)
+
+    def undecided(why: list[str], ident: Identification | FlownIdentification | None = None,
+                  mode: str = "") -> CheckResult:
+        return CheckResult("INCONCLUSIVE", ident if ident is not None else _empty(dt), [], [],
+                           False, False, len(starts), recovered, d, notes, why, checks,
+                           predicted, mode)
+
+    failed = [c["message"] for c in checks if not c["ok"]]
+    if failed:
+        return undecided(failed)
+    try:
+        ident = _identify(log, d, x, dt, starts, cmd, exc)
+    except (MavquadError, np.linalg.LinAlgError, ValueError) as err:
+        return undecided([f"identification failed: {err}"])
+    lvl = noise_level(x)
+    ratio = max(f.noise[i] / max(float(lvl[2 * a + i]), 1e-12)
+                for a, f in enumerate(ident.fits) for i in range(2))
+    fits = bool(ratio <= FIT_RATIO_MAX)
+    checks.append({"check": "model fit", "ok": fits, "message": (
+        f"residual {ratio:.3g} x the measured noise (at most {FIT_RATIO_MAX:g}): the flown-plant "
+        "model explains the log" if fits else
+        f"residual {ratio:.3g} x the measured noise: the flown-plant model does not explain "
+        "this log (another controller, saturation, a failsafe), so its poles prove nothing")})
+    if not fits:
+        return undecided([checks[-1]["message"]], ident, ident.mode)
+    v = decide(d.desired, ident.poles, ident.sigma, d.radius, d.gamma)
+    matches = [{"designed": [o.designed.real, o.designed.imag] if o.designed is not None
+                else None, "identified": [o.identified.real, o.identified.imag],
+                "error": o.error, "sigma": o.sigma, "bound": [o.bound_lo, o.bound_hi],
+                "status": o.status, "within_radius": o.status == "inside"}
+               for o in v.poles if o.kind == "retained"]
+    residues = [{"pole": [o.identified.real, o.identified.imag], "sigma": o.sigma,
+                 "bound": [o.bound_lo, o.bound_hi], "status": o.status,
+                 "left_of_gamma": o.status == "left"} for o in v.poles if o.kind == "residue"]
+    return CheckResult(v.verdict, ident, matches, residues,
+                       all(r["left_of_gamma"] for r in residues),
+                       all(m["within_radius"] for m in matches), len(starts), recovered, d,
+                       notes, v.reasons, checks, predicted, ident.mode, v.z)
+
+
 def format_table(res: CheckResult) -> str:
     """The terminal report of a pole check."""
-    rows = [f"{'designed pole':>18}{'identified':>22}{'error':>9}{'sigma':>8}  within radius"]
+    rows = []
+    if res.matches or res.residues:
+        rows.append(f"{'designed pole':>18}{'identified':>22}{'error':>9}{'sigma':>8}"
+                    f"  {res.z:g}-sigma bound   decision")
     for m in res.matches:
         dz = complex(*m["designed"])
         iz = complex(*m["identified"])
-        ok = "yes" if m["within_radius"] else "NO"
         rows.append(f"{dz.real:>9.3f}{dz.imag:+8.3f}i {iz.real:>12.3f}{iz.imag:+8.3f}i"
-                    f"{m['error']:>9.3f}{m['sigma']:>8.3f}  {ok}")
+                    f"{m['error']:>9.3f}{m['sigma']:>8.4f}  [{m['bound'][0]:.3f}, "
+                    f"{m['bound'][1]:.3f}]  {m['status']} (radius {res.design.radius:g})")
     for r in res.residues:
         z = complex(*r["pole"])
-        rows.append(f"{'residue':>18} {z.real:>12.3f}{z.imag:+8.3f}i{'':>9}{r['sigma']:>8.3f}  "
-                    f"left of gamma {res.design.gamma:g}: {'yes' if r['left_of_gamma'] else 'NO'}")
-    rows.append(f"radius {res.design.radius:g} (+{_SIGMAS:g} sigma): "
-                f"{'ok' if res.radius_ok else 'VIOLATED'}; gamma {res.design.gamma:g} "
-                f"(+{_SIGMAS:g} sigma): {'ok' if res.gamma_ok else 'VIOLATED'}; "
-                f"segments {res.segments}")
+        rows.append(f"{'residue':>18} {z.real:>12.3f}{z.imag:+8.3f}i{'':>9}{r['sigma']:>8.4f}"
+                    f"  Re in [{r['bound'][0]:.3f}, {r['bound'][1]:.3f}]  {r['status']} of "
+                    f"gamma {res.design.gamma:g}")
+    if res.predicted.size:
+        pred = sorted(res.predicted, key=lambda p: (-p.real, abs(p.imag)))
+        rows.append("flown-plant model predicts (design K, airframe lag, hold): " + ", ".join(
+            f"{p.real:.3f}{p.imag:+.3f}i" for p in pred if p.imag >= 0))
+    rows += [f"check {c['check']}: {'ok' if c['ok'] else 'NO'}: {c['message']}"
+             for c in res.checks]
     rows.extend(f"note: {n}" for n in res.notes)
-    rows.append(f"verdict: {res.verdict}")
+    rows.extend(f"reason: {r}" for r in res.reasons)
+    mode = f", {res.mode} fit" if res.mode else ""
+    rows.append(f"verdict: {res.verdict} (segments {res.segments}{mode})")
     return "\n".join(rows)
 
 
@@ -334,8 +470,12 @@ def plot_check(res: CheckResult, path: str | Path) -> None:
         ax.scatter(dz.real, dz.imag, marker="o", facecolors="none", edgecolors="blue",
                    label="designed poles")
     p = res.identification.poles
-    ax.errorbar(p.real, p.imag, xerr=2 * res.identification.sigma, fmt="x", color="red",
-                label="identified (2 sigma)")
+    if p.size:
+        ax.errorbar(p.real, p.imag, xerr=res.z * res.identification.sigma, fmt="x",
+                    color="red", label=f"identified ({res.z:g} sigma)")
+    if res.predicted.size:
+        ax.scatter(res.predicted.real, res.predicted.imag, marker="+", color="gray",
+                   label="flown-plant model")
     ax.axvline(res.design.gamma, color="green", label=f"gamma {res.design.gamma:g}")
     ax.set_xlabel("real part (rad/s)")
     ax.set_ylabel("imaginary part (rad/s)")
