@@ -222,7 +222,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                   rate_hz=args.rate_hz, heartbeat_timeout_s=args.heartbeat_timeout,
                   progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
                   recorder=recorder, upload_params=not args.no_upload,
-                  telemetry_timeout_s=args.telemetry_timeout)
+                  telemetry_timeout_s=args.telemetry_timeout,
+                  excitation=0.0 if args.no_excitation else None,
+                  resets=() if args.no_resets else None)
     except RecordingError:
         recorder = None  # it has stopped; the error says where the file ends
         raise
@@ -627,6 +629,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="longest time between recorded chunks reaching the disk, s")
     f.add_argument("--no-upload", action="store_true",
                    help="onboard: fly the vehicle's current parameters (do not upload K)")
+    f.add_argument("--no-excitation", action="store_true",
+                   help="offboard, recorded: do not add the known 0.5 %% PRBS excitation that "
+                   "lets check-log resolve the poles")
+    f.add_argument("--no-resets", action="store_true",
+                   help="recorded: one transient from --init, not four (further resets to "
+                   "set initial conditions at equal shares of the flight)")
     f.add_argument("--trace", help="write the received states to this CSV")
     f.add_argument("--heartbeat-timeout", type=float, default=5.0)
     f.add_argument("--telemetry-timeout", type=float, default=1.0,

@@ -24,6 +24,7 @@ set with PARAM_SET and each echo verified; then the vehicle flies itself.
 from __future__ import annotations
 
 import math
+import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +49,15 @@ TELEMETRY_TIMEOUT_S = 1.0
 OUTAGE_MS = 200
 #: An ATTITUDE stamped this much later than the previous one is not believed, ms.
 MAX_TIME_JUMP_MS = 1000
+#: Known excitation of recorded offboard flights: a PRBS of this fraction of each axis's
+#: maximum torque, a new random sign every EXCITATION_HOLD setpoints (#12: 0.5 % resolves
+#: the retained poles to a few mrad/s; 5 % gives 1.7 rad attitude peaks on this airframe).
+EXCITATION_DEFAULT = 0.005
+EXCITATION_HOLD = 4
+#: Further initial conditions (roll, pitch, yaw; rad) a recorded flight is reset to, at equal
+#: shares of its duration: four transients instead of one resolve the retained poles of an
+#: onboard flight (no excitation there) to a few mrad/s in 10 s (#12).
+RESETS_DEFAULT = ((-0.3, 0.3, -0.4), (0.2, 0.3, 0.4), (-0.3, -0.3, -0.4))
 
 
 @dataclass
@@ -132,8 +142,16 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
         init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
         heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None,
         recorder: Recorder | None = None, upload_params: bool = True,
-        telemetry_timeout_s: float = TELEMETRY_TIMEOUT_S) -> FlightResult:
+        telemetry_timeout_s: float = TELEMETRY_TIMEOUT_S, excitation: float | None = None,
+        excitation_seed: int = 0,
+        resets: tuple[tuple[float, float, float], ...] | None = None) -> FlightResult:
     """Fly one flight against the vehicle on ``link``.
+
+    ``excitation`` (offboard): a PRBS of this fraction of the maximum torque per axis added
+    to each setpoint and recorded on ``/excitation``; default :data:`EXCITATION_DEFAULT`
+    when recording (a flight meant for the pole check), else none. ``resets``: further
+    initial conditions the flight is reset to at equal shares of ``duration_s``; default
+    :data:`RESETS_DEFAULT` when recording, else none.
 
     Raises
     ------
@@ -154,8 +172,11 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
         link.taps.append(recorder.mavlink)
         link.taps.append(lambda m, d: _statustext_event(recorder, m, d))
     try:
+        exc = (EXCITATION_DEFAULT if recorder is not None else 0.0) if excitation is None \
+            else excitation
+        more = (RESETS_DEFAULT if recorder is not None else ()) if resets is None else resets
         return _fly(design, link, mode, duration_s, init, rate_hz, heartbeat_timeout_s, say,
-                    recorder, upload_params, telemetry_timeout_s)
+                    recorder, upload_params, telemetry_timeout_s, exc, excitation_seed, more)
     except RecordingError:
         link.taps.clear()  # stop feeding the dead recorder; send nothing more
         if progress is not None:
@@ -167,7 +188,8 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
 def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
          init: tuple[float, float, float], rate_hz: float, heartbeat_timeout_s: float,
          say: Callable[..., None], recorder: Recorder | None, upload_params: bool,
-         telemetry_timeout_s: float) -> FlightResult:
+         telemetry_timeout_s: float, excitation: float = 0.0, excitation_seed: int = 0,
+         resets: tuple[tuple[float, float, float], ...] = ()) -> FlightResult:
     info = identify(link, heartbeat_timeout_s)
     res = FlightResult(mode, info.flavor)
     say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
@@ -198,6 +220,10 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     leap_ms: int | None = None  # a time leap not yet confirmed by the next ATTITUDE
     last_setpoint: Any = None  # the last SET_ACTUATOR_CONTROL_TARGET, to answer a repeat
     expected_ms = 1000.0 / rate_hz
+    prbs = random.Random(excitation_seed)
+    kick = [0.0, 0.0, 0.0]
+    pending = list(resets)
+    share_s = duration_s / (1 + len(pending))
     try:
         while True:
             msgs = link.recv(0.05)
@@ -230,6 +256,19 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                         continue
                 leap_ms = None
                 last_rx = now
+                if pending and att.time_boot_ms - t0_ms >= 1000.0 * share_s * (
+                        1 + len(resets) - len(pending)):
+                    # reset instead of answering this sample, so that no setpoint is in
+                    # flight (in lockstep an extra one would delay the loop by a period)
+                    ic = pending.pop(0)
+                    ack = command(link, info, MAV_CMD_RESET_STATE, [*ic, 0.0, 0.0, 0.0])
+                    t_ms = int(getattr(ack, "result_param2", 0) or 0)
+                    if recorder is not None:
+                        recorder.event(f"reset to roll {ic[0]}, pitch {ic[1]}, yaw {ic[2]} "
+                                       "rad", "info", "reset", t_ms / 1000.0)
+                    last_ms = last_setpoint = None  # a new transient starts here
+                    last_rx = time.monotonic()
+                    break
                 if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
                     res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
                     if att.time_boot_ms - last_ms >= OUTAGE_MS:
@@ -244,8 +283,10 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                 if recorder is not None:
                     recorder.state(att.time_boot_ms / 1000.0, x)
                 if mode == "offboard":
-                    ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
-                            for row in scaled]
+                    if excitation and res.setpoints_sent % EXCITATION_HOLD == 0:
+                        kick = [excitation * prbs.choice((-1.0, 1.0)) for _ in range(3)]
+                    ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))
+                                          + e)) for row, e in zip(scaled, kick, strict=True)]
                     last_setpoint = link.mav.set_actuator_control_target_encode(
                         int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
                         ctrl + [0.0] * 5)
@@ -255,10 +296,15 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                         recorder.torque(att.time_boot_ms / 1000.0,
                                         (ctrl[0] * tmax[0], ctrl[1] * tmax[1], ctrl[2] * tmax[2]),
                                         (ctrl[0], ctrl[1], ctrl[2]))
+                        if excitation:
+                            recorder.excitation(att.time_boot_ms / 1000.0,
+                                                (kick[0] * tmax[0], kick[1] * tmax[1],
+                                                 kick[2] * tmax[2]), (kick[0], kick[1], kick[2]))
                 elif link.endpoint.kind != "tcp":
                     link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
             if res.t_s and res.t_s[-1] >= duration_s:
                 break
+
     finally:
         res.wall_s = time.monotonic() - wall0
     try:

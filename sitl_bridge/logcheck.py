@@ -183,6 +183,9 @@ def segments_of(log: FlightLog, with_times: bool = False) -> Any:
         ts = t[idx]
         cut = np.flatnonzero(np.diff(ts) > _MAX_FILLED_GAP * dt) + 1
         for part in np.split(idx, cut):
+            # a sample stamped like the next one was overtaken (the state just before a
+            # reset, logged at the reset's instant): the later one holds
+            part = part[np.append(np.diff(t[part]) > 0, True)]
             if part.size < 10:
                 continue
             tp = t[part]
@@ -292,7 +295,7 @@ def _at(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, tol_s: float
         ) -> tuple[np.ndarray, np.ndarray]:
     """The rows of ``v_src`` stamped at each ``t`` (the latest at or before it), and where
     one was found within ``tol_s``."""
-    order = np.argsort(t_src)
+    order = np.argsort(t_src, kind="stable")  # equal stamps: the last recorded wins
     ts = t_src[order]
     j = np.clip(np.searchsorted(ts, t + 1e-6, side="right") - 1, 0, ts.size - 1)
     return v_src[order][j], np.abs(ts[j] - t) < tol_s
@@ -303,6 +306,10 @@ def _fit_data(log: FlightLog) -> tuple[np.ndarray, float, list[int], np.ndarray 
     """Segments concatenated, the period, where each starts, the command (N m) and the
     known excitation (N m) at each sample (None when the log has no command)."""
     segs, dt, times = segments_of(log, with_times=True)
+    # the command in force over a segment's first period may predate its reset (the vehicle
+    # applies the setpoint it holds): start each segment one sample in, from a fitted state
+    segs = [s[1:] for s in segs]
+    times = [t[1:] for t in times]
     x = np.vstack(segs)
     t = np.concatenate(times)
     starts = [int(v) for v in np.cumsum([0] + [s.shape[0] for s in segs[:-1]])]

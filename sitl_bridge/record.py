@@ -8,6 +8,7 @@ Channels (JSON messages, JSON Schema schemas, as Foxglove documents them):
 * ``/state``: the state the streamer fed back, ``[phi, p, theta, q, psi, r]`` (Euler
   angles, body rates), units in the field names.
 * ``/torque_setpoint``: what the bridge commanded, N m and normalized.
+* ``/excitation``: the known excitation (PRBS) inside each torque setpoint, same fields.
 * ``/events``: ``foxglove.Log`` (arming, resets, parameters, failsafe, watchdog).
 
 log_time is when this process received or sent the message (ns since the epoch);
@@ -215,13 +216,15 @@ class Recorder:
         self._write(cid, now, _dumps(d), int(t_vehicle_s * 1e9))
 
     def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-               normalized: tuple[float, float, float], log_ns: int | None = None) -> None:
-        """A torque setpoint, N m and normalized."""
-        cid = self._channels.get("/torque_setpoint")
+               normalized: tuple[float, float, float], log_ns: int | None = None,
+               topic: str = "/torque_setpoint") -> None:
+        """A torque setpoint, N m and normalized (``topic="/excitation"``: the known
+        excitation the setpoint contains)."""
+        cid = self._channels.get(topic)
         if cid is None:
             props = {"t_vehicle_s": {"type": "number", "description": "units: s"}}
             props.update({f: {"type": "number"} for f in TORQUE_FIELDS})
-            cid = self._channel("/torque_setpoint", "mavquad.TorqueSetpoint",
+            cid = self._channel(topic, "mavquad.TorqueSetpoint",
                                 {"title": "mavquad.TorqueSetpoint", "type": "object",
                                  "properties": props})
         d = dict(zip(TORQUE_FIELDS, (*torque_nm, *normalized), strict=True))

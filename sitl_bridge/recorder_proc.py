@@ -38,7 +38,7 @@ __all__ = ["RecorderClient", "main"]
 
 _HEADER = struct.Struct("<BQI")
 _SEVEN = struct.Struct("<7d")  # vehicle time and six floats: state or torque setpoint
-KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT = range(6)
+KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT, KIND_EXCITATION = range(7)
 #: The client hands its buffer to the pipe at least this often, s.
 _PIPE_FLUSH_S = 0.05
 _PIPE_BYTES = 1 << 20
@@ -128,6 +128,11 @@ class RecorderClient:
         """Forward a torque setpoint."""
         self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
 
+    def excitation(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+                   normalized: tuple[float, float, float]) -> None:
+        """Forward the known excitation inside a torque setpoint."""
+        self._send(KIND_EXCITATION, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
     def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
               t_vehicle_s: float | None = None) -> None:
         """Forward an event line."""
@@ -211,6 +216,9 @@ def _record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) 
     elif kind == KIND_TORQUE:
         v = _SEVEN.unpack(payload)
         rec.torque(v[0], v[1:4], v[4:7], log_ns)
+    elif kind == KIND_EXCITATION:
+        v = _SEVEN.unpack(payload)
+        rec.torque(v[0], v[1:4], v[4:7], log_ns, topic="/excitation")
     elif kind == KIND_EVENT:
         text, level, name, t_v = json.loads(payload)
         rec.event(text, level, name, t_v, log_ns)
