@@ -1,10 +1,12 @@
 """Regenerate the reference flights in logs/ (run from the repository root).
 
-* ``flight_correct.mcap``: the default design flown onboard with its PX4 parameters,
-  lockstep, seed 1, 5 s from roll 0.3, pitch -0.2, yaw 0.1 rad. check-log: PASS.
+* ``flight_correct.mcap``: the default design, its gains re-solved on the flown plant
+  (``tests/flown_design.py``, until the design core designs for it: #12 part 1), flown
+  onboard with its PX4 parameters, lockstep, seed 1, 10 s from roll 0.3, pitch -0.2, yaw
+  0.1 rad with the recorded flight's three further resets. check-log: PASS.
 * ``flight_mistuned.mcap``: the same, but the vehicle's rate P gains were halved behind
-  the design's back (PX4 refuses MC_PITCHRATE_P below its minimum 0.01, so roll and yaw
-  fly halved, pitch as designed). check-log: FAIL.
+  the design's back (PX4 refuses the ones that fall below its minimum; the sim log says
+  which). check-log: FAIL (the yaw pair about 1.1 rad/s away).
 
     .venv/bin/python logs/make_reference_flights.py
 """
@@ -25,6 +27,8 @@ from mavquad.design import design_from_dict
 from sitl_bridge.gains import k_to_params
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from flown_design import flown_design_doc  # noqa: E402
 
 
 def _port() -> int:
@@ -42,6 +46,7 @@ def main() -> None:
         design = Path(tmp) / "design.json"
         subprocess.run([sys.executable, "-m", "mavquad.cli", "design", "-o", str(design)],
                        check=True, capture_output=True)
+        design.write_text(json.dumps(flown_design_doc(json.loads(design.read_text()))))
         d = design_from_dict(json.loads(design.read_text()))
         for name, factor in (("flight_correct.mcap", 1.0), ("flight_mistuned.mcap", 0.5)):
             port = _port()
@@ -60,7 +65,7 @@ def main() -> None:
                     gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
                 gcs.close()
                 _cli("fly", "--design", str(design), "--connect", f"udpout:127.0.0.1:{port}",
-                     "--mode", "onboard", "--no-upload", "--duration", "5", "--record",
+                     "--mode", "onboard", "--no-upload", "--duration", "10", "--record",
                      str(HERE / name))
             finally:
                 sim.terminate()
