@@ -384,7 +384,17 @@ def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckRes
     """
     d = design_of(log, design)
     predicted = predicted_poles(d)
-    x, dt, starts, cmd, exc = _fit_data(log)
+    try:
+        x, dt, starts, cmd, exc = _fit_data(log)
+        short = ""
+    except LogError as err:
+        if log.states.shape[0] < 4 or "segment" not in str(err):
+            raise  # no states at all: unusable input, not a verdict
+        # states, but no stretch long enough: say why the log cannot decide
+        x, dt, starts, cmd, exc = (log.states, float(np.median(np.diff(log.t_state_s))), [0],
+                                   None, None)
+        short = (f"no stretch of at least 10 states at a steady rate ({log.states.shape[0]} "
+                 "states in all): a longer flight, logged faster")
     notes = []
     recovered = not log.closed_cleanly
     if recovered:
@@ -399,7 +409,7 @@ def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckRes
                            False, False, len(starts), recovered, d, notes, why, checks,
                            predicted, mode)
 
-    failed = [c["message"] for c in checks if not c["ok"]]
+    failed = [c["message"] for c in checks if not c["ok"]] + ([short] if short else [])
     if failed:
         return undecided(failed)
     try:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -76,12 +77,28 @@ def _record(port: int, design: Path, path: Path, *extra: str) -> subprocess.Comp
                "--duration", "10", "--record", str(path), *extra)
 
 
-def test_correct_flight_passes(design_json: Path, tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def flown_design_json(design_json: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default design with its gains re-solved on the flown plant (tests/flown_design)."""
+    from flown_design import flown_design_doc
+
+    path = tmp_path_factory.mktemp("flown") / "design.json"
+    path.write_text(json.dumps(flown_design_doc(json.loads(design_json.read_text()))))
+    return path
+
+
+def test_correct_flight_passes(flown_design_json: Path, design_json: Path,
+                               tmp_path: Path) -> None:
+    """A design that keeps its poles on the flown plant PASSes, resolved to radius / 10; the
+    default design (made for the paper's plant) FAILs where the flown-plant model says its
+    yaw pair flies: the check sees the model's error, not its own."""
     port = free_udp_port()
-    path = tmp_path / "ok.mcap"
+    path, ideal = tmp_path / "ok.mcap", tmp_path / "ideal.mcap"
     with running_sim(port, "--lockstep", "--seed", "3"):
-        out = _record(port, design_json, path)
-    assert out.returncode == 0, out.stderr
+        out = _record(port, flown_design_json, path)
+        assert out.returncode == 0, out.stderr
+        out = _record(port, design_json, ideal)
+        assert out.returncode == 0, out.stderr
     chk = run("check-log", str(path), "--json", "--plot", str(tmp_path / "p.png"))
     assert chk.returncode == 0, chk.stdout + chk.stderr
     res = json.loads(chk.stdout)
@@ -89,10 +106,25 @@ def test_correct_flight_passes(design_json: Path, tmp_path: Path) -> None:
     assert res["recovered"] is False
     assert res["radius_ok"]
     assert res["gamma_ok"]
+    assert res["mode"] == "known_input"
+    assert res["segments"] == 4
+    for m in res["matches"]:
+        assert m["sigma"] <= res["radius"] / 10
+        assert m["bound"][1] <= res["radius"]
+    assert len(res["predicted_poles"]) == 9
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     info = run("log", "info", str(path))
     assert "closed cleanly" in info.stdout
     assert "/mavlink/ATTITUDE" in info.stdout
+    assert "/excitation" in info.stdout
+    chk = run("check-log", str(ideal), "--json")
+    assert chk.returncode == 1, chk.stdout + chk.stderr
+    res = json.loads(chk.stdout)
+    assert res["verdict"] == "FAIL"
+    pred = np.array([complex(*p) for p in res["predicted_poles"]])
+    for m in res["matches"]:
+        ident = complex(*m["identified"])
+        assert np.min(np.abs(pred - ident)) <= 3 * m["sigma"]
 
 
 def test_tampered_flight_fails_near_the_gains_flown(design_json: Path, tmp_path: Path) -> None:
@@ -148,7 +180,7 @@ def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) ->
         proc.wait(timeout=10)
     assert path.stat().st_size > 0
     chk = run("check-log", str(path), "--json")
-    assert chk.returncode in (0, 1), chk.stderr
+    assert chk.returncode in (0, 1, 3), chk.stderr
     res = json.loads(chk.stdout)
     assert res["recovered"] is True
     assert "recovered" in chk.stderr
@@ -207,3 +239,66 @@ def test_sigterm_finishes_the_file(design_json: Path, tmp_path: Path) -> None:
     info = run("log", "info", str(path))
     assert "closed cleanly" in info.stdout, err
     assert sys.executable  # the run used this interpreter
+
+
+def _gcs_tlog(port: int, tlog: Path, seconds: float, *, arm: bool, interval_us: float) -> None:
+    """A ground station's tlog of our vehicle: every message received, each after its
+    8-byte big-endian microsecond stamp (what pymavlink's ``setup_logfile`` writes for
+    serial links; its UDP reader skips that, so the frames are written here), ATTITUDE
+    every ``interval_us``, optionally armed and reset to the paper's initial condition."""
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                     dialect="common")
+    with open(tlog, "wb") as fh:
+        def pump(timeout_s: float) -> Any:
+            m = gcs.recv_match(blocking=True, timeout=timeout_s)
+            if m is not None and m.get_type() != "BAD_DATA":
+                fh.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
+            return m
+
+        try:
+            deadline = time.monotonic() + 30  # the vehicle may still be starting
+            while True:
+                gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+                m = pump(1.0)
+                if m is not None and m.get_type() == "HEARTBEAT":
+                    break
+                assert time.monotonic() < deadline, "no HEARTBEAT from the vehicle"
+            gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                      mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us, 0, 0, 0, 0,
+                                      0)
+            if arm:
+                gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0,
+                                          0, 0, 0, 0, 0)
+                gcs.mav.command_long_send(1, 1, 31010, 0, 0.3, -0.2, 0.1, 0, 0, 0, 0)
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                pump(0.2)
+        finally:
+            gcs.close()
+
+
+def test_ground_station_logs_that_cannot_decide_are_inconclusive(
+        design_json: Path, tmp_path: Path) -> None:
+    """A bench log of a vehicle that never armed, and a flight with ATTITUDE at 2 Hz, both
+    recorded as tlogs by a real ground-station library from our vehicle: imported, checked:
+    INCONCLUSIVE (exit 3) with the reason, and no pole table presented as evidence."""
+    port = free_udp_port()
+    bench, slow = tmp_path / "bench.tlog", tmp_path / "slow.tlog"
+    with running_sim(port, "--seed", "6"):
+        _gcs_tlog(port, bench, 3.0, arm=False, interval_us=20_000)
+        _gcs_tlog(port, slow, 8.0, arm=True, interval_us=500_000)
+    for tlog, why in ((bench, "never armed"), (slow, "higher logging rate")):
+        mc = tmp_path / (tlog.stem + ".mcap")
+        out = run("log", "import", str(tlog), "-o", str(mc), "--design", str(design_json))
+        assert out.returncode == 0, out.stderr
+        chk = run("check-log", str(mc), "--json")
+        assert chk.returncode == 3, chk.stdout + chk.stderr
+        res = json.loads(chk.stdout)
+        assert res["verdict"] == "INCONCLUSIVE"
+        assert any(why in r for r in res["reasons"]), res["reasons"]
+        assert res["identified_poles"] == []
+        assert res["matches"] == []
+        text = run("check-log", str(mc))
+        assert text.returncode == 3
+        assert "verdict: INCONCLUSIVE" in text.stdout
+        assert "Traceback" not in text.stderr
