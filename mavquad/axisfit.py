@@ -109,35 +109,36 @@ def axis_transition(tau_s: float, dt_s: float
     return phi, gam
 
 
-def _numerators(phi: NDArray[np.float64], cols: NDArray[np.float64]
-                ) -> tuple[NDArray[np.float64], list[list[NDArray[np.float64]]]]:
-    """Denominator and numerators of ``c_i (zI - Phi)^-1 g_j`` for outputs theta, omega."""
-    den = np.real(np.poly(phi))
-    nums = []
-    for i in range(2):
-        row = []
-        for j in range(cols.shape[1]):
-            g = cols[:, j:j + 1]
-            c = np.zeros((1, 3))
-            c[0, i] = 1.0
-            row.append(np.real(np.poly(phi - g @ c)) - den)
-        nums.append(row)
-    return den, nums
+def _transfer(phi: NDArray[np.float64], cols: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Denominator (4,) and numerators (2, m, 4) in powers of ``1/z`` of
+    ``c_i (zI - Phi)^-1 g_j`` for the outputs theta, omega (Faddeev-LeVerrier, 3 states)."""
+    t1 = float(np.trace(phi))
+    p2 = phi @ phi
+    a1 = -t1
+    a2 = 0.5 * (t1 * t1 - float(np.trace(p2)))
+    a3 = -float(np.linalg.det(phi))
+    eye = np.eye(3)
+    c = eye[:2]
+    n0 = c @ cols
+    n1 = c @ (phi + a1 * eye) @ cols
+    n2 = c @ (p2 + a1 * phi + a2 * eye) @ cols
+    num = np.zeros((2, cols.shape[1], 4))
+    num[:, :, 1], num[:, :, 2], num[:, :, 3] = n0, n1, n2
+    return np.array([1.0, a1, a2, a3]), num
 
 
-def _responses(phi: NDArray[np.float64], cols: NDArray[np.float64], inputs: NDArray[np.float64],
+def _responses(den: NDArray[np.float64], num: NDArray[np.float64], inputs: NDArray[np.float64],
                n: int) -> NDArray[np.float64]:
     """Responses (n, 2, 3 + m): initial-state basis (3), then each input column (held)."""
-    basis = np.concatenate([np.eye(3), cols], axis=1)
-    den, nums = _numerators(phi, basis)
-    out = np.zeros((n, 2, basis.shape[1]))
+    out = np.zeros((n, 2, num.shape[1]))
     impulse = np.zeros(n + 1)
     impulse[0] = 1.0
     for i in range(2):
         for j in range(3):
-            out[:, i, j] = lfilter(nums[i][j], den, impulse)[1:]
-        for j in range(cols.shape[1]):
-            out[:, i, 3 + j] = lfilter(nums[i][3 + j], den, inputs[:, j])
+            out[:, i, j] = lfilter(num[i, j], den, impulse)[1:]
+        for j in range(3, num.shape[1]):
+            out[:, i, j] = lfilter(num[i, j], den, inputs[:, j - 3])
     return out
 
 
@@ -186,13 +187,13 @@ class _Problem:
         if self.accel is not None:
             cols.append(gam[:, 1])
             ins.append(self.accel)
-        gcols = np.column_stack(cols)
+        den, num = _transfer(phi, np.concatenate([np.eye(3), np.column_stack(cols)], axis=1))
         uins = np.column_stack(ins)
         nseg = len(self.bounds)
         out = np.zeros((n, 2, nfree + 3 * nseg))
         fixed = np.zeros((n, 2))
         for si, (a, b) in enumerate(self.bounds):
-            resp = _responses(phi, gcols, uins[a:b], b - a)
+            resp = _responses(den, num, uins[a:b], b - a)
             out[a:b, :, :nfree] = resp[:, :, 3:3 + nfree]
             out[a:b, :, nfree + 3 * si:nfree + 3 * si + 3] = resp[:, :, :3]
             fixed[a:b] = resp[:, :, 3 + nfree:].sum(axis=2)

@@ -424,7 +424,9 @@ def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckRes
         f"residual {ratio:.3g} x the measured noise (at most {FIT_RATIO_MAX:g}): the flown-plant "
         "model explains the log" if fits else
         f"residual {ratio:.3g} x the measured noise: the flown-plant model does not explain "
-        "this log (another controller, saturation, a failsafe), so its poles prove nothing")})
+        "this log (a real-time loop whose commands do not line up with the samples, another "
+        "controller, saturation, a failsafe), so its poles prove nothing; a lockstep flight "
+        "would decide")})
     if not fits:
         return undecided([checks[-1]["message"]], ident, ident.mode)
     v = decide(d.desired, ident.poles, ident.sigma, d.radius, d.gamma)
