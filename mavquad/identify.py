@@ -1,4 +1,10 @@
-"""Closed-loop poles identified from sampled state trajectories (pure arrays in and out).
+"""Closed-loop poles from sampled state trajectories, and the pure checks a log must pass
+before any identification (pure arrays in and out).
+
+The pole check itself identifies the flown plant with its structure
+(:mod:`mavquad.axisfit`, :mod:`mavquad.flownid`) and decides by :mod:`mavquad.verdict`;
+:func:`rate_check` and :func:`excitation_snr` say whether a log can support that at all.
+:func:`identify_poles` below is the generic, structure-free estimator (any linear loop).
 
 A free response of the closed loop obeys ``x[k+1] = Ad x[k]`` with ``Ad = expm(A_cl dt)``.
 Measured states carry sensor noise, and plain least squares (``X1 X0^+``) is then biased
