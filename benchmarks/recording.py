@@ -94,7 +94,7 @@ def main() -> None:
         print(f"read: read_log {n / t_read_ours:,.0f} msg/s, bare mcap reader (no decoding) "
               f"{n / t_read_bare:,.0f} msg/s, ratio {t_read_ours / t_read_bare:.2f}x")
 
-        # check-log on a flight minute: the reference flight's 5 s, one reset each, repeated
+        # check-log on a flight minute: the reference flight (10 s, four resets), repeated
         ref = read_log(ROOT / "logs" / "flight_correct.mcap")
         doc = json.loads(ref.design_json or b"{}")
         minute = Path(tmp) / "minute.mcap"
@@ -103,8 +103,8 @@ def main() -> None:
         reps = int(np.ceil(args.seconds / span))
         for r in range(reps):
             t_off = r * span
-            rec.event("reset", "info", "reset", t_off + float(ref.t_state_s[0]),
-                      log_ns=int(t_off * 1e9))
+            for t_r in ref.resets_s or [float(ref.t_state_s[0])]:  # its resets too
+                rec.event("reset", "info", "reset", t_off + t_r, log_ns=int((t_off + t_r) * 1e9))
             for t, x in zip(ref.t_state_s, ref.states, strict=True):
                 rec.state(t_off + float(t), tuple(x), log_ns=int((t_off + t) * 1e9))
         rec.close()

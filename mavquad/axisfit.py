@@ -128,20 +128,6 @@ def _transfer(phi: NDArray[np.float64], cols: NDArray[np.float64]
     return np.array([1.0, a1, a2, a3]), num
 
 
-def _responses(den: NDArray[np.float64], num: NDArray[np.float64], inputs: NDArray[np.float64],
-               n: int) -> NDArray[np.float64]:
-    """Responses (n, 2, 3 + m): initial-state basis (3), then each input column (held)."""
-    out = np.zeros((n, 2, num.shape[1]))
-    impulse = np.zeros(n + 1)
-    impulse[0] = 1.0
-    for i in range(2):
-        for j in range(3):
-            out[:, i, j] = lfilter(num[i, j], den, impulse)[1:]
-        for j in range(3, num.shape[1]):
-            out[:, i, j] = lfilter(num[i, j], den, inputs[:, j - 3])
-    return out
-
-
 @dataclass
 class _Problem:
     y: NDArray[np.float64]  # (n, 2)
@@ -154,12 +140,10 @@ class _Problem:
     accel: NDArray[np.float64] | None = None
     bounds: list[tuple[int, int]] = field(default_factory=list)
 
-    def basis(self, nl: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+    def parts(self, nl: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                       NDArray[np.float64], list[str]]:
-        """Linear basis (n*2, p) and the fixed part (n*2,), both weighted.
-
-        Columns: the shared parameters (beta, d, q), then each segment's initial state.
-        """
+        """Weighted responses at ``nl``: shared columns (n, 2, m), each sample's segment
+        initial-state columns (n, 2, 3), the fixed known-input part (n, 2), the names."""
         n = self.y.shape[0]
         tau = float(np.exp(nl[0]))
         phi, gam = axis_transition(tau, self.dt)
@@ -189,36 +173,81 @@ class _Problem:
             ins.append(self.accel)
         den, num = _transfer(phi, np.concatenate([np.eye(3), np.column_stack(cols)], axis=1))
         uins = np.column_stack(ins)
-        nseg = len(self.bounds)
-        out = np.zeros((n, 2, nfree + 3 * nseg))
+        longest = max(b - a for a, b in self.bounds)
+        imp = np.zeros(longest + 1)
+        imp[0] = 1.0
+        x0r = np.stack([np.stack([lfilter(num[i, j], den, imp)[1:] for j in range(3)], axis=1)
+                        for i in range(2)], axis=1)  # (longest, 2, 3): the same per segment
+        shared = np.zeros((n, 2, nfree))
+        x0 = np.zeros((n, 2, 3))
         fixed = np.zeros((n, 2))
-        for si, (a, b) in enumerate(self.bounds):
-            resp = _responses(den, num, uins[a:b], b - a)
-            out[a:b, :, :nfree] = resp[:, :, 3:3 + nfree]
-            out[a:b, :, nfree + 3 * si:nfree + 3 * si + 3] = resp[:, :, :3]
-            fixed[a:b] = resp[:, :, 3 + nfree:].sum(axis=2)
-        for si in range(nseg):
+        for a, b in self.bounds:
+            for i in range(2):
+                for j in range(uins.shape[1]):
+                    r = lfilter(num[i, 3 + j], den, uins[a:b, j])
+                    if j < nfree:
+                        shared[a:b, i, j] = r
+                    else:
+                        fixed[a:b, i] += r
+            x0[a:b] = x0r[:b - a]
+        for si in range(len(self.bounds)):
             sfx = "" if si == 0 else f"_{si}"
             names += [f"theta0{sfx}", f"omega0{sfx}", f"a0{sfx}"]
-        wb = out * self.w[None, :, None]
-        return (wb.reshape(2 * n, -1), (fixed * self.w[None, :]).reshape(-1), names)
+        w = self.w[None, :, None]
+        return shared * w, x0 * w, fixed * self.w[None, :], names
+
+    def basis(self, nl: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                      NDArray[np.float64], list[str]]:
+        """Linear basis (n*2, p) and the fixed part (n*2,), both weighted.
+
+        Columns: the shared parameters (beta, d, q), then each segment's initial state.
+        """
+        shared, x0, fixed, names = self.parts(nl)
+        n, nfree = shared.shape[0], shared.shape[2]
+        out = np.zeros((n, 2, nfree + 3 * len(self.bounds)))
+        out[:, :, :nfree] = shared
+        for si, (a, b) in enumerate(self.bounds):
+            out[a:b, :, nfree + 3 * si:nfree + 3 * si + 3] = x0[a:b]
+        return out.reshape(2 * n, -1), fixed.reshape(-1), names
 
     def target(self) -> NDArray[np.float64]:
         return (self.y * self.w[None, :]).reshape(-1)
 
     def solve(self, nl: NDArray[np.float64]) -> tuple[NDArray[np.float64],
                                                       NDArray[np.float64], list[str]]:
-        """Linear parameters and the weighted residual at nonlinear parameters ``nl``."""
-        a, fixed, names = self.basis(nl)
-        t = self.target() - fixed
-        scale = np.linalg.norm(a, axis=0)
+        """Linear parameters and the weighted residual at nonlinear parameters ``nl``.
+
+        Each segment's initial state is projected out within the segment (its columns touch
+        no other rows), then the shared parameters are solved: cost linear in segments.
+        """
+        shared, x0, fixed, names = self.parts(nl)
+        t = (self.y * self.w[None, :] - fixed)
+        nfree = shared.shape[2]
+        s_r, t_r, qs = [], [], []
+        for a, b in self.bounds:
+            q, r = np.linalg.qr(x0[a:b].reshape(-1, 3))
+            sh = shared[a:b].reshape(-1, nfree)
+            ts = t[a:b].reshape(-1)
+            s_r.append(sh - q @ (q.T @ sh))
+            t_r.append(ts - q @ (q.T @ ts))
+            qs.append((q, r, sh, ts))
+        sa, ta = np.vstack(s_r), np.concatenate(t_r)
+        scale = np.linalg.norm(sa, axis=0)
         scale[scale == 0] = 1.0
-        an = a / scale
-        try:
-            lin = np.linalg.solve(an.T @ an, an.T @ t) / scale
-        except np.linalg.LinAlgError:
-            lin = np.linalg.lstsq(an, t, rcond=None)[0] / scale
-        return lin, t - a @ lin, names
+        lin_s = np.linalg.lstsq(sa / scale, ta, rcond=None)[0] / scale
+        x0s = []
+        for q, r, sh, ts in qs:
+            try:
+                x0s.append(np.linalg.solve(r, q.T @ (ts - sh @ lin_s)))
+            except np.linalg.LinAlgError:
+                x0s.append(np.linalg.lstsq(r, q.T @ (ts - sh @ lin_s), rcond=None)[0])
+        res = np.zeros_like(t)
+        for (a, b), rr in zip(self.bounds, np.split(ta - sa @ lin_s,
+                                                     np.cumsum([2 * (b - a) for a, b in
+                                                                self.bounds])[:-1]),
+                              strict=True):
+            res[a:b] = rr.reshape(b - a, 2)
+        return np.concatenate([lin_s, *x0s]), res.reshape(-1), names
 
 
 def _acf_inflation(res: NDArray[np.float64]) -> float:
