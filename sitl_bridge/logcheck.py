@@ -29,6 +29,7 @@ from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant, closed_loop_poles
 from mavquad.verdict import Z_DEFAULT, decide
 
 from .errors import BridgeError
+from .logreport import format_table, plot_check
 from .record import STATE_FIELDS
 
 __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "segments_of",
@@ -329,7 +330,7 @@ def _prechecks(log: FlightLog, x: np.ndarray, dt: float, predicted: np.ndarray
                ) -> list[dict[str, Any]]:
     """Can this log support an identification at all? Each check: name, ok, message."""
     out = []
-    said_armed = any(text.startswith("armed") for _t, _p, _n, text in log.events)
+    said_armed = any(text.lower().startswith("armed") for _t, _p, _n, text in log.events)
     if log.heartbeats or said_armed:
         armed = log.heartbeats_armed > 0 or said_armed
         out.append({"check": "armed", "ok": armed, "message": (
@@ -442,64 +443,3 @@ def check_flight(log: FlightLog, design: LoadedDesign | None = None) -> CheckRes
                        all(r["left_of_gamma"] for r in residues),
                        all(m["within_radius"] for m in matches), len(starts), recovered, d,
                        notes, v.reasons, checks, predicted, ident.mode, v.z)
-
-
-def format_table(res: CheckResult) -> str:
-    """The terminal report of a pole check."""
-    rows = []
-    if res.matches or res.residues:
-        rows.append(f"{'designed pole':>18}{'identified':>22}{'error':>9}{'sigma':>8}"
-                    f"  {res.z:g}-sigma bound   decision")
-    for m in res.matches:
-        dz = complex(*m["designed"])
-        iz = complex(*m["identified"])
-        rows.append(f"{dz.real:>9.3f}{dz.imag:+8.3f}i {iz.real:>12.3f}{iz.imag:+8.3f}i"
-                    f"{m['error']:>9.3f}{m['sigma']:>8.4f}  [{m['bound'][0]:.3f}, "
-                    f"{m['bound'][1]:.3f}]  {m['status']} (radius {res.design.radius:g})")
-    for r in res.residues:
-        z = complex(*r["pole"])
-        rows.append(f"{'residue':>18} {z.real:>12.3f}{z.imag:+8.3f}i{'':>9}{r['sigma']:>8.4f}"
-                    f"  Re in [{r['bound'][0]:.3f}, {r['bound'][1]:.3f}]  {r['status']} of "
-                    f"gamma {res.design.gamma:g}")
-    if res.predicted.size:
-        pred = sorted(res.predicted, key=lambda p: (-p.real, abs(p.imag)))
-        rows.append("flown-plant model predicts (design K, airframe lag, hold): " + ", ".join(
-            f"{p.real:.3f}{p.imag:+.3f}i" for p in pred if p.imag >= 0))
-    rows += [f"check {c['check']}: {'ok' if c['ok'] else 'NO'}: {c['message']}"
-             for c in res.checks]
-    rows.extend(f"note: {n}" for n in res.notes)
-    rows.extend(f"reason: {r}" for r in res.reasons)
-    mode = f", {res.mode} fit" if res.mode else ""
-    rows.append(f"verdict: {res.verdict} (segments {res.segments}{mode})")
-    return "\n".join(rows)
-
-
-def plot_check(res: CheckResult, path: str | Path) -> None:
-    """Designed vs identified poles with the gamma line and the radius circles (PNG)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6.4, 4.8))
-    ax = fig.add_subplot()
-    t = np.linspace(0, 2 * np.pi, 200)
-    for i, d in enumerate(res.design.desired):
-        ax.plot(d.real + res.design.radius * np.cos(t), d.imag + res.design.radius * np.sin(t),
-                color="blue", lw=1, label=f"radius {res.design.radius:g}" if i == 0 else None)
-    dz = np.array([complex(*p) for p in res.design.doc.get("poles", [])])
-    if dz.size:
-        ax.scatter(dz.real, dz.imag, marker="o", facecolors="none", edgecolors="blue",
-                   label="designed poles")
-    p = res.identification.poles
-    if p.size:
-        ax.errorbar(p.real, p.imag, xerr=res.z * res.identification.sigma, fmt="x",
-                    color="red", label=f"identified ({res.z:g} sigma)")
-    if res.predicted.size:
-        ax.scatter(res.predicted.real, res.predicted.imag, marker="+", color="gray",
-                   label="flown-plant model")
-    ax.axvline(res.design.gamma, color="green", label=f"gamma {res.design.gamma:g}")
-    ax.set_xlabel("real part (rad/s)")
-    ax.set_ylabel("imaginary part (rad/s)")
-    ax.set_title(f"pole check: {res.verdict}", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
