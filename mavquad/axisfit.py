@@ -342,7 +342,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     prob.w = 1.0 / lvl
     lo, hi = np.log(LAG_BOUNDS_S[0]), np.log(LAG_BOUNDS_S[1])
     nl = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi)
-    for _ in range(2):  # re-weight by the residual levels, refit from there
+    for _ in range(1):  # re-weight by the residual levels, refit from there
         _, res, _ = prob.solve(nl)
         rr = res.reshape(n, 2) / prob.w[None, :]
         lvl = np.sqrt(np.mean(rr ** 2, axis=0))
@@ -404,5 +404,5 @@ def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | Non
         return prob.solve(z * scale)[1]
 
     sol = least_squares(fun, x0 / scale, bounds=([lo, -np.inf, -np.inf], [hi, np.inf, np.inf]),
-                        x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-10, max_nfev=200)
+                        x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=100)
     return np.asarray(sol.x * scale)
