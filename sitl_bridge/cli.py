@@ -327,11 +327,14 @@ def _params_download(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_log(args: argparse.Namespace) -> int:
-    from .logcheck import LogError, check_flight, format_table, plot_check, read_log
+    from .logcheck import LogError, check_flight, format_table, plot_check
+    from .logs.convert import load_flight_log
 
     design = _load_design(args.design) if args.design else None
     try:
-        log = read_log(args.file)
+        log, facts = load_flight_log(args.file)
+        if facts is not None:  # a real stack's log: precheck first (sitl_bridge.logs)
+            return _check_real(args, log, facts, design)
         res = check_flight(log, design)
     except LogError as exc:
         print(f"sitl-bridge check-log: error: {exc}", file=sys.stderr)
@@ -347,15 +350,40 @@ def _cmd_check_log(args: argparse.Namespace) -> int:
     return EXIT_OK if res.verdict == "PASS" else 1
 
 
+#: check-log's exit code when the log cannot decide.
+EXIT_INCONCLUSIVE = 3
+
+
+def _check_real(args: argparse.Namespace, log: Any, facts: Any, design: Any) -> int:
+    from mavquad.airframe import load_airframe
+    from mavquad.errors import MavquadError
+
+    from .logcheck import plot_check
+    from .logs.realcheck import INCONCLUSIVE, check_real_log, format_real
+
+    try:
+        af = load_airframe(args.airframe) if args.airframe else None
+    except MavquadError as exc:
+        raise LinkError(str(exc)) from None
+    res = check_real_log(log, facts, design, af)
+    if args.plot and res.check is not None:
+        plot_check(res.check, args.plot)
+    print(json.dumps(res.to_json(), indent=2) if args.json else format_real(res))
+    if res.verdict == INCONCLUSIVE:
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK if res.verdict == "PASS" else 1
+
+
 def _cmd_log(args: argparse.Namespace) -> int:
     return int(args.log_func(args))
 
 
 def _log_info(args: argparse.Namespace) -> int:
-    from .logcheck import LogError, read_log
+    from .logcheck import LogError
+    from .logs.convert import load_flight_log
 
     try:
-        log = read_log(args.file)
+        log, facts = load_flight_log(args.file)
     except LogError as exc:
         print(f"sitl-bridge log info: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -384,44 +412,35 @@ def _log_info(args: argparse.Namespace) -> int:
              or "disarmed" in text]
     for t, name, text in notes:  # what the link did to the flight
         print(f"  {(t - log.events[0][0]) / 1e9:8.2f} s  {name}: {text}")
+    if facts is not None:
+        from .logs.convert import format_facts
+
+        print(format_facts(facts, log))
     return EXIT_OK
 
 
 def _log_import(args: argparse.Namespace) -> int:
-    from .link import read_tlog
-    from .record import Recorder
+    from mavquad.airframe import load_airframe
+    from mavquad.errors import MavquadError
+
+    from .logcheck import LogError
+    from .logs.convert import import_log
 
     design = _load_design(args.design).doc if args.design else None
-    out = Path(args.output)
-    tmp = out.with_name(out.name + ".partial")
-    n = 0
-    rec = Recorder(tmp, design_doc=design, metadata={"imported_from": str(args.file)})
     try:
-        for t_ns, msg in read_tlog(args.file):
-            rec.mavlink(msg, "rx", t_ns)
-            n += 1
-            name = msg.get_type()
-            if name == "ATTITUDE":
-                rec.state(msg.time_boot_ms / 1000.0, (msg.roll, msg.rollspeed, msg.pitch,
-                                                      msg.pitchspeed, msg.yaw, msg.yawspeed),
-                          t_ns)
-            elif name == "COMMAND_ACK" and msg.command == 31010 and msg.result == 0:
-                rec.event("reset (from COMMAND_ACK)", "info", "reset",
-                          getattr(msg, "result_param2", 0) / 1000.0, t_ns)
-            elif name == "STATUSTEXT":
-                rec.event(str(msg.text), "info", "vehicle", None, t_ns)
-    except BaseException:
-        rec.close()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.close()
-    if n == 0:
-        tmp.unlink(missing_ok=True)
-        print(f"sitl-bridge log import: error: {args.file}: no MAVLink messages (not a tlog?)",
-              file=sys.stderr)
+        af = load_airframe(args.airframe) if args.airframe else None
+    except MavquadError as exc:
+        raise LinkError(str(exc)) from None
+    try:
+        rep = import_log(args.file, args.output, design_doc=design, airframe=af)
+    except LogError as exc:
+        print(f"sitl-bridge log import: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    os.replace(tmp, out)
-    print(f"{n} messages imported to {out}")
+    extra = "" if rep.channels < 0 else (f" ({rep.channels} channels, {rep.state_samples} "
+                                         f"states, {rep.torque_samples} controller outputs)")
+    print(f"{rep.messages} messages imported to {args.output}{extra}")
+    for note in rep.notes:
+        print(f"note: {note}")
     return EXIT_OK
 
 
@@ -663,16 +682,20 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("--design", help="compare with this design instead of the recorded one")
     ck.add_argument("--json", action="store_true")
     ck.add_argument("--plot", help="write designed vs identified poles to this PNG")
+    ck.add_argument("--airframe", help="airframe TOML of the vehicle that flew a real-stack "
+                    "log (default: the design's, else Table I)")
     ck.set_defaults(func=_cmd_check_log)
     lg = sub.add_parser("log", help="inspect or import flight logs")
     lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
     li = lsub.add_parser("info", help="duration, channels, design, clean close")
     li.add_argument("file")
     li.set_defaults(func=_cmd_log, log_func=_log_info)
-    lim = lsub.add_parser("import", help="convert a QGroundControl/MAVProxy .tlog to MCAP")
+    lim = lsub.add_parser("import", help="convert a PX4 .ulg, ArduPilot .bin or MAVLink "
+                          ".tlog to MCAP (format by content)")
     lim.add_argument("file")
     lim.add_argument("-o", "--output", required=True)
     lim.add_argument("--design", help="attach this design to the log")
+    lim.add_argument("--airframe", help="airframe TOML: controller output in N m too")
     lim.set_defaults(func=_cmd_log, log_func=_log_import)
     rl = sub.add_parser("relay", help="a fault-injecting UDP relay to rehearse bad links")
     rl.add_argument("--listen", default="udpin:127.0.0.1:14570")

@@ -62,6 +62,9 @@ class FlightLog:
     recovered_bytes: int
     total_bytes: int
     schemas: dict[str, str] = field(default_factory=dict)
+    #: Real-stack facts (format, vehicle, armed, rates) for logs imported or read by
+    #: sitl_bridge.logs; None for our own recordings.
+    facts: Any = None
 
     @property
     def duration_s(self) -> float:

@@ -1,0 +1,149 @@
+"""The pole check of a real-stack log: vehicle kind, the gains its parameters fly, the
+precheck, and only then :func:`sitl_bridge.logcheck.check_flight` on the flown segments.
+
+Verdicts: PASS / FAIL come from ``check_flight``; INCONCLUSIVE when the precheck finds
+the log cannot decide (with each reason), or when no design is given (the poles the log's
+parameters give are shown, but a verdict needs the design they should retain).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mavquad.airframe import Airframe
+from mavquad.design import LoadedDesign
+
+from ..logcheck import CheckResult, FlightLog, LogError, check_flight, format_table
+from .convert import LogFacts
+from .precheck import FLYING_KINDS, Precheck, precheck
+from .stackparams import closed_loop_poles, log_gains, param_differences
+
+__all__ = ["RealCheck", "UnsupportedVehicle", "check_real_log", "format_real", "INCONCLUSIVE"]
+
+INCONCLUSIVE = "INCONCLUSIVE"
+
+
+class UnsupportedVehicle(LogError):
+    """The log is of a vehicle the attitude model does not describe (fixed-wing, rover...)."""
+
+
+@dataclass
+class RealCheck:
+    """Everything ``check-log`` reports on a real-stack log."""
+
+    verdict: str
+    precheck: Precheck
+    airframe_note: str
+    flavor: str | None
+    param_k: np.ndarray | None
+    param_poles: np.ndarray | None
+    design_poles: np.ndarray | None
+    param_differences: list[str]
+    reasons: list[str] = field(default_factory=list)
+    check: CheckResult | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``--json`` document."""
+        def plist(p: np.ndarray | None) -> list[list[float]] | None:
+            return None if p is None else [[float(z.real), float(z.imag)] for z in p]
+
+        doc: dict[str, Any] = {
+            "verdict": self.verdict, "reasons": self.reasons,
+            "facts": self.precheck.facts, "flown_s": self.precheck.flown_s,
+            "state_rate_hz": self.precheck.state_rate_hz,
+            "needed_rate_hz": self.precheck.needed_rate_hz,
+            "airframe": self.airframe_note, "flavor": self.flavor,
+            "param_K": None if self.param_k is None else self.param_k.tolist(),
+            "param_poles": plist(self.param_poles), "design_poles": plist(self.design_poles),
+            "param_differences": self.param_differences,
+        }
+        if self.check is not None:
+            doc["check"] = self.check.to_json()
+        return doc
+
+
+def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
+                   airframe: Airframe | None) -> RealCheck:
+    """Precheck a real-stack log and, when it can decide, identify its flown segments.
+
+    Raises
+    ------
+    UnsupportedVehicle
+        A fixed-wing, rover or other non-multirotor log.
+    LogError
+        No design and no attitude parameters: nothing to check against.
+    """
+    if facts.vehicle not in (*FLYING_KINDS, "unknown"):
+        raise UnsupportedVehicle(
+            f"{log.path}: a {facts.vehicle} log ({facts.vehicle_source}): the pole check "
+            "models a multirotor's attitude loop, so it cannot check this vehicle")
+    if airframe is not None:
+        af, note = airframe, f"airframe {airframe.name or '(given)'} (--airframe)"
+    elif design is not None:
+        af, note = design.airframe, f"airframe {design.airframe.name} (from the design)"
+    else:
+        af, note = Airframe.paper(), ("airframe assumed: the paper's Table I (pass --airframe "
+                                      "for the vehicle that flew)")
+    gains = log_gains(facts.params, af)
+    flavor, pk, ppoles = None, None, None
+    if gains is not None:
+        flavor, pk = gains
+        ppoles = closed_loop_poles(pk, af)
+    dpoles = (np.array([complex(*p) for p in design.doc.get("poles", [])])
+              if design is not None else None)
+    diffs = param_differences(facts.params, design, flavor) if design and flavor else []
+    if dpoles is not None and dpoles.size:
+        to_check = dpoles
+    elif ppoles is not None:
+        to_check = ppoles
+    else:
+        raise LogError(f"{log.path}: no design and no complete MC_* / ATC_* attitude "
+                       "parameters in the log: pass --design design.json")
+    pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s))
+    res = RealCheck(INCONCLUSIVE, pc, note, flavor, pk, ppoles, dpoles, diffs,
+                    list(pc.reasons))
+    if not pc.decidable:
+        return res
+    if design is None:
+        res.reasons.append("no design given: the poles the log's parameters give are shown; "
+                           "pass --design design.json (the design that was uploaded) for a "
+                           "PASS or FAIL")
+        return res
+    keep = np.zeros(log.t_state_s.size, dtype=bool)
+    for a, b in pc.flown_s:
+        keep |= (log.t_state_s >= a) & (log.t_state_s <= b)
+    flown = dataclasses.replace(log, t_state_s=log.t_state_s[keep], states=log.states[keep])
+    res.check = check_flight(flown, design)
+    res.verdict = res.check.verdict
+    return res
+
+
+def _poles(p: np.ndarray) -> str:
+    return ", ".join(f"{z.real:.3f}{z.imag:+.3f}i" for z in p)
+
+
+def format_real(res: RealCheck) -> str:
+    """The terminal report."""
+    rows = list(res.precheck.facts)
+    rows.append(res.airframe_note)
+    if res.param_poles is not None:
+        rows.append(f"{res.flavor} attitude parameters in the log give (linear, I/D/FF left "
+                    f"out) poles: {_poles(res.param_poles)} rad/s")
+    else:
+        rows.append("no complete MC_* / ATC_* attitude parameters in the log")
+    if res.design_poles is not None:
+        rows.append(f"design poles: {_poles(res.design_poles)} rad/s")
+        if res.flavor:
+            rows.append("the log's parameters differ from the design's: " +
+                        "; ".join(res.param_differences) if res.param_differences else
+                        "the log's parameters are the design's (within 1 %)")
+    if res.check is not None:
+        rows.append(format_table(res.check))
+    else:
+        rows.extend(f"reason: {r}" for r in res.reasons)
+        rows.append(f"verdict: {res.verdict}")
+    return "\n".join(rows)

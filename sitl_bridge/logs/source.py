@@ -1,0 +1,113 @@
+"""What every log reader gives: channels with JSON schemas, rows, parameters, and the
+signals the pole check needs (state, controller output, armed and airborne intervals).
+
+Times are seconds of the log's own clock (boot time for ULog and DataFlash, the recording
+computer's clock for a tlog).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LogSource", "Signals", "Row", "intervals_from_flags", "VehicleKind"]
+
+#: One logged message: channel topic, time in us of the log clock, field values.
+Row = tuple[str, int, dict[str, Any]]
+#: "multirotor", "fixed-wing", "vtol", "rover", "other ..." or "unknown".
+VehicleKind = str
+
+
+@dataclass
+class Signals:
+    """The signals the pole check reads, as arrays (times in s of the log clock)."""
+
+    #: ``/state`` times, s, and rows ``[phi, p, theta, q, psi, r]`` (rad, rad/s).
+    t_state_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    states: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    #: Controller output times, s, and rows (roll, pitch, yaw) normalized torque.
+    t_torque_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    torque_norm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: Where the controller output comes from and how it maps to torque.
+    torque_source: str = ""
+    #: Sample rates of the signals the state is built from, Hz, by name.
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    #: Where the state comes from (message and fields).
+    state_source: str = ""
+    #: Armed and airborne intervals, (start, end) in s.
+    armed_s: list[tuple[float, float]] = field(default_factory=list)
+    airborne_s: list[tuple[float, float]] = field(default_factory=list)
+    #: How airborne was decided (a land detector, or "assumed = armed").
+    airborne_source: str = ""
+    #: Text the vehicle logged, (t_s, text).
+    messages: list[tuple[float, str]] = field(default_factory=list)
+
+
+@dataclass
+class LogSource:
+    """One opened flight log, format-independent.
+
+    ``rows`` is a callable giving a fresh iterator of every logged message in log order;
+    ``signals`` computes (once) what the pole check needs.
+    """
+
+    path: Path
+    fmt: str
+    #: topic -> (schema name, JSON schema) for every channel ``rows`` writes to.
+    schemas: dict[str, tuple[str, dict[str, Any]]]
+    rows: Callable[[], Iterator[Row]]
+    params: dict[str, float]
+    #: Version and system info (strings), stored as MCAP metadata.
+    info: dict[str, str]
+    vehicle: VehicleKind
+    #: How the vehicle kind was decided.
+    vehicle_source: str
+    signals_fn: Callable[[], Signals]
+    #: Facts about the file itself (appended data, corruption, truncation), one line each.
+    notes: list[str] = field(default_factory=list)
+    #: Bytes of the file.
+    size_bytes: int = 0
+    #: For streaming formats: fills params, info and vehicle after a full pass over ``rows``
+    #: (reusing the pass an import just made, else making one).
+    finish_fn: Callable[[LogSource], None] | None = None
+    _signals: Signals | None = None
+    _finished: bool = False
+
+    def complete(self) -> None:
+        """Make sure parameters, info, vehicle kind and notes are known."""
+        if not self._finished:
+            self._finished = True
+            if self.finish_fn is not None:
+                self.finish_fn(self)
+
+    @property
+    def signals(self) -> Signals:
+        """The pole-check signals (computed on first use)."""
+        self.complete()
+        if self._signals is None:
+            self._signals = self.signals_fn()
+        return self._signals
+
+
+def intervals_from_flags(t_s: np.ndarray, flags: np.ndarray, end_s: float
+                         ) -> list[tuple[float, float]]:
+    """Intervals where a sampled boolean is true; the last one runs to ``end_s``.
+
+    >>> intervals_from_flags(np.array([0., 1., 2., 3.]), np.array([0, 1, 1, 0]), 4.0)
+    [(1.0, 3.0)]
+    """
+    out: list[tuple[float, float]] = []
+    start: float | None = None
+    for t, f in zip(np.asarray(t_s, dtype=float), np.asarray(flags, dtype=bool), strict=True):
+        if f and start is None:
+            start = float(t)
+        elif not f and start is not None:
+            out.append((start, float(t)))
+            start = None
+    if start is not None:
+        out.append((start, float(end_s)))
+    return out

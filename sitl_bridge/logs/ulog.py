@@ -1,0 +1,247 @@
+"""PX4 ULog (``.ulg``), read with pyulog (the PX4 project's own parser).
+
+Channels: ``/ulog/<topic>/<instance>`` for every logged uORB topic instance (multi-instance
+topics such as ``sensor_baro`` get one channel per instance), fields as pyulog flattens them
+(``q[0]``, ``esc[1].esc_rpm``), padding left out; the JSON schema of each comes from the log's
+own format definition (title = the uORB name, each field's C type in its description; ULog
+carries no units). Logged text goes to ``/events``.
+
+Signals for the pole check (PX4 v1.14+ topic names):
+
+* ``/state``: ``vehicle_attitude.q`` (FRD body to NED, Hamilton ``[w, x, y, z]``) as
+  roll/pitch/yaw, at the attitude's own sample times (``timestamp_sample``), with the body
+  rates of ``vehicle_angular_velocity.xyz`` interpolated to those times (``sensor_combined``
+  when absent). The state is never sampled faster than its slower source.
+* controller output: ``vehicle_torque_setpoint.xyz`` instance 0, the rate controller's
+  normalized torque (+-1 = the allocator's full authority on that axis).
+* armed: ``actuator_armed.armed`` (else ``vehicle_status.arming_state == 2``); airborne:
+  ``vehicle_land_detected.landed == false``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .detect import LogFormatError
+from .source import LogSource, Row, Signals, intervals_from_flags
+
+__all__ = ["open_ulog", "quat_to_euler", "ulog_vehicle_kind", "MAV_TYPE_KINDS"]
+
+#: PX4 ``vehicle_status.vehicle_type`` (v1.14+).
+_PX4_VEHICLE_TYPE = {1: "multirotor", 2: "fixed-wing", 3: "rover", 4: "other (airship)"}
+#: MAVLink MAV_TYPE -> vehicle kind (MAVLink common.xml).
+MAV_TYPE_KINDS = {1: "fixed-wing", 2: "multirotor", 3: "other (coaxial helicopter)",
+                  4: "other (helicopter)", 10: "rover", 11: "other (boat)",
+                  12: "other (submarine)", 13: "multirotor", 14: "multirotor",
+                  15: "multirotor", 19: "vtol", 20: "vtol", 21: "vtol", 22: "vtol",
+                  23: "vtol", 24: "vtol", 25: "vtol"}
+#: PX4 ``arming_state`` value of ARMED.
+_PX4_ARMED = 2
+_INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
+              "uint64_t"}
+_EVENTS_SCHEMA_NAME = "foxglove.Log"
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad, ZYX) of Hamilton quaternions ``[w, x, y, z]``, shape (n, 4).
+
+    >>> np.round(quat_to_euler(np.array([[np.cos(0.25), np.sin(0.25), 0, 0]])), 6).tolist()
+    [[0.5, 0.0, 0.0]]
+    """
+    w, x, y, z = (q[:, i] for i in range(4))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
+
+
+def _field_schema(type_str: str) -> dict[str, Any]:
+    if type_str == "bool":
+        kind = "boolean"
+    elif type_str in _INT_TYPES or type_str == "char":
+        kind = "integer"
+    else:
+        kind = "number"
+    return {"type": kind, "description": f"ULog type {type_str}; no units in ULog"}
+
+
+def _topic(name: str, multi_id: int) -> str:
+    return f"/ulog/{name}/{multi_id}"
+
+
+def _rate_hz(t_s: np.ndarray) -> float:
+    if t_s.size < 2 or t_s[-1] <= t_s[0]:
+        return 0.0
+    return float((t_s.size - 1) / (t_s[-1] - t_s[0]))
+
+
+def _dataset(ulog: Any, name: str, multi_id: int = 0) -> Any | None:
+    for d in ulog.data_list:
+        if d.name == name and d.multi_id == multi_id:
+            return d
+    return None
+
+
+def _sample_times_s(d: Any) -> np.ndarray:
+    key = "timestamp_sample" if "timestamp_sample" in d.data else "timestamp"
+    return np.asarray(d.data[key], dtype=float) / 1e6
+
+
+def ulog_vehicle_kind(ulog: Any, params: dict[str, float]) -> tuple[str, str]:
+    """The vehicle kind of a ULog and what decided it."""
+    st = _dataset(ulog, "vehicle_status")
+    if st is not None and "vehicle_type" in st.data:
+        if "is_vtol" in st.data and np.any(st.data["is_vtol"]):
+            return "vtol", "vehicle_status.is_vtol"
+        vals, counts = np.unique(st.data["vehicle_type"], return_counts=True)
+        vt = int(vals[np.argmax(counts)])
+        if vt in _PX4_VEHICLE_TYPE:
+            return _PX4_VEHICLE_TYPE[vt], f"vehicle_status.vehicle_type {vt}"
+    if "MAV_TYPE" in params:
+        mt = int(params["MAV_TYPE"])
+        return MAV_TYPE_KINDS.get(mt, f"other (MAV_TYPE {mt})"), f"parameter MAV_TYPE {mt}"
+    return "unknown", "no vehicle_status.vehicle_type and no MAV_TYPE parameter"
+
+
+def _signals(ulog: Any, end_s: float) -> Signals:
+    sig = Signals()
+    att = _dataset(ulog, "vehicle_attitude")
+    if att is not None and all(f"q[{i}]" in att.data for i in range(4)):
+        t_att = _sample_times_s(att)
+        q = np.column_stack([att.data[f"q[{i}]"] for i in range(4)]).astype(float)
+        ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
+        t_att, q = t_att[ok], q[ok]
+        eul = quat_to_euler(q)
+        eul[:, 2] = np.unwrap(eul[:, 2])
+        sig.rates_hz["vehicle_attitude"] = _rate_hz(t_att)
+        rates = None
+        av = _dataset(ulog, "vehicle_angular_velocity")
+        if av is not None and "xyz[0]" in av.data:
+            t_av = _sample_times_s(av)
+            rates = (t_av, np.column_stack([av.data[f"xyz[{i}]"] for i in range(3)]))
+            src = "vehicle_angular_velocity.xyz"
+        else:
+            sc = _dataset(ulog, "sensor_combined")
+            if sc is not None and "gyro_rad[0]" in sc.data:
+                t_sc = np.asarray(sc.data["timestamp"], dtype=float) / 1e6
+                rates = (t_sc, np.column_stack([sc.data[f"gyro_rad[{i}]"] for i in range(3)]))
+                src = "sensor_combined.gyro_rad"
+        if rates is not None and rates[0].size >= 2:
+            t_r, w = rates
+            sig.rates_hz[src.split(".")[0]] = _rate_hz(t_r)
+            inside = (t_att >= t_r[0]) & (t_att <= t_r[-1])
+            t_att, eul = t_att[inside], eul[inside]
+            w_at = np.column_stack([np.interp(t_att, t_r, w[:, i].astype(float))
+                                    for i in range(3)])
+            sig.t_state_s = t_att
+            sig.states = np.column_stack([eul[:, 0], w_at[:, 0], eul[:, 1], w_at[:, 1],
+                                          eul[:, 2], w_at[:, 2]])
+            sig.state_source = (f"vehicle_attitude.q (as roll/pitch/yaw) with {src} "
+                                "interpolated to its sample times")
+    tq = _dataset(ulog, "vehicle_torque_setpoint")
+    if tq is not None and "xyz[0]" in tq.data:
+        sig.t_torque_s = _sample_times_s(tq)
+        sig.torque_norm = np.column_stack([tq.data[f"xyz[{i}]"] for i in range(3)]
+                                          ).astype(float)
+        sig.torque_source = ("PX4 vehicle_torque_setpoint.xyz (rate controller output, "
+                             "normalized: +-1 = the control allocator's full authority)")
+        sig.rates_hz["vehicle_torque_setpoint"] = _rate_hz(sig.t_torque_s)
+    arm = _dataset(ulog, "actuator_armed")
+    if arm is not None and "armed" in arm.data:
+        sig.armed_s = intervals_from_flags(arm.data["timestamp"] / 1e6, arm.data["armed"], end_s)
+    else:
+        st = _dataset(ulog, "vehicle_status")
+        if st is not None and "arming_state" in st.data:
+            sig.armed_s = intervals_from_flags(st.data["timestamp"] / 1e6,
+                                               st.data["arming_state"] == _PX4_ARMED, end_s)
+    land = _dataset(ulog, "vehicle_land_detected")
+    if land is not None and "landed" in land.data:
+        sig.airborne_s = intervals_from_flags(land.data["timestamp"] / 1e6,
+                                              ~land.data["landed"].astype(bool), end_s)
+        sig.airborne_source = "vehicle_land_detected.landed"
+    else:
+        sig.airborne_s = list(sig.armed_s)
+        sig.airborne_source = "assumed airborne while armed (no vehicle_land_detected)"
+    sig.messages = [(m.timestamp / 1e6, m.message) for m in ulog.logged_messages]
+    return sig
+
+
+def _rows(ulog: Any) -> Iterator[Row]:
+    """Every logged sample, merged in time order (ties keep the log's topic order); a sample
+    whose timestamp is 0 (published without one) is placed at the log's start."""
+    start_us = int(ulog.start_timestamp)
+    cols: list[tuple[str, list[str], list[list[Any]]]] = []
+    stamps = []
+    which = []
+    for k, d in enumerate(ulog.data_list):
+        keys = [f.field_name for f in d.field_data if not f.field_name.startswith("_padding")]
+        cols.append((_topic(d.name, d.multi_id), keys, [d.data[f].tolist() for f in keys]))
+        ts = np.asarray(d.data["timestamp"], dtype=np.int64)
+        stamps.append(ts)
+        which.append(np.column_stack([np.full(ts.size, k), np.arange(ts.size)]))
+    msgs = [(int(m.timestamp), m.log_level_str(), m.message) for m in ulog.logged_messages]
+    if not stamps:
+        for t, level, text in msgs:
+            yield "/events", t, {"level": level, "message": text}
+        return
+    t_all = np.concatenate(stamps)
+    idx = np.concatenate(which)
+    order = np.argsort(t_all, kind="stable")
+    mi = 0
+    for j in order.tolist():
+        k, r = idx[j]
+        t = int(t_all[j]) or start_us
+        while mi < len(msgs) and msgs[mi][0] <= t:
+            yield "/events", msgs[mi][0], {"level": msgs[mi][1], "message": msgs[mi][2]}
+            mi += 1
+        topic, keys, values = cols[k]
+        yield topic, t, {key: v[r] for key, v in zip(keys, values, strict=True)}
+    for t, level, text in msgs[mi:]:
+        yield "/events", t, {"level": level, "message": text}
+
+
+def open_ulog(path: str | Path) -> LogSource:
+    """Open a ULog with pyulog.
+
+    Raises
+    ------
+    LogFormatError
+        pyulog cannot parse it (the message names the file and what failed).
+    """
+    from pyulog import ULog
+
+    p = Path(path)
+    try:
+        ulog = ULog(str(p), disable_str_exceptions=True)
+    except Exception as exc:  # noqa: BLE001 - pyulog raises bare Exception, struct.error, ...
+        raise LogFormatError(f"{p}: not a readable PX4 ULog: {type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else 'no detail'}"
+                             ) from None
+    params = {k: float(v) for k, v in ulog.initial_parameters.items()}
+    info = {k: str(v) for k, v in ulog.msg_info_dict.items()}
+    schemas: dict[str, tuple[str, dict[str, Any]]] = {}
+    for d in ulog.data_list:
+        props = {f.field_name: _field_schema(f.type_str) for f in d.field_data
+                 if not f.field_name.startswith("_padding")}
+        props["timestamp"]["description"] = "ULog type uint64_t; us since boot"
+        schemas[_topic(d.name, d.multi_id)] = (d.name, {
+            "title": d.name, "type": "object", "properties": props,
+            "description": f"PX4 uORB topic {d.name}, instance {d.multi_id}, from the ULog's "
+                           "format definition"})
+    notes = []
+    if ulog.has_data_appended:
+        notes.append("the ULog has appended data sections (read through pyulog)")
+    if ulog.file_corruption:
+        notes.append("the ULog is corrupt or cut short: read as far as pyulog could")
+    if ulog.dropouts:
+        lost_ms = sum(d.duration for d in ulog.dropouts)
+        notes.append(f"{len(ulog.dropouts)} logger dropouts, {lost_ms} ms lost")
+    end_s = ulog.last_timestamp / 1e6
+    kind, why = ulog_vehicle_kind(ulog, params)
+    info["changed_parameters"] = str(len(ulog.changed_parameters))
+    return LogSource(p, "ulog", schemas, lambda: _rows(ulog), params, info, kind, why,
+                     lambda: _signals(ulog, end_s), notes, p.stat().st_size)
