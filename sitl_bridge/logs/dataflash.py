@@ -20,7 +20,11 @@ Signals for the pole check (ArduCopter 4.x names and units):
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -29,14 +33,20 @@ import numpy as np
 
 from .detect import LogFormatError
 from .source import LogSource, Row, Signals, intervals_from_flags
-from .ulog import MAV_TYPE_KINDS
 
 __all__ = ["open_dataflash"]
 
 _EV_ARMED, _EV_DISARMED = 10, 11
 _EV_LAND_COMPLETE, _EV_NOT_LANDED = 18, 28
 _INT_CHARS = set("bBhHiIMqQ")
-#: Records read at most to find the log's first TimeUS.
+#: Where DFReader's prints about skipped bytes go while reading records.
+class _Discard(io.TextIOBase):
+    def write(self, s: str) -> int:
+        return len(s)
+
+
+_SINK = _Discard()
+#: Records held back at most while waiting for the log's first TimeUS.
 _FIRST_TIME_SCAN = 10_000
 _STR_CHARS = set("nNZ")
 #: Firmware name -> vehicle kind (the first word of VER.FWS / the first MSG).
@@ -71,11 +81,29 @@ def _schema(fmt: Any) -> dict[str, Any]:
     return doc
 
 
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """DFReader and its compiled indexer print complaints about bad bytes to stdout and to
+    the stderr file descriptor; our own one-line errors say what matters."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            with contextlib.redirect_stdout(io.StringIO()), \
+                    contextlib.redirect_stderr(io.StringIO()):
+                yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _open(p: Path) -> Any:
     from pymavlink import DFReader
 
     try:
-        return DFReader.DFReader_binary(str(p), zero_time_base=True)
+        with _quiet():
+            return DFReader.DFReader_binary(str(p), zero_time_base=True)
     except Exception as exc:  # noqa: BLE001 - DFReader raises bare Exception, struct.error
         raise LogFormatError(f"{p}: not a readable ArduPilot DataFlash log: "
                              f"{type(exc).__name__}: {exc}".splitlines()[0]) from None
@@ -166,26 +194,16 @@ def _rate(rows: list[Any]) -> float:
     return (len(rows) - 1) / (rows[-1][0] - rows[0][0])
 
 
-def _first_time_us(r: Any) -> int:
-    """The first TimeUS of the log: the time given to the format records before it."""
-    for _ in range(_FIRST_TIME_SCAN):
-        m = r.recv_msg()
-        if m is None:
-            break
-        t = getattr(m, "TimeUS", None) if "TimeUS" in m.fmt.colhash else None
-        if isinstance(t, int) and t > 0:
-            return t
-    return 0
-
-
 def _iter(p: Path, col: _Collect) -> Iterator[Row]:
     r = _open(p)
-    t_us = _first_time_us(r)
-    r.rewind()
+    t_us = 0
+    # records before the first TimeUS (the format records) wait for it, then take it
+    pending: list[tuple[str, dict[str, Any]]] = []
     try:
         while True:
             try:
-                m = r.recv_msg()
+                with contextlib.redirect_stdout(_SINK), contextlib.redirect_stderr(_SINK):
+                    m = r.recv_msg()
             except Exception as exc:  # noqa: BLE001 - a torn record at the end of a cut log
                 col.msgs.append((t_us / 1e6, f"sitl-bridge: reading stopped: {exc}"))
                 break
@@ -205,14 +223,24 @@ def _iter(p: Path, col: _Collect) -> Iterator[Row]:
                     d[k] = v.decode("utf-8", "replace")
                 elif not isinstance(v, int | float | str | type(None)):
                     d[k] = list(v)
+            if t_us == 0 and len(pending) < _FIRST_TIME_SCAN:
+                pending.append((name, d))
+                continue
+            for pname, pd in pending:
+                col.add(pname, t_us / 1e6, pd)
+                yield "/dataflash/" + pname, t_us, pd
+            pending.clear()
             col.add(name, t_us / 1e6, d)
             yield "/dataflash/" + name, t_us, d
+        for pname, pd in pending:  # a log with no timestamp at all
+            col.add(pname, 0.0, pd)
+            yield "/dataflash/" + pname, 0, pd
     finally:
         r.close()
     col.done = True
 
 
-def _kind(firmware: str, params: dict[str, float], mav_type: Any) -> tuple[str, str]:
+def _kind(firmware: str, params: dict[str, float]) -> tuple[str, str]:
     word = firmware.split(" ")[0] if firmware else ""
     if word in _FIRMWARE_KINDS:
         kind = _FIRMWARE_KINDS[word]
@@ -221,9 +249,15 @@ def _kind(firmware: str, params: dict[str, float], mav_type: Any) -> tuple[str, 
         if kind == "multirotor" and params.get("FRAME_CLASS", 1) == 6:
             return "other (helicopter)", f"{word} with FRAME_CLASS 6 (Heli)"
         return kind, f"firmware {firmware!r}"
-    if isinstance(mav_type, int) and mav_type in MAV_TYPE_KINDS:
-        return MAV_TYPE_KINDS[mav_type], f"DFReader vehicle type {mav_type}"
-    return "unknown", "no VER or firmware MSG in the log"
+    # no firmware string (a log cut before it): the parameters tell Copter from Plane
+    # (DFReader's own guess defaults to fixed-wing, so it is not used)
+    if "FRAME_CLASS" in params and "ATC_RAT_RLL_P" in params:
+        if params["FRAME_CLASS"] == 6:
+            return "other (helicopter)", "parameter FRAME_CLASS 6 (Heli)"
+        return "multirotor", f"parameters FRAME_CLASS {params['FRAME_CLASS']:g} and ATC_*"
+    if "TECS_CLMB_MAX" in params:
+        return "fixed-wing", "parameter TECS_CLMB_MAX (ArduPlane)"
+    return "unknown", "no VER, no firmware MSG and no FRAME_CLASS in the log"
 
 
 def open_dataflash(path: str | Path) -> LogSource:
@@ -242,7 +276,6 @@ def open_dataflash(path: str | Path) -> LogSource:
     r = _open(p)
     try:
         schemas = {"/dataflash/" + f.name: (f.name, _schema(f)) for f in r.formats.values()}
-        mav_type = getattr(r, "mav_type", None)
     finally:
         r.close()
     last: list[_Collect] = []
@@ -258,7 +291,7 @@ def open_dataflash(path: str | Path) -> LogSource:
                 pass
         col = last[0]
         src.params.update(col.params)
-        src.vehicle, src.vehicle_source = _kind(col.firmware, col.params, mav_type)
+        src.vehicle, src.vehicle_source = _kind(col.firmware, col.params)
         src.info.update({"firmware": col.firmware or "unknown",
                          "parameters": str(len(col.params))})
         src.notes.extend(text[len("sitl-bridge: "):] for _t, text in col.msgs
