@@ -156,13 +156,23 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
     try:
         for topic, (name, schema) in src.schemas.items():
             rec.declare(topic, name, schema)
-        for topic, t_us, row in src.rows():
-            n += 1
-            if topic == "/events":
-                rec.event(str(row["message"]), _LEVELS.get(str(row["level"]), "info"),
-                          "vehicle", t_us / 1e6, t_us * 1000)
-            else:
-                rec.row(topic, row, t_us * 1000)
+        if src.encoded_rows is not None:
+            for topic, t_us, data in src.encoded_rows():
+                n += 1
+                if topic == "/events":
+                    row = json.loads(data)
+                    rec.event(str(row["message"]), _LEVELS.get(str(row["level"]), "info"),
+                              "vehicle", t_us / 1e6, t_us * 1000)
+                else:
+                    rec.row_json(topic, data, t_us * 1000)
+        else:
+            for topic, t_us, row in src.rows():
+                n += 1
+                if topic == "/events":
+                    rec.event(str(row["message"]), _LEVELS.get(str(row["level"]), "info"),
+                              "vehicle", t_us / 1e6, t_us * 1000)
+                else:
+                    rec.row(topic, row, t_us * 1000)
         if n == 0:
             raise LogFormatError(f"{p}: the {fmt} log holds no logged messages")
         sig = src.signals

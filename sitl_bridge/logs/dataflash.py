@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
 import sys
 from collections.abc import Iterator
@@ -216,13 +215,10 @@ def _iter(p: Path, col: _Collect) -> Iterator[Row]:
             t = d.get("TimeUS")
             if isinstance(t, int) and t > 0:
                 t_us = t
-            for k, v in d.items():
-                if isinstance(v, float) and not math.isfinite(v):
-                    d[k] = None
-                elif isinstance(v, bytes):
-                    d[k] = v.decode("utf-8", "replace")
-                elif not isinstance(v, int | float | str | type(None)):
-                    d[k] = list(v)
+            for i in m.fmt.a_indexes:  # int16[32] arrays come as array.array
+                col_name = m.fmt.columns[i]
+                d[col_name] = list(d[col_name])
+            # NaN and bytes (a FILE record) are made JSON by the recorder's encoder
             if t_us == 0 and len(pending) < _FIRST_TIME_SCAN:
                 pending.append((name, d))
                 continue

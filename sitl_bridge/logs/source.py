@@ -74,6 +74,10 @@ class LogSource:
     #: For streaming formats: fills params, info and vehicle after a full pass over ``rows``
     #: (reusing the pass an import just made, else making one).
     finish_fn: Callable[[LogSource], None] | None = None
+    #: The rows already as the JSON bytes of each message, when the reader can do that
+    #: faster than per-message encoding (same documents as ``rows``; "/events" rows hold
+    #: ``{"level", "message"}``).
+    encoded_rows: Callable[[], Iterator[tuple[str, int, bytes]]] | None = None
     _signals: Signals | None = None
     _finished: bool = False
 

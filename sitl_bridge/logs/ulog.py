@@ -20,6 +20,7 @@ Signals for the pole check (PX4 v1.14+ topic names):
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -43,7 +44,7 @@ MAV_TYPE_KINDS = {1: "fixed-wing", 2: "multirotor", 3: "other (coaxial helicopte
 _PX4_ARMED = 2
 _INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
               "uint64_t"}
-_EVENTS_SCHEMA_NAME = "foxglove.Log"
+_NON_FINITE = {"NaN", "Infinity", "-Infinity"}
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -204,6 +205,46 @@ def _rows(ulog: Any) -> Iterator[Row]:
         yield "/events", t, {"level": level, "message": text}
 
 
+def _json_tokens(values: np.ndarray) -> list[str]:
+    """Each element of a column as JSON text, by one C-level ``json.dumps`` of the column
+    (NaN and infinities become null, as the recorder writes them)."""
+    text = json.dumps(values.tolist(), separators=(",", ":"))[1:-1]
+    tokens = text.split(",") if text else []
+    if "N" in text or "I" in text:  # NaN, Infinity, -Infinity
+        tokens = ["null" if t in _NON_FINITE else t for t in tokens]
+    return tokens
+
+
+def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
+    """:func:`_rows` already encoded as the JSON each MCAP message carries (the same
+    document, built per column rather than per message: an import's hot loop)."""
+    start_us = int(ulog.start_timestamp)
+    per_topic: list[tuple[str, Iterator[tuple[str, ...]], str]] = []
+    stamps = []
+    for d in ulog.data_list:
+        keys = [f.field_name for f in d.field_data if not f.field_name.startswith("_padding")]
+        tmpl = "{" + ",".join(json.dumps(k).replace("%", "%%") + ":%s" for k in keys) + "}"
+        cols = [_json_tokens(d.data[k]) for k in keys]
+        per_topic.append((_topic(d.name, d.multi_id), zip(*cols, strict=True), tmpl))
+        stamps.append(np.asarray(d.data["timestamp"], dtype=np.int64))
+    msgs = [(int(m.timestamp), m.log_level_str(), m.message) for m in ulog.logged_messages]
+    which = (np.concatenate([np.full(ts.size, k) for k, ts in enumerate(stamps)])
+             if stamps else np.zeros(0, dtype=int))
+    t_all = np.concatenate(stamps) if stamps else np.zeros(0, dtype=np.int64)
+    order = np.argsort(t_all, kind="stable")
+    mi = 0
+    for t, k in zip(t_all[order].tolist(), which[order].tolist(), strict=True):
+        t = t or start_us
+        while mi < len(msgs) and msgs[mi][0] <= t:
+            yield "/events", msgs[mi][0], json.dumps({"level": msgs[mi][1],
+                                                      "message": msgs[mi][2]}).encode()
+            mi += 1
+        topic, rows, tmpl = per_topic[k]
+        yield topic, t, (tmpl % next(rows)).encode()
+    for t, level, text in msgs[mi:]:
+        yield "/events", t, json.dumps({"level": level, "message": text}).encode()
+
+
 def open_ulog(path: str | Path) -> LogSource:
     """Open a ULog with pyulog.
 
@@ -244,4 +285,5 @@ def open_ulog(path: str | Path) -> LogSource:
     kind, why = ulog_vehicle_kind(ulog, params)
     info["changed_parameters"] = str(len(ulog.changed_parameters))
     return LogSource(p, "ulog", schemas, lambda: _rows(ulog), params, info, kind, why,
-                     lambda: _signals(ulog, end_s), notes, p.stat().st_size)
+                     lambda: _signals(ulog, end_s), notes, p.stat().st_size,
+                     encoded_rows=lambda: _encoded_rows(ulog))

@@ -40,6 +40,14 @@ class ImportRecorder(Recorder):
             cid = self._channel(topic, name, schema)
         self._write(cid, t_ns, _dumps(values), t_ns)
 
+    def row_json(self, topic: str, data: bytes, t_ns: int) -> None:
+        """Like :meth:`row` for a message already encoded as JSON."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            name, schema = self._schemas[topic]
+            cid = self._channel(topic, name, schema)
+        self._write(cid, t_ns, data, t_ns)
+
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A named MCAP metadata record (string values)."""
         self._w.add_metadata(name, {k: str(v) for k, v in data.items()})
