@@ -9,8 +9,9 @@
 Each figure is the best of ``--repeat`` runs; the ratio is import time / bare time
 (target: within 2x). For context the last columns time a bare ``mcap`` Writer (zstd, as the
 recorder) writing the import's own messages, already encoded, and give import time /
-(bare reader + bare writer): what the conversion itself adds to the two libraries it joins. Inputs: the real samples in ../shared/logs (or ``--ulog``/``--bin``)
-and a tlog of 60 s of 50 Hz ATTITUDE + 1 Hz HEARTBEAT written here.
+(bare reader + bare writer): what the conversion itself adds to the two libraries it joins.
+Inputs: the real samples in ../shared/logs (or ``--ulog``/``--bin``) and a tlog of 60 s of
+50 Hz ATTITUDE + 1 Hz HEARTBEAT written here.
 
 Run:  .venv/bin/python benchmarks/logs.py [--repeat 3]
 """

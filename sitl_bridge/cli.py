@@ -368,6 +368,9 @@ def _check_real(args: argparse.Namespace, log: Any, facts: Any, design: Any) -> 
     res = check_real_log(log, facts, design, af)
     if args.plot and res.check is not None:
         plot_check(res.check, args.plot)
+    elif args.plot:
+        print(f"sitl-bridge check-log: no plot written: {res.verdict}, nothing identified",
+              file=sys.stderr)
     print(json.dumps(res.to_json(), indent=2) if args.json else format_real(res))
     if res.verdict == INCONCLUSIVE:
         return EXIT_INCONCLUSIVE

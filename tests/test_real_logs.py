@@ -415,3 +415,17 @@ def test_import_with_airframe_gives_newton_metres(tmp_path: Path) -> None:
     topics, _s, _m = read_mcap(out)
     row = topics["/torque_setpoint"][100][1]
     assert row["roll_nm"] == pytest.approx(row["roll_norm"] * Airframe.paper().max_torque_roll_nm)
+
+
+def test_logs_package_imports_no_vehicle_or_streamer() -> None:
+    import ast
+
+    pkg = Path(__file__).resolve().parents[1] / "sitl_bridge" / "logs"
+    offenders = []
+    for path in sorted(pkg.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                mod = node.module.split(".")[-1]
+                if mod in ("vehicle", "fly", "physics", "onboard", "campaign", "demo"):
+                    offenders.append(f"{path.name}: {node.module}")
+    assert not offenders, offenders

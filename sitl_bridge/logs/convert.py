@@ -254,8 +254,8 @@ def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
     truncated = any("cut short" in n or "reading stopped" in n for n in src.notes)
     metadata = import_metadata(src.fmt, src.params, src.info, (src.vehicle, src.vehicle_source),
                                sig, src.notes)
-    log = FlightLog(p, sig.t_state_s, sig.states, [], events, counts, first, last, metadata,
-                    None, not truncated, src.size_bytes, src.size_bytes,
+    log = FlightLog(p, sig.t_state_s, sig.states, list(sig.resets_s), events, counts, first,
+                    last, metadata, None, not truncated, src.size_bytes, src.size_bytes,
                     {t: s[0] for t, s in src.schemas.items()})
     return log, _facts(src)
 

@@ -114,5 +114,5 @@ def detect_format(path: str | Path) -> LogFormat:
         (t_us,) = struct.unpack(">Q", head[:8])
         if t_us > 0:
             return "tlog"
-    raise LogFormatError(f"{p}: not an MCAP, PX4 ULog, ArduPilot DataFlash or MAVLink tlog "
-                         f"file: {_describe(head)}")
+    raise LogFormatError(f"{p}: not an MCAP file (nor a PX4 ULog, ArduPilot DataFlash log or "
+                         f"MAVLink tlog): {_describe(head)}")

@@ -43,6 +43,8 @@ class Signals:
     airborne_s: list[tuple[float, float]] = field(default_factory=list)
     #: How airborne was decided (a land detector, or "assumed = armed").
     airborne_source: str = ""
+    #: Free-response starts (accepted resets), s.
+    resets_s: list[float] = field(default_factory=list)
     #: Text the vehicle logged, (t_s, text).
     messages: list[tuple[float, str]] = field(default_factory=list)
 

@@ -88,6 +88,7 @@ class _Collect:
             sig.airborne_s = list(sig.armed_s)
             sig.airborne_source = "assumed airborne while armed (no EXTENDED_SYS_STATE)"
         sig.messages = [(t - off, m) for t, m in self.msgs]
+        sig.resets_s = sorted(self.resets)
         return sig
 
     def kind(self) -> tuple[str, str]:
