@@ -429,3 +429,38 @@ def test_logs_package_imports_no_vehicle_or_streamer() -> None:
                 if mod in ("vehicle", "fly", "physics", "onboard", "campaign", "demo"):
                     offenders.append(f"{path.name}: {node.module}")
     assert not offenders, offenders
+
+
+# -- a ULog that can decide: known poles, written by pyulog ------------------------------------
+@pytest.mark.parametrize("mistuned", [False, True])
+def test_ulog_with_known_poles_passes_or_fails(tmp_path: Path, design_json: Path,
+                                               mistuned: bool) -> None:
+    from px4_synthetic import write_flight
+
+    design = design_from_dict(json.loads(design_json.read_text()))
+    k = design.k.copy()
+    if mistuned:  # rate gains halved behind the design's back
+        for i in range(3):
+            k[i, 2 * i + 1] *= 0.5
+    path = tmp_path / "flight.ulg"
+    write_flight(path, k, design.airframe)
+    res = run("check-log", str(path), "--design", str(design_json), "--json")
+    doc = json.loads(res.stdout)
+    assert doc["reasons"] == []  # the precheck lets it through: armed, flown, 250 Hz, input
+    assert doc["flown_s"][0][1] - doc["flown_s"][0][0] == pytest.approx(8.0, abs=0.6)
+    if mistuned:
+        assert res.returncode == 1, res.stdout
+        assert doc["verdict"] == "FAIL"
+        assert len(doc["param_differences"]) == 6
+        yaw = [m for m in doc["check"]["matches"] if m["designed"][1] > 0][0]
+        assert yaw["error"] > 0.5
+    else:
+        assert res.returncode == 0, res.stdout
+        assert doc["verdict"] == "PASS"
+        assert doc["param_differences"] == []
+    from sitl_bridge.logs.stackparams import closed_loop_poles as poles_of
+
+    assert len(doc["param_poles"]) == 6
+    assert sorted(poles_of(k, design.airframe), key=lambda z: (z.real, z.imag)) == pytest.approx(
+        sorted((complex(*p) for p in doc["param_poles"]), key=lambda z: (z.real, z.imag)),
+        abs=1e-3)  # the poles the log's (float32) parameters give are the flown K's
