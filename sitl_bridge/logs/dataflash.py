@@ -193,8 +193,7 @@ def _rate(rows: list[Any]) -> float:
     return (len(rows) - 1) / (rows[-1][0] - rows[0][0])
 
 
-def _iter(p: Path, col: _Collect) -> Iterator[Row]:
-    r = _open(p)
+def _iter(r: Any, col: _Collect) -> Iterator[Row]:
     t_us = 0
     # records before the first TimeUS (the format records) wait for it, then take it
     pending: list[tuple[str, dict[str, Any]]] = []
@@ -269,17 +268,15 @@ def open_dataflash(path: str | Path) -> LogSource:
         DFReader cannot parse it.
     """
     p = Path(path)
-    r = _open(p)
-    try:
-        schemas = {"/dataflash/" + f.name: (f.name, _schema(f)) for f in r.formats.values()}
-    finally:
-        r.close()
+    r = _open(p)  # indexes the whole file: the first pass over the rows reuses it
+    schemas = {"/dataflash/" + f.name: (f.name, _schema(f)) for f in r.formats.values()}
+    unused = [r]
     last: list[_Collect] = []
 
     def rows() -> Iterator[Row]:
         col = _Collect()
         last[:] = [col]
-        yield from _iter(p, col)
+        yield from _iter(unused.pop() if unused else _open(p), col)
 
     def finish(src: LogSource) -> None:
         if not last or not last[0].done:
