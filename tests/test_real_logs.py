@@ -464,3 +464,28 @@ def test_ulog_with_known_poles_passes_or_fails(tmp_path: Path, design_json: Path
     assert sorted(poles_of(k, design.airframe), key=lambda z: (z.real, z.imag)) == pytest.approx(
         sorted((complex(*p) for p in doc["param_poles"]), key=lambda z: (z.real, z.imag)),
         abs=1e-3)  # the poles the log's (float32) parameters give are the flown K's
+
+
+def test_ulog_with_appended_data_flag(tmp_path: Path) -> None:
+    """The flag-bits message (ULog spec: 3-byte header, compat[8], incompat[8], offsets[3])
+    marked DATA_APPENDED with the appended section starting half-way through the data:
+    pyulog's own appended-data path reads it; the result is a clear import with a note."""
+    blob = bytearray(ULOG.read_bytes())
+    assert blob[16 + 2] == ord("B")  # the flag-bits message follows the 16-byte header
+    i = 16
+    while i < len(blob) // 2:  # a message boundary half-way through
+        size, _kind = struct.unpack_from("<HB", blob, i)
+        i += 3 + size
+    blob[16 + 3 + 8] |= 0x01
+    struct.pack_into("<Q", blob, 16 + 3 + 16, i)
+    path = tmp_path / "appended.ulg"
+    path.write_bytes(bytes(blob))
+    out = tmp_path / "appended.mcap"
+    res = run("log", "import", str(path), "-o", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "note: the ULog has appended data sections" in res.stdout
+    assert not [line for line in res.stdout.splitlines() if line.startswith("Warning")]
+    assert "Traceback" not in res.stderr
+    chk = run("check-log", str(path))
+    assert chk.returncode in (2, 3)
+    assert "Traceback" not in chk.stderr

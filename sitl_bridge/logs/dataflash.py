@@ -120,16 +120,24 @@ class _Collect:
         self.msgs: list[tuple[float, str]] = []
         self.params: dict[str, float] = {}
         self.firmware = ""
+        self.missing: set[str] = set()
         self.last_s = 0.0
         self.done = False
 
     def add(self, name: str, t_s: float, d: dict[str, Any]) -> None:
         self.last_s = max(self.last_s, t_s)
-        if name == "ATT":
-            self.att.append((t_s, d["Roll"], d["Pitch"], d["Yaw"]))
-        elif name == "RATE":
-            self.rate.append((t_s, d["R"], d["P"], d["Y"], d["ROut"], d["POut"], d["YOut"]))
-        elif name == "ARM":
+        try:
+            if name == "ATT":
+                self.att.append((t_s, d["Roll"], d["Pitch"], d["Yaw"]))
+            elif name == "RATE":
+                self.rate.append((t_s, d["R"], d["P"], d["Y"], d["ROut"], d["POut"],
+                                  d["YOut"]))
+        except KeyError as exc:  # an older message format without that field
+            self.missing.add(f"{name}.{exc.args[0]}")
+            return
+        if name in ("ATT", "RATE"):
+            return
+        if name == "ARM":
             self.arm.append((t_s, bool(d.get("ArmState"))))
         elif name == "EV":
             ev = d.get("Id")
@@ -289,6 +297,9 @@ def open_dataflash(path: str | Path) -> LogSource:
                          "parameters": str(len(col.params))})
         src.notes.extend(text[len("sitl-bridge: "):] for _t, text in col.msgs
                          if text.startswith("sitl-bridge: reading stopped"))
+        if col.missing:
+            src.notes.append("older message formats: no " + ", ".join(sorted(col.missing)) +
+                             " (the state or controller output needs them)")
 
     def signals() -> Signals:
         return last[0].signals()

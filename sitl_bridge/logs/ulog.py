@@ -20,6 +20,8 @@ Signals for the pole check (PX4 v1.14+ topic names):
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -102,6 +104,12 @@ def ulog_vehicle_kind(ulog: Any, params: dict[str, float]) -> tuple[str, str]:
         vt = int(vals[np.argmax(counts)])
         if vt in _PX4_VEHICLE_TYPE:
             return _PX4_VEHICLE_TYPE[vt], f"vehicle_status.vehicle_type {vt}"
+    if st is not None and "is_rotary_wing" in st.data:  # PX4 before v1.13
+        if "is_vtol" in st.data and np.any(st.data["is_vtol"]):
+            return "vtol", "vehicle_status.is_vtol"
+        rotary = bool(np.mean(st.data["is_rotary_wing"]) > 0.5)
+        return ("multirotor" if rotary else "fixed-wing",
+                f"vehicle_status.is_rotary_wing {int(rotary)}")
     if "MAV_TYPE" in params:
         mt = int(params["MAV_TYPE"])
         return MAV_TYPE_KINDS.get(mt, f"other (MAV_TYPE {mt})"), f"parameter MAV_TYPE {mt}"
@@ -144,6 +152,7 @@ def _signals(ulog: Any, end_s: float) -> Signals:
             sig.state_source = (f"vehicle_attitude.q (as roll/pitch/yaw) with {src} "
                                 "interpolated to its sample times")
     tq = _dataset(ulog, "vehicle_torque_setpoint")
+    old = _dataset(ulog, "actuator_controls_0")
     if tq is not None and "xyz[0]" in tq.data:
         sig.t_torque_s = _sample_times_s(tq)
         sig.torque_norm = np.column_stack([tq.data[f"xyz[{i}]"] for i in range(3)]
@@ -151,6 +160,13 @@ def _signals(ulog: Any, end_s: float) -> Signals:
         sig.torque_source = ("PX4 vehicle_torque_setpoint.xyz (rate controller output, "
                              "normalized: +-1 = the control allocator's full authority)")
         sig.rates_hz["vehicle_torque_setpoint"] = _rate_hz(sig.t_torque_s)
+    elif old is not None and "control[0]" in old.data:  # PX4 before the control allocator
+        sig.t_torque_s = _sample_times_s(old)
+        sig.torque_norm = np.column_stack([old.data[f"control[{i}]"] for i in range(3)]
+                                          ).astype(float)
+        sig.torque_source = ("PX4 actuator_controls_0.control[0..2] (rate controller output "
+                             "into the mixer, normalized: +-1 = full roll/pitch/yaw authority)")
+        sig.rates_hz["actuator_controls_0"] = _rate_hz(sig.t_torque_s)
     arm = _dataset(ulog, "actuator_armed")
     if arm is not None and "armed" in arm.data:
         sig.armed_s = intervals_from_flags(arm.data["timestamp"] / 1e6, arm.data["armed"], end_s)
@@ -256,8 +272,10 @@ def open_ulog(path: str | Path) -> LogSource:
     from pyulog import ULog
 
     p = Path(path)
+    said = io.StringIO()
     try:
-        ulog = ULog(str(p), disable_str_exceptions=True)
+        with contextlib.redirect_stdout(said):  # pyulog prints its warnings
+            ulog = ULog(str(p), disable_str_exceptions=True)
     except Exception as exc:  # noqa: BLE001 - pyulog raises bare Exception, struct.error, ...
         raise LogFormatError(f"{p}: not a readable PX4 ULog: {type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else 'no detail'}"
@@ -274,6 +292,10 @@ def open_ulog(path: str | Path) -> LogSource:
             "description": f"PX4 uORB topic {d.name}, instance {d.multi_id}, from the ULog's "
                            "format definition"})
     notes = []
+    warnings = [line for line in said.getvalue().splitlines() if line.strip()]
+    if warnings:
+        notes.append(f"pyulog: {warnings[0]}" + (f" (and {len(warnings) - 1} more warnings)"
+                                                 if len(warnings) > 1 else ""))
     if ulog.has_data_appended:
         notes.append("the ULog has appended data sections (read through pyulog)")
     if ulog.file_corruption:
