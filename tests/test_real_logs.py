@@ -489,3 +489,14 @@ def test_ulog_with_appended_data_flag(tmp_path: Path) -> None:
     chk = run("check-log", str(path))
     assert chk.returncode in (2, 3)
     assert "Traceback" not in chk.stderr
+
+
+def test_unwritable_output_is_one_line(tmp_path: Path) -> None:
+    res = run("log", "import", str(ULOG), "-o", str(tmp_path / "no" / "such" / "out.mcap"))
+    assert res.returncode == 2
+    assert "out.mcap: cannot write: No such file or directory" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    again = run("log", "import", str(tmp_path / "none.ulg"), "-o", str(tmp_path / "o.mcap"))
+    assert again.returncode == 2
+    assert "none.ulg: cannot read" in again.stderr
+    assert not (tmp_path / "o.mcap").exists()

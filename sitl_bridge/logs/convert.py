@@ -121,6 +121,14 @@ class ImportReport:
     notes: list[str]
 
 
+def _recorder(tmp: Path, out: Path, design_doc: Mapping[str, Any] | None,
+              meta: Mapping[str, str]) -> ImportRecorder:
+    try:
+        return ImportRecorder(tmp, design_doc=design_doc, metadata=meta)
+    except OSError as exc:
+        raise LogFormatError(f"{out}: cannot write: {exc.strerror}") from None
+
+
 def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, Any] | None = None,
                airframe: Airframe | None = None) -> ImportReport:
     """Convert a ULog, DataFlash log or tlog to MCAP.
@@ -151,7 +159,7 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
     src = open_source(p)
     assert src is not None
     tmp = o.with_name(o.name + ".partial")
-    rec = ImportRecorder(tmp, design_doc=design_doc, metadata=meta)
+    rec = _recorder(tmp, o, design_doc, meta)
     n = 0
     try:
         for topic, (name, schema) in src.schemas.items():

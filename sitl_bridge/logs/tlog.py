@@ -153,8 +153,11 @@ def import_tlog(path: str | Path, out: str | Path, design_doc: Mapping[str, Any]
     p, o = Path(path), Path(out)
     tmp = o.with_name(o.name + ".partial")
     col = _Collect()
-    rec = ImportRecorder(tmp, design_doc=design_doc,
-                         metadata={"imported_from": str(p), **dict(extra_metadata)})
+    try:
+        rec = ImportRecorder(tmp, design_doc=design_doc,
+                             metadata={"imported_from": str(p), **dict(extra_metadata)})
+    except OSError as exc:
+        raise LogFormatError(f"{o}: cannot write: {exc.strerror}") from None
     try:
         for t_ns, msg in _messages(p):
             rec.mavlink(msg, "rx", t_ns)
