@@ -1,11 +1,12 @@
 """A PX4 ULog with known closed-loop poles, written by pyulog's own writer.
 
 The template is the real PX4 SITL ULog in tests/data (its formats, parameters and info);
-its armed, land-detector, attitude, rate and torque-setpoint topics are replaced by a
-flight simulated here: the vehicle lifts off with an attitude offset and responds freely
-under ``u = -K x`` (body-rate dynamics ``p' = b u``, Euler kinematics for the angles, RK4 at
-1 kHz), logged at ``rate_hz`` with sensor-like noise. The true poles are those of ``K`` on
-(7)-(8), so a pole check of this log has a known answer.
+its armed, land-detector, attitude, rate, setpoint and torque-setpoint topics are replaced
+by a flight simulated here: the vehicle lifts off with an attitude offset and responds
+freely under ``u = -K x`` with the attitude setpoint held level (body-rate dynamics
+``p' = b u``, Euler kinematics for the angles, RK4 at 1 kHz), logged at ``rate_hz`` with
+sensor-like noise. The true poles are those of ``K`` on (7)-(8), so a pole check of this
+log has a known answer.
 """
 
 from __future__ import annotations
@@ -94,7 +95,8 @@ def write_flight(path: Path, k_flown: np.ndarray, airframe: Airframe, *,
     slow = np.arange(0.0, end_s, 0.5)
     slow_us = (t0_us + np.round(slow * 1e6)).astype(np.uint64)
     keep = {"vehicle_attitude", "vehicle_angular_velocity", "vehicle_torque_setpoint",
-            "actuator_armed", "vehicle_land_detected", "vehicle_status"}
+            "actuator_armed", "vehicle_land_detected", "vehicle_status",
+            "vehicle_attitude_setpoint"}
     ulog._data_list = [d for d in ulog.data_list if d.name in keep]  # noqa: SLF001
     for d in ulog.data_list:
         if d.name == "vehicle_attitude":
@@ -114,6 +116,10 @@ def write_flight(path: Path, k_flown: np.ndarray, airframe: Airframe, *,
                                     "landed": ~((slow >= takeoff_s) & (slow < land_s))})
         elif d.name == "vehicle_status":
             _replace(d, slow.size, {"timestamp": slow_us})
+        elif d.name == "vehicle_attitude_setpoint":  # held level: a free response
+            _replace(d, slow.size, {"timestamp": slow_us, "roll_body": 0.0, "pitch_body": 0.0,
+                                    "yaw_body": 0.0, "q_d[0]": 1.0, "q_d[1]": 0.0,
+                                    "q_d[2]": 0.0, "q_d[3]": 0.0})
     ulog._logged_messages = []  # noqa: SLF001
     for name, value in k_to_params(k_flown, airframe, "px4").items():
         ulog.initial_parameters[name] = float(np.float32(value))

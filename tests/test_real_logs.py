@@ -274,7 +274,8 @@ def _facts(**kw: object) -> LogFacts:
     base: dict = {"fmt": "ulog", "vehicle": "multirotor", "vehicle_source": "test",
                   "armed_s": [(0.0, 30.0)], "airborne_s": [(2.0, 28.0)],
                   "airborne_source": "test", "rates_hz": {"att": 250.0},
-                  "state_source": "test", "torque_source": "test torque", "params": {}}
+                  "state_source": "test", "torque_source": "test torque", "params": {},
+                  "setpoint_span_rad": 0.002, "setpoint_source": "test setpoint"}
     base.update(kw)
     return LogFacts(**base)
 
@@ -303,6 +304,8 @@ def test_precheck_decides_on_a_good_log() -> None:
     ({"airborne_s": [(2.0, 5.0)]}, "shorter than"),
     ({"torque_source": ""}, "neither the controller output"),
     ({"vehicle": "unknown"}, "vehicle type is not in the log"),
+    ({"setpoint_span_rad": 0.3}, "the attitude setpoint moves by 0.3 rad"),
+    ({"setpoint_span_rad": None}, "no attitude setpoint logged"),
 ])
 def test_precheck_reasons(change: dict, reason: str) -> None:
     t, x = _states(250, 30, 0.2)
@@ -446,7 +449,9 @@ def test_ulog_with_known_poles_passes_or_fails(tmp_path: Path, design_json: Path
     write_flight(path, k, design.airframe)
     res = run("check-log", str(path), "--design", str(design_json), "--json")
     doc = json.loads(res.stdout)
-    assert doc["reasons"] == []  # the precheck lets it through: armed, flown, 250 Hz, input
+    # the precheck lets it through: armed, flown, 250 Hz, input known, setpoint held
+    assert doc["reasons"] == []
+    assert any("attitude setpoint spans" in f for f in doc["facts"])
     assert doc["flown_s"][0][1] - doc["flown_s"][0][0] == pytest.approx(8.0, abs=0.6)
     if mistuned:
         assert res.returncode == 1, res.stdout
@@ -500,3 +505,9 @@ def test_unwritable_output_is_one_line(tmp_path: Path) -> None:
     assert again.returncode == 2
     assert "none.ulg: cannot read" in again.stderr
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_precheck_free_responses_need_no_held_setpoint() -> None:
+    t, x = _states(250, 30, 0.2)
+    pc = precheck(_facts(setpoint_span_rad=0.3, torque_source=""), t, x, POLES, resets=3)
+    assert pc.decidable, pc.reasons

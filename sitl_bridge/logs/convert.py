@@ -29,7 +29,7 @@ from mavquad.airframe import Airframe
 from ..logcheck import FlightLog, read_log
 from .dataflash import open_dataflash
 from .detect import LogFormatError, detect_format
-from .source import LogSource, Signals
+from .source import LogSource, Signals, flown_intervals, span_in
 from .tlog import import_tlog, open_tlog
 from .ulog import open_ulog
 from .writer import ImportRecorder
@@ -58,6 +58,9 @@ class LogFacts:
     notes: list[str] = field(default_factory=list)
     #: Controller output, (t_s, roll, pitch, yaw) normalized; empty when not logged.
     torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    #: Largest peak-to-peak of the attitude setpoint while flying, rad (None: not logged).
+    setpoint_span_rad: float | None = None
+    setpoint_source: str = ""
 
     @property
     def input_known(self) -> bool:
@@ -89,7 +92,16 @@ def _facts(src: LogSource) -> LogFacts:
               else np.zeros((0, 4)))
     return LogFacts(src.fmt, src.vehicle, src.vehicle_source, sig.armed_s, sig.airborne_s,
                     sig.airborne_source, sig.rates_hz, sig.state_source, sig.torque_source,
-                    src.params, list(src.notes), torque)
+                    src.params, list(src.notes), torque, _setpoint_span(sig),
+                    sig.setpoint_source)
+
+
+def _setpoint_span(sig: Signals) -> float | None:
+    if not sig.t_setpoint_s.size:
+        return None
+    sp = sig.setpoint_rad.copy()
+    sp[:, 2] = np.unwrap(sp[:, 2])
+    return span_in(sig.t_setpoint_s, sp, flown_intervals(sig.armed_s, sig.airborne_s))
 
 
 def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, str],
@@ -105,6 +117,8 @@ def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, st
             "airborne_source": sig.airborne_source, "rates_hz": json.dumps(sig.rates_hz),
             "state_source": sig.state_source, "torque_source": sig.torque_source,
             "notes": json.dumps(notes or []),
+            "setpoint_span_rad": json.dumps(_setpoint_span(sig)),
+            "setpoint_source": sig.setpoint_source,
         },
     }
 
@@ -222,7 +236,9 @@ def _facts_from_mcap(log: FlightLog) -> LogFacts | None:
                     [tuple(x) for x in json.loads(md.get("airborne_s", "[]"))],
                     md.get("airborne_source", ""), json.loads(md.get("rates_hz", "{}")),
                     md.get("state_source", ""), md.get("torque_source", ""), params,
-                    json.loads(md.get("notes", "[]")))
+                    json.loads(md.get("notes", "[]")),
+                    setpoint_span_rad=json.loads(md.get("setpoint_span_rad", "null")),
+                    setpoint_source=md.get("setpoint_source", ""))
 
 
 def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:

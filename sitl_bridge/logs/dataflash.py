@@ -10,8 +10,10 @@ DFReader returns them: scaled where the format character itself scales (``c`` = 
 
 Signals for the pole check (ArduCopter 4.x names and units):
 
-* ``/state``: ``ATT.Roll/Pitch/Yaw`` (deg, yaw unwrapped) at the ATT times, with the body
-  rates ``RATE.R/P/Y`` (deg/s) interpolated to those times; both converted to rad and rad/s.
+* ``/state``: ``ANG.Roll/Pitch/Yaw`` (deg, yaw unwrapped; the attitude controller's attitude
+  at its loop rate, logged by 4.5+ with fast attitude logging), else ``ATT`` (10 Hz), with
+  the body rates ``RATE.R/P/Y`` (deg/s) interpolated to those times; in rad and rad/s. The
+  attitude setpoint is the same message's ``DesRoll/DesPitch/DesYaw``.
 * controller output: ``RATE.ROut/POut/YOut``, the rate controllers' outputs that the motor
   mixer takes, normalized (+-1 = full roll/pitch/yaw authority of the mixer).
 * armed: ``ARM.ArmState`` (4.1+), else ``EV`` ids 10 ARMED / 11 DISARMED; airborne: ``EV``
@@ -112,7 +114,8 @@ class _Collect:
     """Accumulates the pole-check signals while the rows stream past."""
 
     def __init__(self) -> None:
-        self.att: list[tuple[float, float, float, float]] = []
+        self.att: list[tuple[float, ...]] = []
+        self.ang: list[tuple[float, ...]] = []
         self.rate: list[tuple[float, float, float, float, float, float, float]] = []
         self.arm: list[tuple[float, bool]] = []
         self.ev_arm: list[tuple[float, bool]] = []
@@ -128,14 +131,18 @@ class _Collect:
         self.last_s = max(self.last_s, t_s)
         try:
             if name == "ATT":
-                self.att.append((t_s, d["Roll"], d["Pitch"], d["Yaw"]))
+                self.att.append((t_s, d["Roll"], d["Pitch"], d["Yaw"], d["DesRoll"],
+                                 d["DesPitch"], d["DesYaw"]))
+            elif name == "ANG":
+                self.ang.append((t_s, d["Roll"], d["Pitch"], d["Yaw"], d["DesRoll"],
+                                 d["DesPitch"], d["DesYaw"]))
             elif name == "RATE":
                 self.rate.append((t_s, d["R"], d["P"], d["Y"], d["ROut"], d["POut"],
                                   d["YOut"]))
         except KeyError as exc:  # an older message format without that field
             self.missing.add(f"{name}.{exc.args[0]}")
             return
-        if name in ("ATT", "RATE"):
+        if name in ("ATT", "ANG", "RATE"):
             return
         if name == "ARM":
             self.arm.append((t_s, bool(d.get("ArmState"))))
@@ -157,8 +164,12 @@ class _Collect:
 
     def signals(self) -> Signals:
         sig = Signals()
-        if self.att and len(self.rate) >= 2:
-            att = np.asarray(self.att, dtype=float)
+        # ANG (4.5+) logs the attitude controller's attitude at its loop rate with fast
+        # attitude logging; ATT holds the same at 10 Hz
+        use_ang = len(self.ang) > len(self.att)
+        rows, name = (self.ang, "ANG") if use_ang else (self.att, "ATT")
+        if rows and len(self.rate) >= 2:
+            att = np.asarray(rows, dtype=float)
             rate = np.asarray(self.rate, dtype=float)
             t = att[:, 0]
             inside = (t >= rate[0, 0]) & (t <= rate[-1, 0])
@@ -171,13 +182,16 @@ class _Collect:
             sig.t_state_s = t
             sig.states = np.column_stack([ang[:, 0], w[:, 0], ang[:, 1], w[:, 1], ang[:, 2],
                                           w[:, 2]])
-            sig.state_source = ("ATT.Roll/Pitch/Yaw (deg) with RATE.R/P/Y (deg/s) "
-                                "interpolated to the ATT times, in rad and rad/s")
+            sig.state_source = (f"{name}.Roll/Pitch/Yaw (deg) with RATE.R/P/Y (deg/s) "
+                                f"interpolated to the {name} times, in rad and rad/s")
+            sig.t_setpoint_s = t
+            sig.setpoint_rad = np.radians(att[:, 4:7])
+            sig.setpoint_source = f"{name}.DesRoll/DesPitch/DesYaw"
             sig.t_torque_s = rate[:, 0]
             sig.torque_norm = rate[:, 4:7]
             sig.torque_source = ("ArduPilot RATE.ROut/POut/YOut (rate controller outputs into "
                                  "the motor mixer, normalized: +-1 = full authority)")
-            sig.rates_hz["ATT"] = _rate(self.att)
+            sig.rates_hz[name] = _rate(rows)
             sig.rates_hz["RATE"] = _rate(self.rate)
         end = self.last_s
         flags = self.arm or self.ev_arm

@@ -10,7 +10,11 @@ Each reason says what is missing and what would decide it. The rules, with their
   pole's time constant must span at least 5 samples, ``dt |p| <= 0.2``;
 * a known input (the controller output logged) or a free response (reset events);
 * excitation: the body rates move by at least ``MIN_RATE_SPAN_RAD_S`` peak to peak while
-  flying (a vehicle sitting still identifies nothing).
+  flying (a vehicle sitting still identifies nothing);
+* what the identification models: :func:`sitl_bridge.logcheck.check_flight` fits free
+  responses, so a log without resets must show the attitude setpoint held (within
+  ``MAX_SETPOINT_SPAN_RAD`` peak to peak on every axis) while flying; a setpoint that moves,
+  or is not logged, makes the motion a forced response the fit would misread.
 """
 
 from __future__ import annotations
@@ -20,14 +24,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .convert import LogFacts
+from .source import flown_intervals
 
 __all__ = ["Precheck", "precheck", "flown_intervals", "MIN_FLOWN_S", "TIME_CONSTANTS",
-           "SAMPLES_PER_RAD", "MIN_RATE_SPAN_RAD_S", "FLYING_KINDS"]
+           "SAMPLES_PER_RAD", "MIN_RATE_SPAN_RAD_S", "MAX_SETPOINT_SPAN_RAD", "FLYING_KINDS"]
 
 MIN_FLOWN_S = 5.0
 TIME_CONSTANTS = 5.0
 SAMPLES_PER_RAD = 5.0
 MIN_RATE_SPAN_RAD_S = 0.02
+MAX_SETPOINT_SPAN_RAD = 0.01
 #: Vehicle kinds the attitude model of the design describes.
 FLYING_KINDS = ("multirotor",)
 
@@ -42,22 +48,6 @@ class Precheck:
     flown_s: list[tuple[float, float]] = field(default_factory=list)
     state_rate_hz: float = 0.0
     needed_rate_hz: float = 0.0
-
-
-def flown_intervals(armed: list[tuple[float, float]], airborne: list[tuple[float, float]]
-                    ) -> list[tuple[float, float]]:
-    """Intersection of the armed and airborne intervals, s.
-
-    >>> flown_intervals([(0.0, 10.0)], [(2.0, 5.0), (8.0, 12.0)])
-    [(2.0, 5.0), (8.0, 10.0)]
-    """
-    out = []
-    for a0, a1 in armed:
-        for b0, b1 in airborne:
-            lo, hi = max(a0, b0), min(a1, b1)
-            if hi > lo:
-                out.append((float(lo), float(hi)))
-    return sorted(out)
 
 
 def _state_rate(t_s: np.ndarray) -> float:
@@ -143,5 +133,22 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
         reasons.append("neither the controller output (torque setpoint, rate controller "
                        "output) nor a free response (reset events) is in the log: a log with "
                        "either would decide")
+    if resets == 0 and flown:
+        span = facts.setpoint_span_rad
+        if span is None:
+            reasons.append("no attitude setpoint logged while flying and no reset events: "
+                           "the identification fits free responses and cannot tell a held "
+                           "setpoint from a moving one; a log with the attitude setpoint "
+                           "(PX4 vehicle_attitude_setpoint, ArduPilot ATT/ANG Des*) would "
+                           "decide")
+        else:
+            pc.facts.append(f"attitude setpoint spans {span:.3g} rad in flight "
+                            f"({facts.setpoint_source})")
+            if span > MAX_SETPOINT_SPAN_RAD:
+                reasons.append(f"the attitude setpoint moves by {span:.3g} rad in flight "
+                               f"(> {MAX_SETPOINT_SPAN_RAD:g}): the identification fits free "
+                               "responses and does not yet take the setpoint as an input; a "
+                               "flight that holds the setpoint (hover, position hold without "
+                               "wind) or one with reset events would decide")
     pc.decidable = not reasons
     return pc

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LogSource", "Signals", "Row", "intervals_from_flags", "VehicleKind"]
+__all__ = ["LogSource", "Signals", "Row", "intervals_from_flags", "VehicleKind",
+           "flown_intervals", "span_in"]
 
 #: One logged message: channel topic, time in us of the log clock, field values.
 Row = tuple[str, int, dict[str, Any]]
@@ -43,6 +44,10 @@ class Signals:
     airborne_s: list[tuple[float, float]] = field(default_factory=list)
     #: How airborne was decided (a land detector, or "assumed = armed").
     airborne_source: str = ""
+    #: Attitude setpoint times, s, and rows (roll, pitch, yaw), rad; empty when not logged.
+    t_setpoint_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    setpoint_rad: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    setpoint_source: str = ""
     #: Free-response starts (accepted resets), s.
     resets_s: list[float] = field(default_factory=list)
     #: Text the vehicle logged, (t_s, text).
@@ -117,3 +122,36 @@ def intervals_from_flags(t_s: np.ndarray, flags: np.ndarray, end_s: float
     if start is not None:
         out.append((start, float(end_s)))
     return out
+
+
+def flown_intervals(armed: list[tuple[float, float]], airborne: list[tuple[float, float]]
+                    ) -> list[tuple[float, float]]:
+    """Intersection of the armed and airborne intervals, s.
+
+    >>> flown_intervals([(0.0, 10.0)], [(2.0, 5.0), (8.0, 12.0)])
+    [(2.0, 5.0), (8.0, 10.0)]
+    """
+    out = []
+    for a0, a1 in armed:
+        for b0, b1 in airborne:
+            lo, hi = max(a0, b0), min(a1, b1)
+            if hi > lo:
+                out.append((float(lo), float(hi)))
+    return sorted(out)
+
+
+def span_in(t_s: np.ndarray, values: np.ndarray, intervals: list[tuple[float, float]]
+            ) -> float | None:
+    """Largest peak-to-peak of any column of ``values`` within any of ``intervals``; None
+    when no sample falls in them.
+
+    >>> span_in(np.arange(5.0), np.array([[0.], [1.], [3.], [2.], [9.]]), [(1.0, 3.0)])
+    2.0
+    """
+    best: float | None = None
+    for a, b in intervals:
+        inside = (t_s >= a) & (t_s <= b)
+        if inside.sum() >= 2:
+            span = float(np.max(np.ptp(values[inside], axis=0)))
+            best = span if best is None else max(best, span)
+    return best

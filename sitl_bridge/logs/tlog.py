@@ -22,7 +22,7 @@ import numpy as np
 from ..link import read_tlog
 from .detect import LogFormatError
 from .source import LogSource, Row, Signals, intervals_from_flags
-from .ulog import MAV_TYPE_KINDS
+from .ulog import MAV_TYPE_KINDS, quat_to_euler
 from .writer import ImportRecorder
 
 __all__ = ["open_tlog", "import_tlog"]
@@ -42,6 +42,7 @@ class _Collect:
         self.params: dict[str, float] = {}
         self.msgs: list[tuple[float, str]] = []
         self.resets: list[float] = []
+        self.targets: list[tuple[float, float, float, float, float]] = []
         self.count = 0
         self.last_log_s = 0.0
 
@@ -57,6 +58,8 @@ class _Collect:
             self.offsets.append(t_log - t)
         elif name == "HEARTBEAT" and msg.autopilot != _MAV_AUTOPILOT_INVALID:
             self.hb.append((t_log, bool(msg.base_mode & _ARMED_BIT), int(msg.type)))
+        elif name == "ATTITUDE_TARGET":
+            self.targets.append((t_log, *msg.q))
         elif name == "EXTENDED_SYS_STATE":
             self.landed.append((t_log, msg.landed_state == _LANDED_IN_AIR))
         elif name == "PARAM_VALUE":
@@ -89,6 +92,11 @@ class _Collect:
             sig.airborne_source = "assumed airborne while armed (no EXTENDED_SYS_STATE)"
         sig.messages = [(t - off, m) for t, m in self.msgs]
         sig.resets_s = sorted(self.resets)
+        if self.targets:
+            tg = np.asarray(self.targets, dtype=float)
+            sig.t_setpoint_s = tg[:, 0] - off
+            sig.setpoint_rad = quat_to_euler(tg[:, 1:5])
+            sig.setpoint_source = "ATTITUDE_TARGET.q"
         return sig
 
     def kind(self) -> tuple[str, str]:

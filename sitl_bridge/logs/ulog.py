@@ -167,6 +167,18 @@ def _signals(ulog: Any, end_s: float) -> Signals:
         sig.torque_source = ("PX4 actuator_controls_0.control[0..2] (rate controller output "
                              "into the mixer, normalized: +-1 = full roll/pitch/yaw authority)")
         sig.rates_hz["actuator_controls_0"] = _rate_hz(sig.t_torque_s)
+    sp = _dataset(ulog, "vehicle_attitude_setpoint")
+    if sp is not None and "q_d[0]" in sp.data:
+        qd = np.column_stack([sp.data[f"q_d[{i}]"] for i in range(4)]).astype(float)
+        ok = np.isfinite(qd).all(axis=1) & (np.linalg.norm(qd, axis=1) > 0.5)
+        sig.t_setpoint_s = np.asarray(sp.data["timestamp"], dtype=float)[ok] / 1e6
+        sig.setpoint_rad = quat_to_euler(qd[ok])
+        sig.setpoint_source = "vehicle_attitude_setpoint.q_d"
+    elif sp is not None and "roll_body" in sp.data:
+        sig.t_setpoint_s = np.asarray(sp.data["timestamp"], dtype=float) / 1e6
+        sig.setpoint_rad = np.column_stack([sp.data[k] for k in ("roll_body", "pitch_body",
+                                                                  "yaw_body")]).astype(float)
+        sig.setpoint_source = "vehicle_attitude_setpoint.roll_body/pitch_body/yaw_body"
     arm = _dataset(ulog, "actuator_armed")
     if arm is not None and "armed" in arm.data:
         sig.armed_s = intervals_from_flags(arm.data["timestamp"] / 1e6, arm.data["armed"], end_s)
