@@ -58,9 +58,11 @@ class LogFacts:
     notes: list[str] = field(default_factory=list)
     #: Controller output, (t_s, roll, pitch, yaw) normalized; empty when not logged.
     torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
-    #: Largest peak-to-peak of the attitude setpoint while flying, rad (None: not logged).
+    #: Largest peak-to-peak of the attitude setpoint while flying, rad (None: not logged),
+    #: and its axis.
     setpoint_span_rad: float | None = None
     setpoint_source: str = ""
+    setpoint_axis: str = ""
 
     @property
     def input_known(self) -> bool:
@@ -90,24 +92,30 @@ def _facts(src: LogSource) -> LogFacts:
     sig = src.signals
     torque = (np.column_stack([sig.t_torque_s, sig.torque_norm]) if sig.t_torque_s.size
               else np.zeros((0, 4)))
+    span, axis = _setpoint_span(sig)
     return LogFacts(src.fmt, src.vehicle, src.vehicle_source, sig.armed_s, sig.airborne_s,
                     sig.airborne_source, sig.rates_hz, sig.state_source, sig.torque_source,
-                    src.params, list(src.notes), torque, _setpoint_span(sig),
-                    sig.setpoint_source)
+                    src.params, list(src.notes), torque, span, sig.setpoint_source, axis)
 
 
-def _setpoint_span(sig: Signals) -> float | None:
+_AXES = ("roll", "pitch", "yaw")
+
+
+def _setpoint_span(sig: Signals) -> tuple[float | None, str]:
+    """Largest peak-to-peak of the attitude setpoint while flying, rad, and its axis."""
     if not sig.t_setpoint_s.size:
-        return None
+        return None, ""
     sp = sig.setpoint_rad.copy()
     sp[:, 2] = np.unwrap(sp[:, 2])
-    return span_in(sig.t_setpoint_s, sp, flown_intervals(sig.armed_s, sig.airborne_s))
+    got = span_in(sig.t_setpoint_s, sp, flown_intervals(sig.armed_s, sig.airborne_s))
+    return (None, "") if got is None else (got[0], _AXES[got[1]])
 
 
 def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, str],
                     kind: tuple[str, str], sig: Signals, notes: list[str] | None = None
                     ) -> dict[str, dict[str, str]]:
     """The metadata records an import writes (see the module docstring)."""
+    span, axis = _setpoint_span(sig)
     return {
         "log.info": {"format": fmt, **{k: str(v) for k, v in info.items()}},
         "log.parameters": {k: repr(float(v)) for k, v in params.items()},
@@ -117,7 +125,8 @@ def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, st
             "airborne_source": sig.airborne_source, "rates_hz": json.dumps(sig.rates_hz),
             "state_source": sig.state_source, "torque_source": sig.torque_source,
             "notes": json.dumps(notes or []),
-            "setpoint_span_rad": json.dumps(_setpoint_span(sig)),
+            "setpoint_span_rad": json.dumps(span),
+            "setpoint_axis": axis,
             "setpoint_source": sig.setpoint_source,
         },
     }
@@ -238,7 +247,8 @@ def _facts_from_mcap(log: FlightLog) -> LogFacts | None:
                     md.get("state_source", ""), md.get("torque_source", ""), params,
                     json.loads(md.get("notes", "[]")),
                     setpoint_span_rad=json.loads(md.get("setpoint_span_rad", "null")),
-                    setpoint_source=md.get("setpoint_source", ""))
+                    setpoint_source=md.get("setpoint_source", ""),
+                    setpoint_axis=md.get("setpoint_axis", ""))
 
 
 def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:

@@ -57,7 +57,7 @@ def _state_rate(t_s: np.ndarray) -> float:
 
 
 def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
-             poles_rad_s: np.ndarray, *, resets: int = 0) -> Precheck:
+             poles_rad_s: np.ndarray, *, resets: int = 0, poles_from: str = "") -> Precheck:
     """Decide whether the log can support identifying ``poles_rad_s``.
 
     Parameters
@@ -70,6 +70,8 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
         The closed-loop poles to be checked (rad/s), complex.
     resets : int
         Free-response starts (reset events) in the log.
+    poles_from : str
+        Where the poles come from, for the messages (e.g. "the design").
     """
     pc = Precheck(True)
     reasons = pc.reasons
@@ -113,12 +115,13 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
         pc.facts.append(f"state sampled at {rate:.1f} Hz ({sources}); fastest pole to check "
                         f"|p| = {fastest:.3g} rad/s needs >= {pc.needed_rate_hz:.1f} Hz")
         if t_state_s.size >= 2 and rate < pc.needed_rate_hz:
+            origin = f", from {poles_from}" if poles_from else ""
             reasons.append(f"logged too slowly: the state is sampled at {rate:.1f} Hz "
-                           f"({sources}), the fastest pole to check (|p| = {fastest:.3g} "
-                           f"rad/s) needs >= {pc.needed_rate_hz:.1f} Hz ({SAMPLES_PER_RAD:g} "
-                           "samples per rad/s): logging attitude and rates at that rate "
-                           "(PX4 SDLOG_PROFILE high rate, ArduPilot LOG_BITMASK fast "
-                           "attitude) would decide")
+                           f"({sources}), the fastest pole to check (|p| = "
+                           f"{fastest:.3g} rad/s{origin}) needs >= {pc.needed_rate_hz:.1f} Hz "
+                           f"({SAMPLES_PER_RAD:g} samples per rad/s): logging attitude and "
+                           "rates at that rate (PX4 SDLOG_PROFILE high rate, ArduPilot "
+                           "LOG_BITMASK fast attitude) would decide")
         if in_flight.sum() > 2:
             rates = states[in_flight][:, [1, 3, 5]]
             span = float(np.max(np.ptp(rates, axis=0)))
@@ -142,10 +145,11 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
                            "(PX4 vehicle_attitude_setpoint, ArduPilot ATT/ANG Des*) would "
                            "decide")
         else:
+            axis = f", {facts.setpoint_axis}" if facts.setpoint_axis else ""
             pc.facts.append(f"attitude setpoint spans {span:.3g} rad in flight "
-                            f"({facts.setpoint_source})")
+                            f"({facts.setpoint_source}{axis})")
             if span > MAX_SETPOINT_SPAN_RAD:
-                reasons.append(f"the attitude setpoint moves by {span:.3g} rad in flight "
+                reasons.append(f"the attitude setpoint moves by {span:.3g} rad in flight{axis} "
                                f"(> {MAX_SETPOINT_SPAN_RAD:g}): the identification fits free "
                                "responses and does not yet take the setpoint as an input; a "
                                "flight that holds the setpoint (hover, position hold without "

@@ -97,13 +97,17 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
               if design is not None else None)
     diffs = param_differences(facts.params, design, flavor) if design and flavor else []
     if dpoles is not None and dpoles.size:
-        to_check = dpoles
+        to_check, origin = dpoles, "the design"
     elif ppoles is not None:
         to_check = ppoles
+        origin = (f"the log's {flavor} parameters on {note.split(': ')[-1]}"
+                  if airframe is None and design is None else
+                  f"the log's {flavor} parameters on the given airframe")
     else:
         raise LogError(f"{log.path}: no design and no complete MC_* / ATC_* attitude "
                        "parameters in the log: pass --design design.json")
-    pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s))
+    pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s),
+                  poles_from=origin)
     res = RealCheck(INCONCLUSIVE, pc, note, flavor, pk, ppoles, dpoles, diffs,
                     list(pc.reasons))
     if not pc.decidable:

@@ -141,17 +141,19 @@ def flown_intervals(armed: list[tuple[float, float]], airborne: list[tuple[float
 
 
 def span_in(t_s: np.ndarray, values: np.ndarray, intervals: list[tuple[float, float]]
-            ) -> float | None:
-    """Largest peak-to-peak of any column of ``values`` within any of ``intervals``; None
-    when no sample falls in them.
+            ) -> tuple[float, int] | None:
+    """Largest peak-to-peak of any column of ``values`` within any of ``intervals``, and
+    that column; None when no sample falls in them.
 
-    >>> span_in(np.arange(5.0), np.array([[0.], [1.], [3.], [2.], [9.]]), [(1.0, 3.0)])
-    2.0
+    >>> span_in(np.arange(5.0), np.array([[0., 0.], [1., 0.], [3., 0.], [2., 9.]]), [(1, 3)])
+    (2.0, 0)
     """
-    best: float | None = None
+    best: tuple[float, int] | None = None
     for a, b in intervals:
         inside = (t_s >= a) & (t_s <= b)
         if inside.sum() >= 2:
-            span = float(np.max(np.ptp(values[inside], axis=0)))
-            best = span if best is None else max(best, span)
+            spans = np.ptp(values[inside], axis=0)
+            j = int(np.argmax(spans))
+            if best is None or spans[j] > best[0]:
+                best = (float(spans[j]), j)
     return best
