@@ -269,7 +269,7 @@ def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
     first: dict[str, int] = {}
     last: dict[str, int] = {}
     events: list[tuple[int, int, str, str]] = []
-    for topic, t_us, row in src.rows():
+    for topic, t_us, row in (src.time_rows or src.rows)():
         counts[topic] += 1
         if t_us <= 0:
             continue

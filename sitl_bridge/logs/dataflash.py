@@ -215,7 +215,13 @@ def _rate(rows: list[Any]) -> float:
     return (len(rows) - 1) / (rows[-1][0] - rows[0][0])
 
 
-def _iter(r: Any, col: _Collect) -> Iterator[Row]:
+#: The message types the pole-check signals and the log's facts come from.
+_NEEDED = frozenset({"ATT", "ANG", "RATE", "ARM", "EV", "MSG", "VER", "PARM"})
+
+
+def _iter(r: Any, col: _Collect, *, values: bool = True) -> Iterator[Row]:
+    """Every record as a row; with ``values`` False only the types in ``_NEEDED`` are
+    decoded and the others come with an empty dict (their time only)."""
     t_us = 0
     # records before the first TimeUS (the format records) wait for it, then take it
     pending: list[tuple[str, dict[str, Any]]] = []
@@ -231,6 +237,13 @@ def _iter(r: Any, col: _Collect) -> Iterator[Row]:
                 break
             name = m.get_type()
             if name == "BAD_DATA":
+                continue
+            if not values and name not in _NEEDED:
+                t = getattr(m, "TimeUS", None) if "TimeUS" in m.fmt.colhash else None
+                if isinstance(t, int) and t > 0:
+                    t_us = t
+                if t_us:
+                    yield "/dataflash/" + name, t_us, {}
                 continue
             d = m.to_dict()
             t = d.get("TimeUS")
@@ -300,6 +313,11 @@ def open_dataflash(path: str | Path) -> LogSource:
         last[:] = [col]
         yield from _iter(unused.pop() if unused else _open(p), col)
 
+    def times() -> Iterator[Row]:
+        col = _Collect()
+        last[:] = [col]
+        yield from _iter(unused.pop() if unused else _open(p), col, values=False)
+
     def finish(src: LogSource) -> None:
         if not last or not last[0].done:
             for _ in rows():
@@ -319,4 +337,4 @@ def open_dataflash(path: str | Path) -> LogSource:
         return last[0].signals()
 
     return LogSource(p, "dataflash", schemas, rows, {}, {}, "unknown", "not read yet",
-                     signals, [], p.stat().st_size, finish)
+                     signals, [], p.stat().st_size, finish, time_rows=times)

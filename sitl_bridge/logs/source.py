@@ -85,6 +85,9 @@ class LogSource:
     #: faster than per-message encoding (same documents as ``rows``; "/events" rows hold
     #: ``{"level", "message"}``).
     encoded_rows: Callable[[], Iterator[tuple[str, int, bytes]]] | None = None
+    #: The rows with values only where the signals need them (the others empty): enough
+    #: for counts and times, cheaper than ``rows`` for a reader that decodes per message.
+    time_rows: Callable[[], Iterator[Row]] | None = None
     _signals: Signals | None = None
     _finished: bool = False
 
