@@ -148,7 +148,7 @@ def span_in(t_s: np.ndarray, values: np.ndarray, intervals: list[tuple[float, fl
     """Largest peak-to-peak of any column of ``values`` within any of ``intervals``, and
     that column; None when no sample falls in them.
 
-    >>> span_in(np.arange(5.0), np.array([[0., 0.], [1., 0.], [3., 0.], [2., 9.]]), [(1, 3)])
+    >>> span_in(np.arange(4.0), np.array([[0., 5.], [1., 5.], [3., 5.], [2., 9.]]), [(1, 2)])
     (2.0, 0)
     """
     best: tuple[float, int] | None = None
