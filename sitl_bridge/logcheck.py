@@ -72,6 +72,9 @@ class FlightLog:
     #: vehicle HEARTBEATs seen, and how many of them said armed (None: no heartbeat logged)
     heartbeats: int = 0
     heartbeats_armed: int = 0
+    #: Real-stack facts (format, vehicle, armed, rates) for logs imported or read by
+    #: sitl_bridge.logs; None for our own recordings.
+    facts: Any = None
 
     @property
     def duration_s(self) -> float:
