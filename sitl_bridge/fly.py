@@ -256,6 +256,12 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                         continue
                 leap_ms = None
                 last_rx = now
+                if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
+                    res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
+                    if att.time_boot_ms - last_ms >= OUTAGE_MS:
+                        say(f"telemetry gap: no ATTITUDE for {att.time_boot_ms - last_ms} ms of "
+                            "vehicle time (an outage; the vehicle fails safe past its watchdog)",
+                            "warning", "link")
                 if pending and att.time_boot_ms - t0_ms >= 1000.0 * share_s * (
                         1 + len(resets) - len(pending)):
                     # reset instead of answering this sample, so that no setpoint is in
@@ -269,12 +275,6 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                     last_ms = last_setpoint = None  # a new transient starts here
                     last_rx = time.monotonic()
                     break
-                if last_ms is not None and att.time_boot_ms - last_ms > 1.5 * expected_ms:
-                    res.late_or_lost += int(round((att.time_boot_ms - last_ms) / expected_ms)) - 1
-                    if att.time_boot_ms - last_ms >= OUTAGE_MS:
-                        say(f"telemetry gap: no ATTITUDE for {att.time_boot_ms - last_ms} ms of "
-                            "vehicle time (an outage; the vehicle fails safe past its watchdog)",
-                            "warning", "link")
                 last_ms = att.time_boot_ms
                 res.telemetry_received += 1
                 x = _state_of(att)
