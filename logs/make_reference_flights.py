@@ -1,7 +1,6 @@
 """Regenerate the reference flights in logs/ (run from the repository root).
 
-* ``flight_correct.mcap``: the default design, its gains re-solved on the flown plant
-  (``tests/flown_design.py``, until the design core designs for it: #12 part 1), flown
+* ``flight_correct.mcap``: the default design (``mavquad design``: the flown plant), flown
   onboard with its PX4 parameters, lockstep, seed 1, 10 s from roll 0.3, pitch -0.2, yaw
   0.1 rad with the recorded flight's three further resets. check-log: PASS.
 * ``flight_mistuned.mcap``: the same, but the vehicle's rate P gains were halved behind
@@ -27,8 +26,6 @@ from mavquad.design import design_from_dict
 from sitl_bridge.gains import k_to_params
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))
-from flown_design import flown_design_doc  # noqa: E402
 
 
 def _port() -> int:
@@ -46,7 +43,6 @@ def main() -> None:
         design = Path(tmp) / "design.json"
         subprocess.run([sys.executable, "-m", "mavquad.cli", "design", "-o", str(design)],
                        check=True, capture_output=True)
-        design.write_text(json.dumps(flown_design_doc(json.loads(design.read_text()))))
         d = design_from_dict(json.loads(design.read_text()))
         for name, factor in (("flight_correct.mcap", 1.0), ("flight_mistuned.mcap", 0.5)):
             port = _port()

@@ -68,22 +68,32 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-@pytest.fixture(scope="session")
-def design_json(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
-                default_design: DesignResult) -> Path:
-    """The default design written to a design.json file (one per worker, same content)."""
+def _write_design(factory: pytest.TempPathFactory, result: DesignResult, name: str) -> Path:
     import json
 
     from mavquad.design import design_to_dict
 
-    path = tmp_path_factory.mktemp("design") / "design.json"
-    path.write_text(json.dumps(design_to_dict(default_design)))
+    path = factory.mktemp(name) / "design.json"
+    path.write_text(json.dumps(design_to_dict(result)))
     return path
 
 
 @pytest.fixture(scope="session")
+def design_json(tmp_path_factory: pytest.TempPathFactory, flown_design: DesignResult) -> Path:
+    """The default design (`mavquad design`: the flown plant) as a design.json file."""
+    return _write_design(tmp_path_factory, flown_design, "design")
+
+
+@pytest.fixture(scope="session")
+def ideal_design_json(tmp_path_factory: pytest.TempPathFactory,
+                      default_design: DesignResult) -> Path:
+    """The paper's-plant design (`mavquad design --plant ideal`) as a design.json file."""
+    return _write_design(tmp_path_factory, default_design, "ideal")
+
+
+@pytest.fixture(scope="session")
 def loaded_design(design_json):  # type: ignore[no-untyped-def]
-    """The default design as read back from its design.json (a LoadedDesign)."""
+    """The default (flown-plant) design as read back from its design.json (a LoadedDesign)."""
     import json
 
     from mavquad.design import design_from_dict

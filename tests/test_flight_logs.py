@@ -77,17 +77,7 @@ def _record(port: int, design: Path, path: Path, *extra: str) -> subprocess.Comp
                "--duration", "10", "--record", str(path), *extra)
 
 
-@pytest.fixture(scope="module")
-def flown_design_json(design_json: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The default design with its gains re-solved on the flown plant (tests/flown_design)."""
-    from flown_design import flown_design_doc
-
-    path = tmp_path_factory.mktemp("flown") / "design.json"
-    path.write_text(json.dumps(flown_design_doc(json.loads(design_json.read_text()))))
-    return path
-
-
-def test_correct_flight_passes(flown_design_json: Path, design_json: Path,
+def test_correct_flight_passes(design_json: Path, ideal_design_json: Path,
                                tmp_path: Path) -> None:
     """A design that keeps its poles on the flown plant PASSes, resolved to radius / 10; the
     default design (made for the paper's plant) FAILs where the flown-plant model says its
@@ -95,9 +85,9 @@ def test_correct_flight_passes(flown_design_json: Path, design_json: Path,
     port = free_udp_port()
     path, ideal = tmp_path / "ok.mcap", tmp_path / "ideal.mcap"
     with running_sim(port, "--lockstep", "--seed", "3"):
-        out = _record(port, flown_design_json, path)
+        out = _record(port, design_json, path)
         assert out.returncode == 0, out.stderr
-        out = _record(port, design_json, ideal)
+        out = _record(port, ideal_design_json, ideal)
         assert out.returncode == 0, out.stderr
     chk = run("check-log", str(path), "--json", "--plot", str(tmp_path / "p.png"))
     assert chk.returncode == 0, chk.stdout + chk.stderr

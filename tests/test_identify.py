@@ -173,14 +173,10 @@ def test_axis_fit_refuses_bad_input() -> None:
 
 @pytest.fixture(scope="module")
 def flown_k(loaded_design):  # type: ignore[no-untyped-def]
-    """K re-solved on the flown plant, with the truth of its nine poles."""
-    from flown_design import flown_design_doc
-
-    from mavquad.design import design_from_dict
+    """The default design (made for the flown plant), with the truth of its nine poles."""
     from sitl_bridge.logcheck import predicted_poles
 
-    d = design_from_dict(flown_design_doc(loaded_design.doc))
-    return d, predicted_poles(d)
+    return loaded_design, predicted_poles(loaded_design)
 
 
 @pytest.mark.slow
