@@ -277,7 +277,7 @@ def test_ground_station_logs_that_cannot_decide_are_inconclusive(
     with running_sim(port, "--seed", "6"):
         _gcs_tlog(port, bench, 3.0, arm=False, interval_us=20_000)
         _gcs_tlog(port, slow, 8.0, arm=True, interval_us=500_000)
-    for tlog, why in ((bench, "never armed"), (slow, "higher logging rate")):
+    for tlog, why in ((bench, "never armed"), (slow, "logged too slowly")):
         mc = tmp_path / (tlog.stem + ".mcap")
         out = run("log", "import", str(tlog), "-o", str(mc), "--design", str(design_json))
         assert out.returncode == 0, out.stderr

@@ -17,7 +17,7 @@ import numpy as np
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
-from ..logcheck import CheckResult, FlightLog, LogError, check_flight, format_table
+from ..logcheck import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
 from .convert import LogFacts
 from .precheck import FLYING_KINDS, Precheck, precheck
 from .stackparams import closed_loop_poles, log_gains, param_differences
@@ -61,8 +61,13 @@ class RealCheck:
             "param_poles": plist(self.param_poles), "design_poles": plist(self.design_poles),
             "param_differences": self.param_differences,
         }
+        # the keys of our own recordings' document, so one reader handles both: empty when
+        # nothing was identified (no pole table is evidence then)
+        inner = self.check.to_json() if self.check is not None else {}
+        for key in ("identified_poles", "sigma", "predicted_poles", "matches", "residues"):
+            doc[key] = inner.get(key, [])
         if self.check is not None:
-            doc["check"] = self.check.to_json()
+            doc["check"] = inner
         return doc
 
 
@@ -77,6 +82,8 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     LogError
         No design and no attitude parameters: nothing to check against.
     """
+    if design is None and log.design_json is not None:  # attached at import (--design)
+        design = design_of(log, None)
     if facts.vehicle not in (*FLYING_KINDS, "unknown"):
         raise UnsupportedVehicle(
             f"{log.path}: a {facts.vehicle} log ({facts.vehicle_source}): the pole check "
