@@ -22,6 +22,7 @@ import hashlib
 import os
 import select
 import socket
+import struct
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -31,6 +32,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from .errors import LinkError
+from .lean import LeanMessage, decode_frame
 
 __all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog",
            "SigningStats", "load_signing_key", "signing_timestamp_now"]
@@ -38,6 +40,9 @@ __all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog",
 Address = tuple[str, int]
 #: A peer that has not sent anything for this long stops receiving our broadcasts, s.
 PEER_TIMEOUT_S = 5.0
+#: Waits at least this long use one blocking recvfrom with SO_RCVTIMEO; shorter ones select
+#: (SO_RCVTIMEO counts scheduler ticks: a 0.3 ms timeout would sleep 4 ms at HZ=250), s.
+_KERNEL_TIMEOUT_MIN_S = 0.02
 #: Frames are packed into datagrams of at most this many bytes (below a 1500-byte MTU).
 _MAX_DATAGRAM = 1400
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
@@ -217,6 +222,9 @@ class Link:
         #: Called with (message, "rx" | "tx") for every message parsed or sent (recording).
         self.taps: list[Callable[[Any, str], None]] = []
         self._signing: Any = None
+        self._rcvtimeo_s = 0.0  # SO_RCVTIMEO of a UDP socket (0: block without limit)
+        #: decode unsigned ATTITUDE and setpoints with :mod:`sitl_bridge.lean` (tests compare)
+        self.lean = True
         if self.signing_key is not None:
             if len(self.signing_key) != 32:
                 raise LinkError(f"signing key must be 32 bytes, not {len(self.signing_key)}")
@@ -256,7 +264,7 @@ class Link:
             if self.endpoint.kind == "tcp":
                 self.sock.sendall(buf)
             else:
-                self.sock.sendto(buf, addr)
+                self.sock.sendto(buf, socket.MSG_DONTWAIT, addr)
             self.bytes_tx += len(buf)
         except OSError as exc:
             if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
@@ -292,7 +300,16 @@ class Link:
         """Send one message to ``to``, or to every live peer."""
         self._target = [to] if to is not None else self.live_peers()
         if self._target:
-            self.mav.send(msg)
+            if isinstance(msg, LeanMessage):
+                if self._signing is None:  # the hot path: packed here, same bytes
+                    mav = self.mav
+                    self._write(msg.pack(mav.seq, mav.srcSystem, mav.srcComponent))
+                    mav.seq = (mav.seq + 1) % 256
+                else:  # signed: pymavlink packs and signs it
+                    msg = msg.to_pymavlink()
+                    self.mav.send(msg)
+            else:
+                self.mav.send(msg)
             for tap in self.taps:
                 tap(msg, "tx")
 
@@ -332,10 +349,17 @@ class Link:
             # each frame goes to pymavlink's decode, which checks CRC and signature, without
             # parse_buffer's byte state machine (21 us for two frames against 8 us).
             n = len(data)
+            lean = self.lean and self._signing is None
             while off + 12 <= n and data[off] == 0xFD:
                 end = off + data[off + 1] + (25 if data[off + 2] & 1 else 12)
                 if end > n:
                     break
+                if lean:  # ATTITUDE and setpoints, unsigned and sound: 2 us, not 12
+                    msg = decode_frame(data if off == 0 and end == n else data[off:end])
+                    if msg is not None:
+                        out.append((msg, addr))
+                        off = end
+                        continue
                 try:
                     msg = mav.decode(bytearray(data[off:end]))
                 except mavlink.MAVError as exc:
@@ -367,10 +391,11 @@ class Link:
         """Return messages to the front of the queue (a reader that took too many)."""
         self._pending.extendleft(reversed(items))
 
-    def _drain(self, out: list[tuple[Any, Address]]) -> int:
-        """Read every datagram (or TCP chunk) already queued, without blocking."""
+    def _drain(self, out: list[tuple[Any, Address]], limit: int | None = None) -> int:
+        """Read every datagram (or TCP chunk) already queued, without blocking (at most
+        ``limit`` datagrams)."""
         n = 0
-        while True:
+        while limit is None or n < limit:
             try:
                 if self.endpoint.kind == "tcp":
                     data = self.sock.recv(65535)
@@ -379,24 +404,67 @@ class Link:
                         raise LinkError(f"{self.endpoint.host}:{self.endpoint.port}: "
                                         "connection closed by peer")
                 else:
-                    data, addr = self.sock.recvfrom(65535)
+                    data, addr = self.sock.recvfrom(65535, socket.MSG_DONTWAIT)
             except (BlockingIOError, ConnectionRefusedError):
                 return n
             n += 1
-            got = self._parse(data, addr)
-            for tap in self.taps:
-                for msg, _a in got:
-                    tap(msg, "rx")
-            out.extend(got)
+            self._deliver(data, addr, out)
+        return n
 
-    def recv(self, timeout_s: float = 0.0) -> list[tuple[Any, Address]]:
-        """Messages already queued, or those that arrive within ``timeout_s``."""
+    def _deliver(self, data: bytes, addr: Address, out: list[tuple[Any, Address]]) -> None:
+        got = self._parse(data, addr)
+        for tap in self.taps:
+            for msg, _a in got:
+                tap(msg, "rx")
+        out.extend(got)
+
+    def _wait_datagram(self, timeout_s: float, out: list[tuple[Any, Address]]) -> bool:
+        """One ``recvfrom`` that blocks up to ``timeout_s`` (the kernel's SO_RCVTIMEO), in
+        place of an empty non-blocking read and a ``select``: one system call per wake-up."""
+        if timeout_s != self._rcvtimeo_s:
+            sec = int(timeout_s)
+            usec = max(1, int((timeout_s - sec) * 1e6)) if timeout_s > sec else 0
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                 struct.pack("@ll", sec, usec))
+            self._rcvtimeo_s = timeout_s
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (BlockingIOError, ConnectionRefusedError):
+            return False
+        self._deliver(data, addr, out)
+        return True
+
+    def recv(self, timeout_s: float = 0.0, max_datagrams: int | None = None
+             ) -> list[tuple[Any, Address]]:
+        """Messages already queued, or those that arrive within ``timeout_s``.
+
+        ``max_datagrams`` (UDP) stops after that many datagrams: a loop that takes one
+        turn per datagram (lockstep) then makes one system call per turn, not two.
+        """
         out: list[tuple[Any, Address]] = list(self._pending)
         self._pending.clear()
-        if self._drain(out) == 0 and not out and timeout_s > 0:
+        if self.endpoint.kind == "tcp":
+            if self._drain(out) == 0 and not out and timeout_s > 0:
+                ready, _, _ = select.select([self.sock], [], [], timeout_s)
+                if ready:
+                    self._drain(out)
+            return out
+        if out:
+            if max_datagrams is None:
+                self._drain(out)
+            return out
+        if timeout_s >= _KERNEL_TIMEOUT_MIN_S:
+            if not self._wait_datagram(timeout_s, out):
+                return out
+            if max_datagrams is not None and max_datagrams <= 1:
+                return out
+            self._drain(out, None if max_datagrams is None else max_datagrams - 1)
+        elif self._drain(out, max_datagrams) == 0 and timeout_s > 0:
+            # a short wait (real time): select's high-resolution timer, not the kernel's
+            # socket timeout, which counts whole scheduler ticks (4 ms at HZ=250)
             ready, _, _ = select.select([self.sock], [], [], timeout_s)
             if ready:
-                self._drain(out)
+                self._drain(out, max_datagrams)
         return out
 
     def fileno(self) -> int:
@@ -440,7 +508,8 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
                         signing_key=signing_key)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        sock.setblocking(False)
+        # blocking, read with SO_RCVTIMEO (Link.recv) or MSG_DONTWAIT; sent with MSG_DONTWAIT
+        sock.setblocking(True)
         if ep.kind == "udpin":
             sock.bind((ep.host, ep.port))
             return Link(ep, sock, source_system, source_component, clock,

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from .errors import RecordingError
+from .lean import decode_frame
 from .link import mavlink
 from .record import Recorder
 
@@ -203,7 +204,9 @@ def _copy(src: IO[bytes], rec: Recorder, parser: Any) -> None:
 def _record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) -> None:
     """Write one record of the pipe."""
     if kind in (KIND_RX, KIND_TX):
-        msg = parser.decode(bytearray(payload))
+        # the hot messages (ATTITUDE, setpoints) decode leanly, the same fields; others and
+        # anything unsound go to pymavlink
+        msg = decode_frame(payload) or parser.decode(bytearray(payload))
         rec.mavlink(msg, "rx" if kind == KIND_RX else "tx", log_ns)
     elif kind == KIND_STATE:
         v = _SEVEN.unpack(payload)
