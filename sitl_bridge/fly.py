@@ -5,7 +5,8 @@ body rates; the paper's Euler rates at hover), computes ``u = -K x`` in N, conve
 torque (``arm_m * u``, the b = l / I convention) and to normalized torque (divided by the
 airframe's maximum torque per axis, clipped to [-1, 1]), and answers with one
 SET_ACTUATOR_CONTROL_TARGET. The vehicle is asked for ATTITUDE at ``rate_hz``, so the
-setpoints go out at that rate (and, in lockstep, drive the simulation).
+setpoints go out at that rate (and, in lockstep, drive the simulation), and to stop the
+default streams the streamer does not read (:data:`UNREAD_STREAMS`).
 
 Hostile telemetry: an ATTITUDE with a non-finite field, or one whose time jumps more than
 :data:`MAX_TIME_JUMP_MS` ahead, is counted (``bad_telemetry``) and not used; no setpoint is
@@ -34,10 +35,11 @@ from mavquad.design import LoadedDesign
 from .client import command, identify
 from .errors import LinkTimeout, RecordingError, VehicleRefused
 from .gains import k_to_params
+from .lean import SetActuatorControlTarget
 from .link import Link, mavlink
 from .recorder_proc import RecorderClient as Recorder
 from .upload import read_param, set_param
-from .vehicle import MAV_CMD_RESET_STATE
+from .vehicle import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE
 
 __all__ = ["FlightResult", "fly"]
 
@@ -48,6 +50,8 @@ TELEMETRY_TIMEOUT_S = 1.0
 OUTAGE_MS = 200
 #: An ATTITUDE stamped this much later than the previous one is not believed, ms.
 MAX_TIME_JUMP_MS = 1000
+#: Streams the vehicle sends by default that the streamer never reads: turned off.
+UNREAD_STREAMS = tuple(n for n in DEFAULT_INTERVALS_S if n not in ("HEARTBEAT", "ATTITUDE"))
 
 
 @dataclass
@@ -128,6 +132,18 @@ def _state_of(att: Any) -> tuple[float, ...]:
     return (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
 
 
+def _only_attitude(link: Link, info: Any) -> None:
+    """Turn off the vehicle's default streams the streamer does not read (MAVLink
+    SET_MESSAGE_INTERVAL with -1): a lockstep period then carries one ATTITUDE and nothing
+    else. Best effort: a vehicle that refuses keeps sending them, and they are ignored."""
+    for name in UNREAD_STREAMS:
+        try:
+            command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    [getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), -1.0])
+        except VehicleRefused:
+            pass
+
+
 def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s: float = 10.0,
         init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
         heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None,
@@ -185,6 +201,7 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     interval_us = 1e6 / rate_hz
     command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             [mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us])
+    _only_attitude(link, info)
     command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1.0])
     ack = command(link, info, MAV_CMD_RESET_STATE, [init[0], init[1], init[2], 0.0, 0.0, 0.0])
     t0_ms = int(getattr(ack, "result_param2", 0) or 0)
@@ -200,7 +217,7 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
     expected_ms = 1000.0 / rate_hz
     try:
         while True:
-            msgs = link.recv(0.05)
+            msgs = link.recv(0.05, max_datagrams=1)  # one datagram per turn (lockstep)
             now = time.monotonic()
             atts = [m for m, _ in msgs if m.get_type() == "ATTITUDE"
                     and m.time_boot_ms >= t0_ms and m.get_srcSystem() == info.sysid]
@@ -246,7 +263,7 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                 if mode == "offboard":
                     ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))))
                             for row in scaled]
-                    last_setpoint = link.mav.set_actuator_control_target_encode(
+                    last_setpoint = SetActuatorControlTarget(
                         int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
                         ctrl + [0.0] * 5)
                     link.send(last_setpoint)
