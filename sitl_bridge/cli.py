@@ -60,6 +60,41 @@ def _pin(cpu: int | None) -> None:
         raise LinkError(f"--cpu {cpu}: cannot pin to that CPU ({exc})") from None
 
 
+#: ``--cpu any``: leave placement to the scheduler.
+CPU_ANY = -1
+
+
+def _cpu_arg(text: str) -> int:
+    if text == "any":
+        return CPU_ANY
+    try:
+        cpu = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a CPU number or 'any'") from None
+    if cpu < 0:
+        raise argparse.ArgumentTypeError(f"{cpu}: a CPU number is 0 or more")
+    return cpu
+
+
+def _lockstep_cpu(port: int) -> int | None:
+    """The CPU a lockstep vehicle and its streamer both choose by default, from the UDP port
+    they share: one of the CPUs this process may use, ``port`` modulo their number (two
+    flights on two ports tend to use two cores). None on a single CPU."""
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+    return allowed[port % len(allowed)] if len(allowed) > 1 else None
+
+
+def _place(cpu: int | None, port: int | None) -> None:
+    """``--cpu N`` pins to N, ``--cpu any`` does not pin, no ``--cpu`` pins to
+    :func:`_lockstep_cpu` of ``port`` (None: no default placement)."""
+    if cpu == CPU_ANY:
+        return
+    _pin(cpu if cpu is not None else (None if port is None else _lockstep_cpu(port)))
+
+
 def _raise_interrupt(_signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -120,7 +155,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         raise LinkError(str(exc)) from None
     if args.physics_hz < 50 or args.physics_hz > 20000:
         raise LinkError(f"--physics-hz {args.physics_hz} is outside 50-20000")
-    _pin(args.cpu)
     key = _key(args)
     links = [open_link(args.listen, source_system=1, source_component=1, signing_key=key)]
     try:
@@ -135,8 +169,15 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
                         args.noise == "default", args.lockstep_timeout_ms / 1000.0)
     veh = Vehicle(cfg, links)
+    bound = int(links[0].sock.getsockname()[1])
+    try:
+        _place(args.cpu, bound if args.lockstep else None)
+    except LinkError:
+        for lk in links:
+            lk.close()
+        raise
     if args.port_file:
-        _write_port(args.port_file, links[0].sock.getsockname()[1])
+        _write_port(args.port_file, bound)
     for text in args.param:
         name, sep, value = text.partition("=")
         why = "give NAME=VALUE" if not sep else ""
@@ -205,8 +246,12 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise LinkError(f"--duration {args.duration} must be positive")
     if args.telemetry_timeout <= 0:
         raise LinkError(f"--telemetry-timeout {args.telemetry_timeout} must be positive (s)")
-    _pin(args.cpu)
     link = open_link(args.connect, signing_key=_key(args))
+    try:
+        _place(args.cpu, link.endpoint.port)
+    except LinkError:
+        link.close()
+        raise
     recorder = None
     signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
@@ -608,8 +653,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lockstep-timeout-ms", type=float, default=0.0,
                    help="lockstep: after this much silence advance one period holding the last "
                    "setpoint, as a lost packet does (0: wait for every tick)")
-    s.add_argument("--cpu", type=int, help="pin to this CPU (give the streamer the same one "
-                   "in lockstep)")
+    s.add_argument("--cpu", type=_cpu_arg, help="pin to this CPU, or 'any' (default in "
+                   "lockstep: the CPU the streamer picks too, from the port: both on one core)")
     s.set_defaults(func=_cmd_sim)
     f = sub.add_parser("fly", help="fly a design against a MAVLink vehicle")
     f.add_argument("--design", required=True)
@@ -629,7 +674,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop streaming when ATTITUDE is stale this long, s (a link outage "
                    "shorter than this is ridden out; the vehicle fails safe meanwhile)")
     f.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
-    f.add_argument("--cpu", type=int, help="pin to this CPU (the vehicle's, in lockstep)")
+    f.add_argument("--cpu", type=_cpu_arg, help="pin to this CPU, or 'any' (default: the "
+                   "CPU a lockstep vehicle on that port picks, so both share one core)")
     f.set_defaults(func=_cmd_fly)
     pp = sub.add_parser("params", help="export, upload and download parameters")
     psub = pp.add_subparsers(dest="params_command", required=True, parser_class=_Parser)
