@@ -47,6 +47,7 @@ from .errors import BridgeError
 from .vary import Dimension, airframe_for, parse_spec, sample
 
 __all__ = ["CampaignError", "CampaignConfig", "FlightPlan", "plan_flights", "run_flight",
+           "run_flight_warm", "close_warm",
            "predicted_poles", "run_campaign", "load_results", "stop_all", "CSV_FIELDS"]
 
 #: Default noise levels of the vehicle (SIM_NOISE_ATT rad, SIM_NOISE_GYR rad/s); ``noise``
@@ -71,11 +72,14 @@ class CampaignConfig:
     duration_s: float = 10.0
     init_rad: tuple[float, float, float] = (0.3, -0.2, 0.1)
     timeout_s: float = 120.0
+    #: fly loss-free flights on warm workers (:mod:`sitl_bridge.campaign_warm`)
+    warm: bool = True
 
     def identity(self, design_doc: dict[str, Any]) -> dict[str, Any]:
-        """What must match for a rerun to resume (not the timeout)."""
+        """What must match for a rerun to resume (not the timeout, nor warm or cold)."""
         d = asdict(self)
         d.pop("timeout_s")
+        d.pop("warm")
         d["init_rad"] = list(self.init_rad)
         d["design_sha256"] = design_hash(design_doc)
         return d
@@ -467,6 +471,110 @@ def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_di
         return row
 
 
+#: Warm workers of this process, by (campaign directory, worker name, CPU).
+_WARM: dict[tuple[str, str, int | None], Any] = {}
+_WARM_LOCK = threading.Lock()
+
+
+def _warm_worker(out: Path, name: str, cpu: int | None) -> Any:
+    from .campaign_warm import WarmWorker
+
+    key = (str(out), name, cpu)
+    with _WARM_LOCK:
+        ww = _WARM.get(key)
+        if ww is None or not ww.alive:
+            if _STOPPING.is_set():
+                raise CampaignError("the campaign is stopping")
+            ww = WarmWorker(out / "design.json", cpu, out / "flights" / f"warm_{name}.log")
+            with _LIVE_LOCK:
+                _LIVE.add(ww.proc)
+            _WARM[key] = ww
+        return ww
+
+
+def close_warm(out: str | None = None) -> int:
+    """Stop the warm workers of this process (of campaign directory ``out``, or all)."""
+    with _WARM_LOCK:
+        keys = [k for k in _WARM if out is None or k[0] == out]
+        workers = [_WARM.pop(k) for k in keys]
+    for ww in workers:
+        ww.close()
+        with _LIVE_LOCK:
+            _LIVE.discard(ww.proc)
+    return len(workers)
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return "local"
+
+
+def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
+                    cpu: int | None = None, name: str | None = None) -> dict[str, Any]:
+    """Fly one loss-free planned flight on this worker's warm vehicle and streamer; returns
+    its row once its check (which overlaps the worker's next flight) has written it."""
+    from .campaign_warm import WarmError, job_for
+
+    out = Path(out_dir)
+    (out / "flights").mkdir(parents=True, exist_ok=True)
+    if not (out / "design.json").exists():  # a worker without the client's file system
+        (out / "design.json").write_text(design_text)
+    job = job_for(plan, cfg, out, cpu)
+    row_path = Path(job["row"])
+    for stale in (row_path, Path(job["mcap"])):
+        stale.unlink(missing_ok=True)
+    row = _base_row(plan, cpu)
+    ww = _warm_worker(out, name or _worker_name(), cpu)
+    try:
+        flown = ww.fly(job, cfg.timeout_s)
+        if flown["status"] == "flown":
+            checked = ww.wait_checked(plan.index, cfg.timeout_s)
+            if checked.get("rc") == 0:
+                return dict(json.loads(row_path.read_text()))
+            row["status"] = "crashed"
+            row["detail"] = f"recording or check exit {checked.get('rc')}"
+        else:
+            row["status"], row["detail"] = "crashed", flown.get("detail", "")
+        row["wall_s"] = flown.get("wall_s")
+    except WarmError as exc:
+        if _STOPPING.is_set():
+            row["status"] = "interrupted"
+            return row
+        ww.close()  # started afresh for the next flight
+        row["status"] = "timeout" if "within" in str(exc) else "crashed"
+        row["detail"] = f"warm worker: {exc}"
+    design = design_from_dict(json.loads(design_text))
+    _add_theory(row, design, airframe_for(plan.point, design.airframe))
+    _write_json_atomically(row_path, row)
+    return row
+
+
+def _warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
+                      pin: bool) -> dict[str, Any]:
+    """A warm flight on a Dask worker (or a loop's thread); any failure is its result."""
+    try:
+        return run_flight_warm(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
+    except Exception as exc:  # noqa: BLE001 - reported as the flight's result
+        if _STOPPING.is_set():
+            return {"index": plan.index, "status": "interrupted"}
+        row = _base_row(plan, None)
+        row["status"], row["detail"] = "crashed", f"on the worker: {type(exc).__name__}: {exc}"
+        try:
+            _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
+        except OSError:
+            pass
+        return row
+
+
+def _warm_ok(cfg: CampaignConfig, plan: FlightPlan) -> bool:
+    """Flies warm: warm campaigns, loss-free flights (a lossy one needs its seeded relay)."""
+    return cfg.warm and not plan.point.get("loss", 0.0) > 0
+
+
 def prepare(cfg: CampaignConfig, design_path: Path, out: Path
             ) -> tuple[LoadedDesign, str, list[Dimension], list[FlightPlan]]:
     """Check and write ``campaign.json`` and ``design.json``; refuse a DIR of another
@@ -508,22 +616,40 @@ def run_campaign(client: Any, cfg: CampaignConfig, design_path: Path, out: Path,
     say = progress or (lambda _s: None)
     say(prog.line())
     results: Iterable[dict[str, Any]]
-    if client is None:
+    pool = None
+    if client is None and not any(_warm_ok(cfg, p) for p in todo):
         results = (run_flight(p, cfg, design_text, str(out), None) for p in todo)
+    elif client is None:
+        from concurrent.futures import ThreadPoolExecutor, as_completed
+
+        # two at a time: one flight flies while the previous one's check finishes
+        pool = ThreadPoolExecutor(max_workers=2)
+        futs = [pool.submit(_warm_flight_task if _warm_ok(cfg, p) else _flight_task, p, cfg,
+                            design_text, str(out.resolve()), False) for p in todo]
+        results = (f.result() for f in as_completed(futs))
     else:
-        from distributed import as_completed
+        from distributed import as_completed as dask_completed
 
         # a key per campaign directory and settings: two campaigns on one cluster never share
         tag = hashlib.sha256(json.dumps([str(out.resolve()), cfg.identity(design.doc)],
                                         sort_keys=True).encode()).hexdigest()[:12]
-        futures = [client.submit(_flight_task, p, cfg, design_text, str(out.resolve()), pin,
+        futures = [client.submit(_warm_flight_task if _warm_ok(cfg, p) else _flight_task, p,
+                                 cfg, design_text, str(out.resolve()), pin,
                                  key=f"mavquad-flight-{tag}-{p.index}", pure=False)
                    for p in todo]
-        results = (f.result() for f in as_completed(futures))
-    for row in results:
-        if row.get("status") == "interrupted":
-            continue
-        done[int(row["index"])] = row
-        prog.add(row)
-        say(prog.line())
+        results = (f.result() for f in dask_completed(futures))
+    try:
+        for row in results:
+            if row.get("status") == "interrupted":
+                continue
+            done[int(row["index"])] = row
+            prog.add(row)
+            say(prog.line())
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        if client is None:
+            close_warm(str(out.resolve()))
+        elif cfg.warm:
+            client.run(close_warm, str(out.resolve()))
     return design, dims, [done[i] for i in sorted(done)]

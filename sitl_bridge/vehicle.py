@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
-from .sim import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE, Stats, Vehicle, VehicleConfig
+from .sim import (
+    DEFAULT_INTERVALS_S,
+    MAV_CMD_NEW_FLIGHT,
+    MAV_CMD_RESET_STATE,
+    Stats,
+    Vehicle,
+    VehicleConfig,
+)
 
-__all__ = ["VehicleConfig", "Vehicle", "Stats", "MAV_CMD_RESET_STATE", "DEFAULT_INTERVALS_S"]
+__all__ = ["VehicleConfig", "Vehicle", "Stats", "MAV_CMD_RESET_STATE", "MAV_CMD_NEW_FLIGHT",
+           "DEFAULT_INTERVALS_S"]

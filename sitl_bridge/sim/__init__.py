@@ -35,7 +35,14 @@ Nothing here imports the streamer, the recorder or the campaign.
 
 from __future__ import annotations
 
-from .config import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE, Stats, VehicleConfig
+from .config import (
+    DEFAULT_INTERVALS_S,
+    MAV_CMD_NEW_FLIGHT,
+    MAV_CMD_RESET_STATE,
+    Stats,
+    VehicleConfig,
+)
 from .vehicle import Vehicle
 
-__all__ = ["VehicleConfig", "Vehicle", "Stats", "MAV_CMD_RESET_STATE", "DEFAULT_INTERVALS_S"]
+__all__ = ["VehicleConfig", "Vehicle", "Stats", "MAV_CMD_RESET_STATE", "MAV_CMD_NEW_FLIGHT",
+           "DEFAULT_INTERVALS_S"]

@@ -108,6 +108,18 @@ class Body:
             self.yaw_hold = euler_of(*self.state[:4])[2]
             self.cascade.reset()
 
+    def new_flight(self, bp: BodyParams) -> None:
+        """Start afresh with body constants ``bp``: disarmed, at rest and level, simulated
+        time 0, no offboard history, no failsafe; what a freshly started vehicle is."""
+        self.bp = bp
+        self.stepper = make_stepper(bp)
+        self.armed = False
+        self.last_setpoint_s = None
+        self.failsafe = False
+        self.offboard_cmd = (0.0, 0.0, 0.0)
+        self.t_s = 0.0
+        self.reset_state(0.0, 0.0, 0.0)
+
     def reset_state(self, roll: float, pitch: float, yaw: float, p: float = 0.0,
                     q: float = 0.0, r: float = 0.0) -> None:
         """Put the vehicle at an attitude (rad) and body rates (rad/s); actuators at rest."""

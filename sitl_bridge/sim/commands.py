@@ -3,6 +3,14 @@ reset to an initial condition (``MAV_CMD_USER_1``), each answered with COMMAND_A
 
 Reset: params 1-3 = roll, pitch, yaw (rad), params 4-6 = body rates p, q, r (rad/s); the
 ACK carries the vehicle time of the reset (ms) in ``result_param2``.
+
+New flight (``MAV_CMD_USER_2``, 31011, as COMMAND_INT so the seed is an exact integer): the
+running vehicle becomes what a freshly started one would be, for a campaign's warm worker.
+param1-3 = Ixx, Iyy, Izz (kg m^2), param4 = rotor angular momentum Jr Omega_r (N m s),
+z = actuator time constant (s), each NaN for the started airframe's value; x = noise seed.
+Disarmed, level and at rest, simulated time 0, noise restarted from the seed, every stream
+due at once, no offboard history. The served parameters are not touched (set them with
+PARAM_SET).
 """
 
 from __future__ import annotations
@@ -11,8 +19,16 @@ import math
 from typing import Any
 
 from ..link import Address, Link, mavlink
+from ..physics import BodyParams
 from .body import Body
-from .config import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE, NAME_OF, Stats, VehicleConfig
+from .config import (
+    DEFAULT_INTERVALS_S,
+    MAV_CMD_NEW_FLIGHT,
+    MAV_CMD_RESET_STATE,
+    NAME_OF,
+    Stats,
+    VehicleConfig,
+)
 from .offboard import OffboardInput
 from .telemetry import Telemetry
 
@@ -80,6 +96,8 @@ class Commands:
             self.telemetry.send_message("AUTOPILOT_VERSION", link, addr)
         elif cmd == MAV_CMD_RESET_STATE:
             self._reset(cmd, vals, link, addr)
+        elif cmd == MAV_CMD_NEW_FLIGHT and msg.get_type() == "COMMAND_INT":
+            self._new_flight(cmd, msg, link, addr)
         else:
             self._ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED, link, addr)
         if self.cfg.lockstep:  # the peer's next tick answers this sample
@@ -113,3 +131,20 @@ class Commands:
         self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, link, addr, self.body.ms())
         self.announce(f"reset: roll {vals[0]:.3f} pitch {vals[1]:.3f} yaw {vals[2]:.3f}",
                       mavlink.MAV_SEVERITY_INFO)
+
+    def _new_flight(self, cmd: int, msg: Any, link: Link, addr: Address) -> None:
+        base = BodyParams.of(self.cfg.airframe)
+        given = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+                 float(msg.z)]
+        ixx, iyy, izz, h, tau = (b if math.isnan(v) else v for v, b in zip(
+            given, (base.ixx, base.iyy, base.izz, base.h_rotor, base.tau_s), strict=True))
+        if not (all(math.isfinite(v) for v in (ixx, iyy, izz, h, tau))
+                and min(ixx, iyy, izz) > 0 and tau >= 0):
+            self._ack(cmd, mavlink.MAV_RESULT_DENIED, link, addr)
+            return
+        self.body.new_flight(BodyParams(ixx, iyy, izz, h, base.tmax, tau))
+        self.telemetry.restart(int(msg.x))
+        self.offboard.forget()
+        self.stats.setpoints_armed = 0
+        self.stats.stale_armed = 0
+        self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, link, addr)

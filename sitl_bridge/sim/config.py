@@ -10,10 +10,14 @@ from mavquad.airframe import Airframe
 from ..link import mavlink
 from ..params import Flavor
 
-__all__ = ["VehicleConfig", "Stats", "MAV_CMD_RESET_STATE", "DEFAULT_INTERVALS_S",
+__all__ = ["VehicleConfig", "Stats", "MAV_CMD_RESET_STATE", "MAV_CMD_NEW_FLIGHT",
+           "DEFAULT_INTERVALS_S",
            "ID_OF", "NAME_OF", "AUTOPILOT"]
 
 MAV_CMD_RESET_STATE = 31010  # MAV_CMD_USER_1
+#: A new flight on a running vehicle (MAV_CMD_USER_2, as COMMAND_INT): see
+#: :mod:`sitl_bridge.sim.commands`.
+MAV_CMD_NEW_FLIGHT = 31011
 AUTOPILOT = {"px4": mavlink.MAV_AUTOPILOT_PX4, "ardupilot": mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
 #: Telemetry and its default intervals, s (what a peer that asks for nothing receives).
 DEFAULT_INTERVALS_S = {

@@ -82,6 +82,13 @@ class Telemetry:
         self._noise = {name: _Noise((seed, k)) if k else _Noise((seed,))
                        for name, k in _NOISE_STREAM.items()}
 
+    def restart(self, seed: int) -> None:
+        """A new flight: noise from ``seed``, every stream due at once (time restarts at 0)."""
+        self.reseed(seed)
+        for li in range(len(self.links)):
+            for table in (self.defaults[li], *self.asked[li].values()):
+                table.next_due = dict.fromkeys(table.next_due, 0.0)
+
     # -- who gets what ----------------------------------------------------------------
     def table_for(self, li: int, addr: Address) -> StreamTable:
         """The stream table of the peer at ``addr`` on link ``li``, made on first request
