@@ -1,23 +1,29 @@
-"""Campaign throughput: flights per minute with 1 and 2 Dask workers, and Dask's own cost.
+"""Campaign throughput: flights per minute, cold and warm workers side by side.
 
 Usage: ``.venv/bin/python benchmarks/campaign.py [--flights 12] [--design out/design.json]``
 
-Flies the same seeded flights three times, each into a fresh directory:
+Flies the same seeded flights (10 s, recorded, pole-checked) four times, each into a fresh
+directory:
 
-* **plain loop**: :func:`sitl_bridge.campaign.run_campaign` with no client, one flight after
-  the other in this process (the named baseline);
-* **Dask, 1 worker** and **Dask, 2 workers**: a ``LocalCluster`` (single-threaded workers,
-  flights pinned to the worker's CPU), as ``sitl-bridge campaign`` runs it.
+* **plain loop, cold** and **plain loop, warm**: :func:`sitl_bridge.campaign.run_campaign`
+  with no client, in this process: cold starts a vehicle, a streamer and a recorder per
+  flight (the named baseline), warm keeps one vehicle and streamer and one recording child
+  (:mod:`sitl_bridge.campaign_warm`);
+* **Dask, 2 workers, cold** and **warm**: a ``LocalCluster`` as ``sitl-bridge campaign``
+  makes one (flights pinned to the worker's CPU; warm workers run 2 tasks, so a flight's
+  check overlaps the next flight).
 
-Prints flights per minute, the speed-up and scaling efficiency of 2 workers over 1, and the
-per-flight overhead Dask adds over the plain loop (both one flight at a time). Only the
-flying is timed (cluster start-up and the report are printed separately).
+Prints flights per minute, warm over cold, 2 workers over 1, and the load average (the
+machine is shared: compare within one run). Only the flying is timed (cluster start-up and
+the report are printed separately); a warm run's time includes starting its workers.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import sys
 import tempfile
 import time
@@ -38,11 +44,20 @@ def _design(path: str | None, tmp: Path) -> Path:
     return out
 
 
-def _fly(client: object, cfg: CampaignConfig, design: Path, out: Path) -> tuple[float, int]:
-    t0 = time.perf_counter()
+def _cpu_s() -> float:
+    """CPU seconds of this process (Dask's threads included) and its reaped children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _fly(client: object, cfg: CampaignConfig, design: Path, out: Path
+         ) -> tuple[float, int, float]:
+    """Wall s, flights checked, CPU s of the campaign (every process it started)."""
+    t0, c0 = time.perf_counter(), _cpu_s()
     _d, _dims, rows = run_campaign(client, cfg, design, out)
     wall = time.perf_counter() - t0
-    return wall, sum(r.get("status") == "ok" for r in rows)
+    return wall, sum(r.get("status") == "ok" for r in rows), _cpu_s() - c0
 
 
 def main() -> int:
@@ -56,38 +71,46 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         design = _design(args.design, tmp)
-        cfg = CampaignConfig(args.flights, args.vary, seed=1)
-        results: dict[str, tuple[float, int]] = {}
-        results["plain loop"] = _fly(None, cfg, design, tmp / "plain")
-        for workers in (1, 2):
+        results: dict[str, tuple[float, int, float]] = {}
+        for warm in (False, True):
+            cfg = CampaignConfig(args.flights, args.vary, seed=1, warm=warm)
+            kind = "warm" if warm else "cold"
+            results[f"plain loop, {kind}"] = _fly(None, cfg, design, tmp / f"plain_{kind}")
+        for warm in (False, True):
+            cfg = CampaignConfig(args.flights, args.vary, seed=1, warm=warm)
+            kind = "warm" if warm else "cold"
             t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=False,
-                                   dashboard_address=None)
+            cluster = LocalCluster(n_workers=2, threads_per_worker=2 if warm else 1,
+                                   processes=False, dashboard_address=None)
             client = Client(cluster)
             start_s = time.perf_counter() - t0
             try:
-                results[f"Dask, {workers} worker{'s' if workers > 1 else ''}"] = _fly(
-                    client, cfg, design, tmp / f"dask{workers}")
+                results[f"Dask, 2 workers, {kind}"] = _fly(client, cfg, design,
+                                                          tmp / f"dask_{kind}")
             finally:
                 client.close()
                 cluster.close()
-            sys.stdout.write(f"LocalCluster({workers}) start-up: {start_s:.2f} s (not timed "
+            sys.stdout.write(f"LocalCluster(2, {kind}) start-up: {start_s:.2f} s (not timed "
                              "below)\n")
     n = args.flights
-    sys.stdout.write(f"\n{n} lockstep flights of {cfg.duration_s:g} s simulated each, "
-                     f"--vary {args.vary}\n")
-    sys.stdout.write(f"{'run':<18}{'wall (s)':>10}{'flights/min':>13}{'s/flight':>10}"
-                     f"{'checked':>9}\n")
-    for name, (wall, ok) in results.items():
-        sys.stdout.write(f"{name:<18}{wall:>10.2f}{60 * n / wall:>13.1f}{wall / n:>10.2f}"
-                         f"{ok:>9}\n")
-    w1, w2, plain = (results["Dask, 1 worker"][0], results["Dask, 2 workers"][0],
-                     results["plain loop"][0])
-    speedup = w1 / w2
-    sys.stdout.write(f"\n2 workers vs 1: {speedup:.2f}x, scaling efficiency "
-                     f"{100 * speedup / 2:.0f} %\n")
-    sys.stdout.write(f"Dask, 1 worker vs plain loop: {w1 / plain:.3f}x, overhead "
-                     f"{1000 * (w1 - plain) / n:+.0f} ms per flight\n")
+    one, five, _ = os.getloadavg()
+    sys.stdout.write(f"\n{n} lockstep flights of {cfg.duration_s:g} s simulated each, recorded "
+                     f"and checked, --vary {args.vary}; load average {one:.1f} / {five:.1f} "
+                     f"(1 / 5 min) on {os.cpu_count()} CPUs\n")
+    ncpu = os.cpu_count() or 1
+    sys.stdout.write(f"{'run':<24}{'wall (s)':>10}{'flights/min':>13}{'s/flight':>10}"
+                     f"{'checked':>9}{'CPU s/flight':>14}{'CPU-bound /min':>16}\n")
+    for name, (wall, ok, cpu) in results.items():
+        sys.stdout.write(f"{name:<24}{wall:>10.2f}{60 * n / wall:>13.1f}{wall / n:>10.2f}"
+                         f"{ok:>9}{cpu / n:>14.2f}{60 * ncpu * n / cpu:>16.0f}\n")
+    sys.stdout.write(f"(CPU s/flight: user + system time of every process the campaign ran; "
+                     f"CPU-bound /min: {ncpu} idle CPUs' worth of flights a minute at that cost)\n")
+    for where in ("plain loop", "Dask, 2 workers"):
+        cold, warm = results[f"{where}, cold"][0], results[f"{where}, warm"][0]
+        sys.stdout.write(f"{where}: warm vs cold {cold / warm:.2f}x\n")
+    for kind in ("cold", "warm"):
+        plain, dask2 = results[f"plain loop, {kind}"][0], results[f"Dask, 2 workers, {kind}"][0]
+        sys.stdout.write(f"{kind}: 2 workers vs plain loop {plain / dask2:.2f}x\n")
     return 0
 
 

@@ -8,9 +8,11 @@ A campaign is a directory::
     DIR/results.csv            one row per flight
     DIR/report.md, poles.png   the fleet report (:mod:`sitl_bridge.campaign_report`)
 
-Each flight is what ``sitl-bridge sim --lockstep`` and ``sitl-bridge fly --record`` do by
-hand: two processes on the worker's loopback (three with a lossy link: a relay between them),
-pinned together to one CPU when the worker has a slot number. The flight's MCAP is then
+A cold flight (``warm=False``, and every flight over a lossy link) is what ``sitl-bridge sim
+--lockstep`` and ``sitl-bridge fly --record`` do by hand: two processes on the worker's
+loopback (three with a lossy link: a relay between them), pinned together to one CPU when the
+worker has a slot number. A warm flight (the default for loss-free flights) flies on the
+worker's kept vehicle and streamer, made new between flights (:mod:`sitl_bridge.campaign_warm`). The flight's MCAP is then
 pole-checked on the worker. A flight whose processes fail or outlive ``timeout_s`` is a result
 with status ``crashed`` or ``timeout``, not a lost one; its result JSON is written like any
 other, atomically, last. A rerun with the same DIR skips every flight with a result JSON.
@@ -47,7 +49,6 @@ from .errors import BridgeError
 from .vary import Dimension, airframe_for, parse_spec, sample
 
 __all__ = ["CampaignError", "CampaignConfig", "FlightPlan", "plan_flights", "run_flight",
-           "run_flight_warm", "close_warm",
            "predicted_poles", "run_campaign", "load_results", "stop_all", "CSV_FIELDS"]
 
 #: Default noise levels of the vehicle (SIM_NOISE_ATT rad, SIM_NOISE_GYR rad/s); ``noise``
@@ -471,105 +472,6 @@ def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_di
         return row
 
 
-#: Warm workers of this process, by (campaign directory, worker name, CPU).
-_WARM: dict[tuple[str, str, int | None], Any] = {}
-_WARM_LOCK = threading.Lock()
-
-
-def _warm_worker(out: Path, name: str, cpu: int | None) -> Any:
-    from .campaign_warm import WarmWorker
-
-    key = (str(out), name, cpu)
-    with _WARM_LOCK:
-        ww = _WARM.get(key)
-        if ww is None or not ww.alive:
-            if _STOPPING.is_set():
-                raise CampaignError("the campaign is stopping")
-            ww = WarmWorker(out / "design.json", cpu, out / "flights" / f"warm_{name}.log")
-            with _LIVE_LOCK:
-                _LIVE.add(ww.proc)
-            _WARM[key] = ww
-        return ww
-
-
-def close_warm(out: str | None = None) -> int:
-    """Stop the warm workers of this process (of campaign directory ``out``, or all)."""
-    with _WARM_LOCK:
-        keys = [k for k in _WARM if out is None or k[0] == out]
-        workers = [_WARM.pop(k) for k in keys]
-    for ww in workers:
-        ww.close()
-        with _LIVE_LOCK:
-            _LIVE.discard(ww.proc)
-    return len(workers)
-
-
-def _worker_name() -> str:
-    try:
-        from distributed import get_worker
-
-        return str(get_worker().name)
-    except (ImportError, ValueError):
-        return "local"
-
-
-def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
-                    cpu: int | None = None, name: str | None = None) -> dict[str, Any]:
-    """Fly one loss-free planned flight on this worker's warm vehicle and streamer; returns
-    its row once its check (which overlaps the worker's next flight) has written it."""
-    from .campaign_warm import WarmError, job_for
-
-    out = Path(out_dir)
-    (out / "flights").mkdir(parents=True, exist_ok=True)
-    if not (out / "design.json").exists():  # a worker without the client's file system
-        (out / "design.json").write_text(design_text)
-    job = job_for(plan, cfg, out, cpu)
-    row_path = Path(job["row"])
-    for stale in (row_path, Path(job["mcap"])):
-        stale.unlink(missing_ok=True)
-    row = _base_row(plan, cpu)
-    ww = _warm_worker(out, name or _worker_name(), cpu)
-    try:
-        flown = ww.fly(job, cfg.timeout_s)
-        if flown["status"] == "flown":
-            checked = ww.wait_checked(plan.index, cfg.timeout_s)
-            if checked.get("rc") == 0:
-                return dict(json.loads(row_path.read_text()))
-            row["status"] = "crashed"
-            row["detail"] = f"recording or check exit {checked.get('rc')}"
-        else:
-            row["status"], row["detail"] = "crashed", flown.get("detail", "")
-        row["wall_s"] = flown.get("wall_s")
-    except WarmError as exc:
-        if _STOPPING.is_set():
-            row["status"] = "interrupted"
-            return row
-        ww.close()  # started afresh for the next flight
-        row["status"] = "timeout" if "within" in str(exc) else "crashed"
-        row["detail"] = f"warm worker: {exc}"
-    design = design_from_dict(json.loads(design_text))
-    _add_theory(row, design, airframe_for(plan.point, design.airframe))
-    _write_json_atomically(row_path, row)
-    return row
-
-
-def _warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
-                      pin: bool) -> dict[str, Any]:
-    """A warm flight on a Dask worker (or a loop's thread); any failure is its result."""
-    try:
-        return run_flight_warm(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
-    except Exception as exc:  # noqa: BLE001 - reported as the flight's result
-        if _STOPPING.is_set():
-            return {"index": plan.index, "status": "interrupted"}
-        row = _base_row(plan, None)
-        row["status"], row["detail"] = "crashed", f"on the worker: {type(exc).__name__}: {exc}"
-        try:
-            _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
-        except OSError:
-            pass
-        return row
-
-
 def _warm_ok(cfg: CampaignConfig, plan: FlightPlan) -> bool:
     """Flies warm: warm campaigns, loss-free flights (a lossy one needs its seeded relay)."""
     return cfg.warm and not plan.point.get("loss", 0.0) > 0
@@ -615,6 +517,8 @@ def run_campaign(client: Any, cfg: CampaignConfig, design_path: Path, out: Path,
     prog = Progress(len(plans), skipped=len(plans) - len(todo))
     say = progress or (lambda _s: None)
     say(prog.line())
+    from .campaign_warm import _warm_flight_task, close_warm
+
     results: Iterable[dict[str, Any]]
     pool = None
     if client is None and not any(_warm_ok(cfg, p) for p in todo):

@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import IO, Any
 
@@ -30,7 +33,7 @@ from .record import Recorder
 from .recorder_proc import _HEADER, KIND_START, _read_exact, _record
 from .vary import airframe_for
 
-__all__ = ["KIND_END", "main"]
+__all__ = ["KIND_END", "PostClient", "main"]
 
 #: The last record of a flight flown to its end (after it, the child checks the flight).
 KIND_END = 200
@@ -78,6 +81,108 @@ def check_and_write_row(job: dict[str, Any], mcap: Path, wall_s: float) -> dict[
         row["status"], row["detail"] = "check-failed", str(exc)
     _write_json_atomically(Path(job["row"]), row)
     return row
+
+
+class PostClient:
+    """The streamer's side of the worker's :mod:`sitl_bridge.campaign_post` child: the
+    methods of :class:`~sitl_bridge.recorder_proc.RecorderClient`, one flight after another
+    on one pipe, and nothing waits at the end of a flight."""
+
+    def __init__(self, cpu_away: bool, on_checked: Any) -> None:
+        from .recorder_proc import _away_from_us, _grow_pipe
+
+        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge.campaign_post"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        assert self.proc.stdin is not None
+        if cpu_away:
+            _away_from_us(self.proc.pid)
+        _grow_pipe(self.proc.stdin.fileno())
+        self._pipe: IO[bytes] = self.proc.stdin
+        self.count = 0
+        self._last_flush = time.monotonic()
+        threading.Thread(target=self._read, args=(on_checked,), daemon=True).start()
+
+    def _read(self, on_checked: Any) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            try:
+                on_checked(json.loads(line))
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue
+
+    @property
+    def alive(self) -> bool:
+        """The child is running."""
+        return self.proc.poll() is None
+
+    def start(self, job: dict[str, Any], design_doc: dict[str, Any], metadata: dict[str, str]
+              ) -> None:
+        """A flight begins: its START record."""
+        from .recorder_proc import KIND_START
+
+        self._send(KIND_START, json.dumps({"design": design_doc, "metadata": metadata,
+                                           "job": job}).encode())
+
+    def _send(self, kind: int, payload: bytes) -> None:
+        from .errors import RecordingError
+        from .recorder_proc import _HEADER, _PIPE_FLUSH_S
+
+        try:
+            self._pipe.write(_HEADER.pack(kind, time.time_ns(), len(payload)))
+            self._pipe.write(payload)
+            self.count += 1
+            now = time.monotonic()
+            if now - self._last_flush >= _PIPE_FLUSH_S:
+                self._pipe.flush()
+                self._last_flush = now
+        except (BrokenPipeError, ValueError):
+            raise RecordingError(f"the recording child {self.proc.pid} stopped") from None
+
+    def mavlink(self, msg: Any, direction: str) -> None:
+        """Forward one MAVLink frame."""
+        from .recorder_proc import KIND_RX, KIND_TX
+
+        buf = msg.get_msgbuf()
+        if buf:
+            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
+
+    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
+        """Forward a state sample."""
+        from .recorder_proc import _SEVEN, KIND_STATE
+
+        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
+
+    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+               normalized: tuple[float, float, float]) -> None:
+        """Forward a torque setpoint."""
+        from .recorder_proc import _SEVEN, KIND_TORQUE
+
+        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
+    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
+              t_vehicle_s: float | None = None) -> None:
+        """Forward an event line."""
+        from .recorder_proc import KIND_EVENT
+
+        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
+
+    def finish(self, flown: bool, wall_s: float) -> None:
+        """The flight ended (``flown``: to its end, so the child checks it)."""
+        self._send(KIND_END, json.dumps({"flown": flown, "wall_s": wall_s}).encode())
+        self._pipe.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """End the pipe and stop the child."""
+        try:
+            self._pipe.close()
+        except (BrokenPipeError, OSError):
+            pass
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def main() -> int:

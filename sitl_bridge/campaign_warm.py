@@ -33,11 +33,26 @@ import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
+from mavquad.design import design_from_dict
+
+from .campaign import (
+    _LIVE,
+    _LIVE_LOCK,
+    _STOPPING,
+    CampaignConfig,
+    CampaignError,
+    FlightPlan,
+    _add_theory,
+    _base_row,
+    _worker_cpu,
+    _write_json_atomically,
+)
 from .errors import BridgeError
+from .vary import airframe_for
 
-__all__ = ["WarmWorker", "WarmError", "serve", "job_for"]
+__all__ = ["WarmWorker", "WarmError", "serve", "job_for", "run_flight_warm", "close_warm"]
 
 #: How long a warm streamer may take to start its vehicle and find it, s.
 _START_TIMEOUT_S = 60.0
@@ -144,111 +159,103 @@ class WarmWorker:
         self._log.close()
 
 
-# -- the warm streamer process ------------------------------------------------------------
-class _PostClient:
-    """The streamer's side of the worker's :mod:`sitl_bridge.campaign_post` child: the
-    methods of :class:`~sitl_bridge.recorder_proc.RecorderClient`, one flight after another
-    on one pipe, and nothing waits at the end of a flight."""
+# -- the worker side: one warm worker per (campaign, Dask worker, CPU) --------------------
+#: Warm workers of this process, by (campaign directory, worker name, CPU).
+_WARM: dict[tuple[str, str, int | None], WarmWorker] = {}
+_WARM_LOCK = threading.Lock()
 
-    def __init__(self, cpu_away: bool, on_checked: Any) -> None:
-        from .recorder_proc import _away_from_us, _grow_pipe
 
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge.campaign_post"],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        assert self.proc.stdin is not None
-        if cpu_away:
-            _away_from_us(self.proc.pid)
-        _grow_pipe(self.proc.stdin.fileno())
-        self._pipe: IO[bytes] = self.proc.stdin
-        self.count = 0
-        self._last_flush = time.monotonic()
-        threading.Thread(target=self._read, args=(on_checked,), daemon=True).start()
+def _warm_worker(out: Path, name: str, cpu: int | None) -> WarmWorker:
+    key = (str(out), name, cpu)
+    with _WARM_LOCK:
+        ww = _WARM.get(key)
+        if ww is None or not ww.alive:
+            if _STOPPING.is_set():
+                raise CampaignError("the campaign is stopping")
+            ww = WarmWorker(out / "design.json", cpu, out / "flights" / f"warm_{name}.log")
+            with _LIVE_LOCK:
+                _LIVE.add(ww.proc)
+            _WARM[key] = ww
+        return ww
 
-    def _read(self, on_checked: Any) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            try:
-                on_checked(json.loads(line))
-            except (json.JSONDecodeError, KeyError, TypeError):
-                continue
 
-    @property
-    def alive(self) -> bool:
-        """The child is running."""
-        return self.proc.poll() is None
+def close_warm(out: str | None = None) -> int:
+    """Stop the warm workers of this process (of campaign directory ``out``, or all)."""
+    with _WARM_LOCK:
+        keys = [k for k in _WARM if out is None or k[0] == out]
+        workers = [_WARM.pop(k) for k in keys]
+    for ww in workers:
+        ww.close()
+        with _LIVE_LOCK:
+            _LIVE.discard(ww.proc)
+    return len(workers)
 
-    def start(self, job: dict[str, Any], design_doc: dict[str, Any], metadata: dict[str, str]
-              ) -> None:
-        """A flight begins: its START record."""
-        from .recorder_proc import KIND_START
 
-        self._send(KIND_START, json.dumps({"design": design_doc, "metadata": metadata,
-                                           "job": job}).encode())
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
 
-    def _send(self, kind: int, payload: bytes) -> None:
-        from .errors import RecordingError
-        from .recorder_proc import _HEADER, _PIPE_FLUSH_S
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return "local"
 
+
+def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
+                    cpu: int | None = None, name: str | None = None) -> dict[str, Any]:
+    """Fly one loss-free planned flight on this worker's warm vehicle and streamer; returns
+    its row once its check (which overlaps the worker's next flight) has written it."""
+    out = Path(out_dir)
+    (out / "flights").mkdir(parents=True, exist_ok=True)
+    if not (out / "design.json").exists():  # a worker without the client's file system
+        (out / "design.json").write_text(design_text)
+    job = job_for(plan, cfg, out, cpu)
+    row_path = Path(job["row"])
+    for stale in (row_path, Path(job["mcap"])):
+        stale.unlink(missing_ok=True)
+    row = _base_row(plan, cpu)
+    ww = _warm_worker(out, name or _worker_name(), cpu)
+    try:
+        flown = ww.fly(job, cfg.timeout_s)
+        if flown["status"] == "flown":
+            checked = ww.wait_checked(plan.index, cfg.timeout_s)
+            if checked.get("rc") == 0:
+                return dict(json.loads(row_path.read_text()))
+            row["status"] = "crashed"
+            row["detail"] = f"recording or check exit {checked.get('rc')}"
+        else:
+            row["status"], row["detail"] = "crashed", flown.get("detail", "")
+        row["wall_s"] = flown.get("wall_s")
+    except WarmError as exc:
+        if _STOPPING.is_set():
+            row["status"] = "interrupted"
+            return row
+        ww.close()  # started afresh for the next flight
+        row["status"] = "timeout" if "within" in str(exc) else "crashed"
+        row["detail"] = f"warm worker: {exc}"
+    design = design_from_dict(json.loads(design_text))
+    _add_theory(row, design, airframe_for(plan.point, design.airframe))
+    _write_json_atomically(row_path, row)
+    return row
+
+
+def _warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
+                      pin: bool) -> dict[str, Any]:
+    """A warm flight on a Dask worker (or a loop's thread); any failure is its result."""
+    try:
+        return run_flight_warm(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
+    except Exception as exc:  # noqa: BLE001 - reported as the flight's result
+        if _STOPPING.is_set():
+            return {"index": plan.index, "status": "interrupted"}
+        row = _base_row(plan, None)
+        row["status"], row["detail"] = "crashed", f"on the worker: {type(exc).__name__}: {exc}"
         try:
-            self._pipe.write(_HEADER.pack(kind, time.time_ns(), len(payload)))
-            self._pipe.write(payload)
-            self.count += 1
-            now = time.monotonic()
-            if now - self._last_flush >= _PIPE_FLUSH_S:
-                self._pipe.flush()
-                self._last_flush = now
-        except (BrokenPipeError, ValueError):
-            raise RecordingError(f"the recording child {self.proc.pid} stopped") from None
-
-    def mavlink(self, msg: Any, direction: str) -> None:
-        """Forward one MAVLink frame."""
-        from .recorder_proc import KIND_RX, KIND_TX
-
-        buf = msg.get_msgbuf()
-        if buf:
-            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
-
-    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
-        """Forward a state sample."""
-        from .recorder_proc import _SEVEN, KIND_STATE
-
-        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
-
-    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-               normalized: tuple[float, float, float]) -> None:
-        """Forward a torque setpoint."""
-        from .recorder_proc import _SEVEN, KIND_TORQUE
-
-        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
-
-    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
-              t_vehicle_s: float | None = None) -> None:
-        """Forward an event line."""
-        from .recorder_proc import KIND_EVENT
-
-        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
-
-    def finish(self, flown: bool, wall_s: float) -> None:
-        """The flight ended (``flown``: to its end, so the child checks it)."""
-        from .campaign_post import KIND_END
-
-        self._send(KIND_END, json.dumps({"flown": flown, "wall_s": wall_s}).encode())
-        self._pipe.flush()
-        self._last_flush = time.monotonic()
-
-    def close(self) -> None:
-        """End the pipe and stop the child."""
-        try:
-            self._pipe.close()
-        except (BrokenPipeError, OSError):
+            _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
+        except OSError:
             pass
-        try:
-            self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        return row
 
 
+# -- the warm streamer process ------------------------------------------------------------
 def _emit(lock: threading.Lock, msg: dict[str, Any]) -> None:
     with lock:
         sys.stdout.write(json.dumps(msg) + "\n")
@@ -287,15 +294,13 @@ def serve(design_path: str, cpu: int | None) -> int:
     """The warm streamer: start the vehicle, then fly each job line of stdin."""
     import signal
 
-    from mavquad.design import design_from_dict
-
     from .campaign import _toml
+    from .campaign_post import PostClient
     from .cli import _lockstep_cpu
     from .client import identify
     from .errors import LinkError, LinkTimeout, RecordingError, VehicleRefused
     from .fly import fly
     from .link import open_link
-    from .vary import airframe_for
 
     signal.signal(signal.SIGTERM, lambda *_a: sys.exit(0))
     out_lock = threading.Lock()
@@ -311,7 +316,7 @@ def serve(design_path: str, cpu: int | None) -> int:
                             "udpin:127.0.0.1:0", "--port-file", str(port_file), "--lockstep",
                             "--airframe", str(toml), *pin],
                            stdout=subprocess.DEVNULL, stderr=sys.stderr)
-    posts: list[_PostClient] = []
+    posts: list[Any] = []
     try:
         deadline = time.monotonic() + _START_TIMEOUT_S
         while True:
@@ -330,13 +335,13 @@ def serve(design_path: str, cpu: int | None) -> int:
         def checked(msg: dict[str, Any]) -> None:
             _emit(out_lock, {"kind": "checked", "index": int(msg["index"]), "rc": msg["rc"]})
 
-        post: _PostClient | None = None
+        post: Any = None
         _emit(out_lock, {"kind": "ready", "index": -1, "port": port})
         for line in sys.stdin:
             job = json.loads(line)
             index = int(job["index"])
             if post is None or not post.alive:
-                post = _PostClient(mine is not None, checked)
+                post = PostClient(mine is not None, checked)
                 posts.append(post)
             t0 = time.monotonic()
             flown, detail = False, ""

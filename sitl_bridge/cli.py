@@ -557,7 +557,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise LinkError(f"--workers {args.workers} must be at least 1")
     cfg = CampaignConfig(args.flights, args.vary, args.seed, args.sampler, args.duration,
-                         _parse_init(args.init), args.timeout)
+                         _parse_init(args.init), args.timeout, warm=not args.cold)
     out = Path(args.out)
     prepare(cfg, design_path, out)  # a DIR of another campaign is refused before any cluster
     client = cluster = None
@@ -574,8 +574,9 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                     raise LinkError(f"--scheduler {args.scheduler}: cannot connect ({exc})"
                                     ) from None
             else:
+                # warm: two tasks per worker, so a flight's check overlaps the next flight
                 cluster = LocalCluster(n_workers=args.workers or (os.cpu_count() or 1),
-                                       threads_per_worker=1, processes=False,
+                                       threads_per_worker=2 if cfg.warm else 1, processes=False,
                                        dashboard_address=None)
                 client = Client(cluster)
         where = ("this process, no Dask" if client is None else
@@ -766,6 +767,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="s to reach --scheduler")
     cp.add_argument("--no-pin", action="store_true",
                     help="do not pin each worker's flights to the CPU of its slot number")
+    cp.add_argument("--cold", action="store_true",
+                    help="start a vehicle and a streamer for every flight (default: warm "
+                    "workers keep theirs across loss-free flights)")
     cp.set_defaults(func=_cmd_campaign)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")

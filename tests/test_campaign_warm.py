@@ -9,7 +9,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from mavquad.design import design_from_dict
-from sitl_bridge.campaign import CampaignConfig, close_warm, plan_flights, run_flight_warm
+from sitl_bridge.campaign import CampaignConfig, plan_flights
+from sitl_bridge.campaign_warm import close_warm, run_flight_warm
 
 #: Every varied quantity a warm worker sets between flights (loss flies cold).
 SPEC = "ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.015:0.025"
