@@ -211,19 +211,25 @@ def main() -> None:
     med = statistics.median
     print(f"start: {_load()}")
     cpu = max(os.sched_getaffinity(0))
-    floor_raw = med(_pingpong(args.rounds, cpu, False) for _ in range(args.repeat))
-    floor_work = med(_pingpong(args.rounds // 4, cpu, True) for _ in range(args.repeat))
-    rows: list[tuple[str, float, float]] = []
+    placements = (("default placement (both on one CPU)", [], True),
+                  ("default placement, recording off", [], False),
+                  ("--cpu any (the scheduler's placement)", ["--cpu", "any"], True))
+    raw: list[float] = []
+    work: list[float] = []
+    runs: dict[str, list[tuple[float, float, float]]] = {name: [] for name, _c, _r in placements}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         design = tmp / "design.json"
         subprocess.run([sys.executable, "-m", "mavquad.cli", "design", "--samples", "1000",
                         "-o", str(design)], check=True, capture_output=True)
-        for name, cpu_args in (("default placement (both on one CPU)", []),
-                               ("--cpu any (the scheduler's placement)", ["--cpu", "any"])):
-            runs = [_flight(design, tmp, args.duration, True, cpu_args)
-                    for _ in range(args.repeat)]
-            rows.append((name, med(r[0] / r[1] for r in runs), med(r[0] / r[2] for r in runs)))
+        for _ in range(args.repeat):  # interleaved: floor and flights see the same load
+            raw.append(_pingpong(args.rounds, cpu, False))
+            work.append(_pingpong(args.rounds // 4, cpu, True))
+            for name, cpu_args, record in placements:
+                runs[name].append(_flight(design, tmp, args.duration, True, cpu_args, record))
+        rows = [(name, med(r[0] / r[1] for r in runs[name]), med(r[0] / r[2] for r in runs[name]))
+                for name, _c, _r in placements]
+        floor_raw, floor_work = med(raw), med(work)
         stats = tmp / "rt.json"
         _flight(design, tmp, min(args.duration, 10.0), False, [], record=False, stats=stats)
         lat = np.array(json.loads(stats.read_text())["latency_us"])
@@ -236,12 +242,12 @@ def main() -> None:
           f"{rtf_raw:6.1f}x real time at one round per 4 ms")
     print(f"  + pymavlink encode/decode + 4 RK4 steps:     {floor_work:8.0f} rounds/s = "
           f"{rtf_work:6.1f}x real time")
-    print(f"\nlockstep flight of {args.duration:g} s simulated, recording on, 1 kHz physics / "
-          f"250 Hz control (median of {args.repeat}):")
-    print(f"  {'placement':<40}{'flight only':>14}{'whole command':>16}"
-          f"{'flight / floor+work':>22}")
+    print(f"\nlockstep flight of {args.duration:g} s simulated, 1 kHz physics / 250 Hz control, "
+          f"recording on unless said (median of {args.repeat}):")
+    print(f"  {'placement':<40}{'flight only':>12}{'whole command':>15}"
+          f"{'flight / floor+work':>21}")
     for name, flight, whole in rows:
-        print(f"  {name:<40}{flight:>13.1f}x{whole:>15.1f}x{flight / rtf_work:>21.2f}x")
+        print(f"  {name:<40}{flight:>11.1f}x{whole:>14.1f}x{flight / rtf_work:>20.2f}x")
     p50, p99 = np.percentile(lat, [50, 99])
     r50, r99 = np.percentile(rtt, [50, 99])
     print(f"\nreal time: setpoint-to-apply latency over {lat.size} setpoints: p50 {p50:.0f} us, "
