@@ -230,8 +230,10 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
             row["status"] = "interrupted"
             return row
         ww.close()  # started afresh for the next flight
-        row["status"] = "timeout" if "within" in str(exc) else "crashed"
-        row["detail"] = f"warm worker: {exc}"
+        if "within" in str(exc):
+            row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
+        else:
+            row["status"], row["detail"] = "crashed", f"warm worker: {exc}"
     design = design_from_dict(json.loads(design_text))
     _add_theory(row, design, airframe_for(plan.point, design.airframe))
     _write_json_atomically(row_path, row)
@@ -332,15 +334,17 @@ def serve(design_path: str, cpu: int | None) -> int:
             os.sched_setaffinity(0, {mine})
         link = open_link(f"udpout:127.0.0.1:{port}")
         info = identify(link, 10.0)
+
         def checked(msg: dict[str, Any]) -> None:
             _emit(out_lock, {"kind": "checked", "index": int(msg["index"]), "rc": msg["rc"]})
 
-        post: Any = None
+        post = PostClient(mine is not None, checked)  # imports while the first job comes
+        posts.append(post)
         _emit(out_lock, {"kind": "ready", "index": -1, "port": port})
         for line in sys.stdin:
             job = json.loads(line)
             index = int(job["index"])
-            if post is None or not post.alive:
+            if not post.alive:
                 post = PostClient(mine is not None, checked)
                 posts.append(post)
             t0 = time.monotonic()
@@ -373,14 +377,14 @@ def serve(design_path: str, cpu: int | None) -> int:
             if not flown and sim.poll() is not None:
                 return 4  # the vehicle died: the worker starts afresh
     finally:
-        for pc in posts:
-            pc.close()
-        if sim.poll() is None:
+        if sim.poll() is None:  # first: whoever stops us may not wait for the recordings
             sim.terminate()
         try:
-            sim.wait(timeout=10)
+            sim.wait(timeout=5)
         except subprocess.TimeoutExpired:
             sim.kill()
+        for pc in posts:
+            pc.close()
         toml.unlink(missing_ok=True)
         port_file.unlink(missing_ok=True)
     return 0
