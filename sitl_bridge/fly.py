@@ -221,12 +221,6 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
             now = time.monotonic()
             atts = [m for m, _ in msgs if m.get_type() == "ATTITUDE"
                     and m.time_boot_ms >= t0_ms and m.get_srcSystem() == info.sysid]
-            if now - last_rx > telemetry_timeout_s:  # none arrived, or none believable
-                res.stopped_by = "telemetry watchdog"
-                say(f"telemetry watchdog: ATTITUDE stale for {now - last_rx:.1f} s, "
-                    "stopped streaming", "error", "watchdog")
-                raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
-                                  "streaming")
             for att in atts:
                 if att.time_boot_ms == last_ms and last_setpoint is not None:
                     # the vehicle offers the same sample again (lockstep, our answer was
@@ -274,6 +268,14 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                                         (ctrl[0], ctrl[1], ctrl[2]))
                 elif link.endpoint.kind != "tcp":
                     link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
+            # after the batch: time this process spent blocked (a full recorder pipe) with an
+            # answer already waiting is not staleness
+            if now - last_rx > telemetry_timeout_s:  # none arrived, or none believable
+                res.stopped_by = "telemetry watchdog"
+                say(f"telemetry watchdog: ATTITUDE stale for {now - last_rx:.1f} s, "
+                    "stopped streaming", "error", "watchdog")
+                raise LinkTimeout(f"ATTITUDE stale for {now - last_rx:.1f} s: stopped "
+                                  "streaming")
             if res.t_s and res.t_s[-1] >= duration_s:
                 break
     finally:
