@@ -13,9 +13,10 @@ A cold flight (``warm=False``, and every flight over a lossy link) is what ``sit
 loopback (three with a lossy link: a relay between them), pinned together to one CPU when the
 worker has a slot number. A warm flight (the default for loss-free flights) flies on the
 worker's kept vehicle and streamer, made new between flights
-(:mod:`sitl_bridge.campaign_warm`). The flight's MCAP is then pole-checked on the worker. A flight whose processes fail or outlive ``timeout_s`` is a result
-with status ``crashed`` or ``timeout``, not a lost one; its result JSON is written like any
-other, atomically, last. A rerun with the same DIR skips every flight with a result JSON.
+(:mod:`sitl_bridge.campaign_warm`). The flight's MCAP is then pole-checked on the worker. A
+flight whose processes fail or outlive ``timeout_s`` is a result with status ``crashed`` or
+``timeout``, not a lost one; its result JSON is written like any other, atomically, last. A
+rerun with the same DIR skips every flight with a result JSON.
 
 Dask: :func:`run_campaign` takes a ``distributed.Client``; the CLI makes a ``LocalCluster``
 (one single-threaded worker per CPU, no scheduler to start) or connects to ``--scheduler``.
