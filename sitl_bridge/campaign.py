@@ -8,12 +8,15 @@ A campaign is a directory::
     DIR/results.csv            one row per flight
     DIR/report.md, poles.png   the fleet report (:mod:`sitl_bridge.campaign_report`)
 
-Each flight is what ``sitl-bridge sim --lockstep`` and ``sitl-bridge fly --record`` do by
-hand: two processes on the worker's loopback (three with a lossy link: a relay between them),
-pinned together to one CPU when the worker has a slot number. The flight's MCAP is then
-pole-checked on the worker. A flight whose processes fail or outlive ``timeout_s`` is a result
-with status ``crashed`` or ``timeout``, not a lost one; its result JSON is written like any
-other, atomically, last. A rerun with the same DIR skips every flight with a result JSON.
+A cold flight (``warm=False``, and every flight over a lossy link) is what ``sitl-bridge sim
+--lockstep`` and ``sitl-bridge fly --record`` do by hand: two processes on the worker's
+loopback (three with a lossy link: a relay between them), pinned together to one CPU when the
+worker has a slot number. A warm flight (the default for loss-free flights) flies on the
+worker's kept vehicle and streamer, made new between flights
+(:mod:`sitl_bridge.campaign_warm`). The flight's MCAP is then pole-checked on the worker. A
+flight whose processes fail or outlive ``timeout_s`` is a result with status ``crashed`` or
+``timeout``, not a lost one; its result JSON is written like any other, atomically, last. A
+rerun with the same DIR skips every flight with a result JSON.
 
 Dask: :func:`run_campaign` takes a ``distributed.Client``; the CLI makes a ``LocalCluster``
 (one single-threaded worker per CPU, no scheduler to start) or connects to ``--scheduler``.
@@ -71,11 +74,14 @@ class CampaignConfig:
     duration_s: float = 10.0
     init_rad: tuple[float, float, float] = (0.3, -0.2, 0.1)
     timeout_s: float = 120.0
+    #: fly loss-free flights on warm workers (:mod:`sitl_bridge.campaign_warm`)
+    warm: bool = True
 
     def identity(self, design_doc: dict[str, Any]) -> dict[str, Any]:
-        """What must match for a rerun to resume (not the timeout)."""
+        """What must match for a rerun to resume (not the timeout, nor warm or cold)."""
         d = asdict(self)
         d.pop("timeout_s")
+        d.pop("warm")
         d["init_rad"] = list(self.init_rad)
         d["design_sha256"] = design_hash(design_doc)
         return d
@@ -455,6 +461,11 @@ def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_di
         return row
 
 
+def _warm_ok(cfg: CampaignConfig, plan: FlightPlan) -> bool:
+    """Flies warm: warm campaigns, loss-free flights (a lossy one needs its seeded relay)."""
+    return cfg.warm and not plan.point.get("loss", 0.0) > 0
+
+
 def prepare(cfg: CampaignConfig, design_path: Path, out: Path
             ) -> tuple[LoadedDesign, str, list[Dimension], list[FlightPlan]]:
     """Check and write ``campaign.json`` and ``design.json``; refuse a DIR of another
@@ -495,23 +506,43 @@ def run_campaign(client: Any, cfg: CampaignConfig, design_path: Path, out: Path,
     prog = Progress(len(plans), skipped=len(plans) - len(todo))
     say = progress or (lambda _s: None)
     say(prog.line())
+    from .campaign_warm import _warm_flight_task, close_warm
+
     results: Iterable[dict[str, Any]]
-    if client is None:
+    pool = None
+    if client is None and not any(_warm_ok(cfg, p) for p in todo):
         results = (run_flight(p, cfg, design_text, str(out), None) for p in todo)
+    elif client is None:
+        from concurrent.futures import ThreadPoolExecutor, as_completed
+
+        # two at a time: one flight flies while the previous one's check finishes
+        pool = ThreadPoolExecutor(max_workers=2)
+        futs = [pool.submit(_warm_flight_task if _warm_ok(cfg, p) else _flight_task, p, cfg,
+                            design_text, str(out.resolve()), False) for p in todo]
+        results = (f.result() for f in as_completed(futs))
     else:
-        from distributed import as_completed
+        from distributed import as_completed as dask_completed
 
         # a key per campaign directory and settings: two campaigns on one cluster never share
         tag = hashlib.sha256(json.dumps([str(out.resolve()), cfg.identity(design.doc)],
                                         sort_keys=True).encode()).hexdigest()[:12]
-        futures = [client.submit(_flight_task, p, cfg, design_text, str(out.resolve()), pin,
+        futures = [client.submit(_warm_flight_task if _warm_ok(cfg, p) else _flight_task, p,
+                                 cfg, design_text, str(out.resolve()), pin,
                                  key=f"mavquad-flight-{tag}-{p.index}", pure=False)
                    for p in todo]
-        results = (f.result() for f in as_completed(futures))
-    for row in results:
-        if row.get("status") == "interrupted":
-            continue
-        done[int(row["index"])] = row
-        prog.add(row)
-        say(prog.line())
+        results = (f.result() for f in dask_completed(futures))
+    try:
+        for row in results:
+            if row.get("status") == "interrupted":
+                continue
+            done[int(row["index"])] = row
+            prog.add(row)
+            say(prog.line())
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        if client is None:
+            close_warm(str(out.resolve()))
+        elif cfg.warm:
+            client.run(close_warm, str(out.resolve()))
     return design, dims, [done[i] for i in sorted(done)]
