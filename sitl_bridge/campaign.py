@@ -342,7 +342,7 @@ def _run_processes(plan: FlightPlan, cfg: CampaignConfig, design_path: Path, tom
 def _add_check(row: dict[str, Any], res: Any) -> None:
     poles = res.identification.poles
     row["ident_poles"] = [[float(p.real), float(p.imag)] for p in poles]
-    row["rightmost_re"] = float(np.max(poles.real))
+    row["rightmost_re"] = float(np.max(poles.real)) if poles.size else math.nan
     row["max_retained_error"] = max((m["error"] for m in res.matches), default=math.nan)
     row["residue_max_re"] = max((r["pole"][0] for r in res.residues), default=math.nan)
     row["radius_ok"] = res.radius_ok

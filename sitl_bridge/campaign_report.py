@@ -31,6 +31,10 @@ def _bin_of(value: float, dim: Dimension) -> int:
     return min(BINS - 1, max(0, int((value - dim.lo) / (dim.hi - dim.lo) * BINS)))
 
 
+def _decided(row: dict[str, Any]) -> bool:
+    return row.get("verdict") in ("PASS", "FAIL")
+
+
 def summarize(rows: Sequence[dict[str, Any]], dims: Sequence[Dimension],
               design: LoadedDesign) -> dict[str, Any]:
     """Every number of the report, from the rows.
@@ -48,11 +52,13 @@ def summarize(rows: Sequence[dict[str, Any]], dims: Sequence[Dimension],
         "flights": len(rows), "checked": len(checked),
         "passed": sum(r["verdict"] == "PASS" for r in checked),
         "failed": sum(r["verdict"] == "FAIL" for r in checked),
+        "inconclusive": sum(r["verdict"] == "INCONCLUSIVE" for r in checked),
         "crashed": sum(r.get("status") == "crashed" for r in rows),
         "timeout": sum(r.get("status") == "timeout" for r in rows),
         "check_failed": sum(r.get("status") == "check-failed" for r in rows),
-        "gamma_violations": sum(not r["gamma_ok"] for r in checked),
-        "radius_violations": sum(not r["radius_ok"] for r in checked),
+        # among decided flights: an INCONCLUSIVE one shows no violation, only no evidence
+        "gamma_violations": sum(_decided(r) and not r["gamma_ok"] for r in checked),
+        "radius_violations": sum(_decided(r) and not r["radius_ok"] for r in checked),
     }
     out["pass_rate"] = out["passed"] / len(checked) if checked else math.nan
     bins: dict[str, list[dict[str, Any]]] = {}
@@ -65,10 +71,12 @@ def summarize(rows: Sequence[dict[str, Any]], dims: Sequence[Dimension],
             b = per[_bin_of(r[f"vary_{d.name}"], d)]
             b["flights"] += 1
             b["passed"] += r["verdict"] == "PASS"
-            b["worst_re"] = max(b["worst_re"], r["rightmost_re"])
-            b["worst_error"] = max(b["worst_error"], r["max_retained_error"])
+            if not math.isnan(r.get("rightmost_re", math.nan)):
+                b["worst_re"] = max(b["worst_re"], r["rightmost_re"])
+            if not math.isnan(r.get("max_retained_error", math.nan)):
+                b["worst_error"] = max(b["worst_error"], r["max_retained_error"])
         bins[d.name] = per
-        bad = [r[f"vary_{d.name}"] for r in checked if not r["gamma_ok"]]
+        bad = [r[f"vary_{d.name}"] for r in checked if _decided(r) and not r["gamma_ok"]]
         boundary[d.name] = (min(bad), max(bad)) if bad else None
     out["bins"] = bins
     out["boundary"] = boundary
@@ -224,15 +232,15 @@ def write_report(out: Path, cfg: CampaignConfig, design: LoadedDesign,
         f"- flown and pole-checked: {s['checked']} of {s['flights']}"
         f" (crashed {s['crashed']}, timed out {s['timeout']}, check failed "
         f"{s['check_failed']})",
-        f"- **PASS {s['passed']}, FAIL {s['failed']}: pass rate "
+        f"- **PASS {s['passed']}, FAIL {s['failed']}, INCONCLUSIVE {s['inconclusive']}: pass rate "
         f"{_fmt(100 * s['pass_rate'])} %** (identified poles within the radius of the desired "
         "poles and the rest left of gamma, each at 3 sigma)",
         f"- retained poles outside the radius: {s['radius_violations']} flights; "
         f"residues right of gamma: {s['gamma_violations']} flights", "",
         "## Theory and flights side by side", "",
         "For every flight the sampled plant (inertias, arm, Omega_r, actuator lag) was closed "
-        "with the design's K and its poles computed (the blue crosses in `poles.png`). The "
-        "design itself neglects the actuator lag; "
+        "with the design's K on the flown plant (its actuator lag, the 250 Hz hold) and its poles "
+        "computed (the blue crosses in `poles.png`); "
         f"{_nominal_line(design)}", "",
         f"- the sampled plant keeps the design's promise in theory (its retained poles within "
         f"{design.radius:g} of the desired ones, the rest left of gamma, exactly): "
