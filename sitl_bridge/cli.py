@@ -133,7 +133,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if args.lockstep_timeout_ms < 0:
         raise LinkError(f"--lockstep-timeout-ms {args.lockstep_timeout_ms} must be >= 0")
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
-                        args.noise == "default", args.lockstep_timeout_ms / 1000.0)
+                        args.noise == "default", args.lockstep_timeout_ms / 1000.0,
+                        strict_params=args.strict_params)
     veh = Vehicle(cfg, links)
     if args.port_file:
         _write_port(args.port_file, links[0].sock.getsockname()[1])
@@ -287,7 +288,8 @@ def _params_upload(args: argparse.Namespace) -> int:
                   f"{want[:12]}..., not from {args.design}", file=sys.stderr)
     link = open_link(args.connect, signing_key=_key(args))
     try:
-        report = upload(link, pf, design=design, force=args.force, timeout_s=args.timeout,
+        report = upload(link, pf, design=design, force=args.force,
+                        allow_out_of_range=args.allow_out_of_range, timeout_s=args.timeout,
                         retries=args.retries, rollback_path=rollback_path_for(path),
                         progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     finally:
@@ -608,6 +610,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lockstep-timeout-ms", type=float, default=0.0,
                    help="lockstep: after this much silence advance one period holding the last "
                    "setpoint, as a lost packet does (0: wait for every tick)")
+    s.add_argument("--strict-params", action="store_true",
+                   help="refuse PARAM_SET values outside the documented ranges, and NaN/inf "
+                   "(default: accept what the flavor's real stack accepts)")
     s.add_argument("--cpu", type=int, help="pin to this CPU (give the streamer the same one "
                    "in lockstep)")
     s.set_defaults(func=_cmd_sim)
@@ -650,6 +655,9 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--force", action="store_true",
                     help="upload even outside the certified box or without --design")
     pu.set_defaults(func=_cmd_params, params_func=_params_upload)
+    pu.add_argument("--allow-out-of-range", action="store_true",
+                    help="upload values outside the stack's documented ranges (the real "
+                    "stacks accept them; refused by default)")
     pd = psub.add_parser("download", help="read every parameter into a file")
     pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
     pd.add_argument("-o", "--output", required=True)

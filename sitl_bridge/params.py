@@ -18,7 +18,8 @@ import struct
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["ParamDef", "ParamStore", "definitions", "FLAVORS", "Flavor", "REAL32", "INT32"]
+__all__ = ["ParamDef", "ParamStore", "definitions", "FLAVORS", "Flavor", "REAL32", "INT32",
+           "SIM_PREFIX", "store_for"]
 
 Flavor = Literal["px4", "ardupilot"]
 FLAVORS: tuple[Flavor, ...] = ("px4", "ardupilot")
@@ -102,14 +103,32 @@ def definitions(flavor: Flavor) -> list[ParamDef]:
 
 
 def as_float32(value: float) -> float:
-    """The value a float32 parameter actually holds."""
-    return float(struct.unpack("<f", struct.pack("<f", value))[0])
+    """The value a float32 parameter actually holds (beyond float32's range: infinite)."""
+    try:
+        return float(struct.unpack("<f", struct.pack("<f", value))[0])
+    except OverflowError:
+        return math.copysign(math.inf, value)
+
+
+#: Prefix of the simulator's own parameters: always validated (no real stack serves them).
+SIM_PREFIX = "SIM_"
 
 
 class ParamStore:
-    """Values of a list of parameters, by name and index, validated on set."""
+    """Values of a list of parameters, by name and index, validated on set.
 
-    def __init__(self, defs: list[ParamDef]) -> None:
+    ``strict`` (the default) refuses values outside the documented range and non-finite
+    values. Without it the store treats the flight stack's parameters as the real stacks do
+    (measured on PX4 v1.17.0 and ArduPilot 4.7.0-dev SITL, ``../shared/sitl/README.md``):
+    any finite value is accepted, range or not, and ``allow_non_finite`` (PX4) accepts NaN
+    and infinities too. The type must match either way, an integer must be whole, and the
+    simulator's own ``SIM_*`` parameters are always validated.
+    """
+
+    def __init__(self, defs: list[ParamDef], strict: bool = True,
+                 allow_non_finite: bool = False) -> None:
+        self.strict = strict
+        self.allow_non_finite = allow_non_finite
         self.defs = list(defs)
         self.index = {d.name: i for i, d in enumerate(self.defs)}
         self.values = [as_float32(d.default) if d.ptype == REAL32 else float(d.default)
@@ -129,8 +148,25 @@ class ParamStore:
         d = self.defs[i]
         if ptype != d.ptype:
             return f"{name}: type {ptype} does not match the parameter's type {d.ptype}"
-        why = d.check(value)
+        if self.strict or name.startswith(SIM_PREFIX):
+            why = d.check(value)
+        elif not math.isfinite(value):
+            why = "" if self.allow_non_finite and d.ptype == REAL32 else d.check(value)
+        elif d.ptype == INT32 and value != int(value):
+            why = d.check(value)
+        else:
+            why = ""
         if why:
             return why
         self.values[i] = as_float32(value) if d.ptype == REAL32 else float(int(value))
         return ""
+
+
+def store_for(flavor: Flavor, strict: bool = False) -> ParamStore:
+    """The parameter store of a simulated ``flavor`` vehicle.
+
+    By default with the real stack's PARAM_SET semantics: out-of-range values accepted,
+    and on PX4 NaN and infinities too; ``strict`` refuses both.
+    """
+    return ParamStore(definitions(flavor), strict=strict,
+                      allow_non_finite=not strict and flavor == "px4")

@@ -8,6 +8,7 @@ type the vehicle reports, and float32 echoes are compared bytewise.
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from collections.abc import Callable
@@ -20,22 +21,24 @@ import numpy as np
 from mavquad.design import LoadedDesign
 from mavquad.model import input_matrix, nominal_a
 
-from .client import VehicleInfo, identify, wait_for
+from .client import VehicleInfo, command, identify, wait_for
 from .errors import LinkTimeout, VehicleRefused
 from .gains import AXIS_NAMES, params_to_k
-from .link import Link
+from .link import Link, mavlink
 from .paramfile import ParamFile, format_of, write_params
-from .params import Flavor
+from .params import SIM_PREFIX, Flavor, definitions
 
 __all__ = ["read_param", "set_param", "download_all", "adaptive_timeout",
            "ParamOutcome", "UploadReport", "upload", "check_against_design",
-           "rollback_path_for"]
+           "rollback_path_for", "range_problems", "PX4_AUTOSAVE_S"]
 
 #: Per request: how long to wait for the answer (s), and how often to ask. 20 tries of
 #: 0.25 s ride out 30 % loss each way (a try fails with p = 0.51; twenty with p = 1.4e-6)
 #: and declare a dead link after 5 s.
 DEFAULT_TIMEOUT_S = 0.25
 DEFAULT_RETRIES = 20
+#: PX4 saves its parameters about 2-3 s after the last change (measured, v1.17.0 SITL).
+PX4_AUTOSAVE_S = 3.5
 _INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
 _INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
@@ -246,20 +249,91 @@ def _mapping_names(flavor: Flavor) -> list[str]:
     return names
 
 
+def range_problems(values: dict[str, float], flavor: Flavor) -> list[str]:
+    """Each value outside the flight stack's documented range (names we know ranges of).
+
+    The real stacks accept such values (PARAM_SET enforces no range on PX4 v1.17.0 nor on
+    ArduPilot 4.7.0-dev), so the upload is the guard.
+
+    >>> range_problems({"MC_ROLLRATE_P": 0.9, "MC_ROLL_P": 6.0, "SIH_MASS": 0.5}, "px4")
+    ['MC_ROLLRATE_P = 0.9 is outside px4\'s documented range [0.01, 0.5]']
+    """
+    defs = {d.name: d for d in definitions(flavor) if not d.name.startswith(SIM_PREFIX)}
+    out = []
+    for name, value in values.items():
+        d = defs.get(name)
+        if d is not None and d.check(value):
+            lo = "-inf" if d.lo is None else f"{d.lo:g}"
+            hi = "inf" if d.hi is None else f"{d.hi:g}"
+            out.append(f"{name} = {value:.7g} is outside {flavor}'s documented range "
+                       f"[{lo}, {hi}]")
+    return out
+
+
+def _refuse_all(report: UploadReport, message: str) -> UploadReport:
+    for o in report.outcomes:
+        o.state, o.final = "unchanged", o.old
+    report.message = message
+    report.failure_kind = "refused"
+    return report
+
+
+def _persist(link: Link, info: VehicleInfo, timeout_s: float, retries: int,
+             say: Callable[[str], None]) -> str:
+    """Make a PX4 keep what was set: ask it to save; failing that, wait out its autosave."""
+    try:
+        command(link, info, mavlink.MAV_CMD_PREFLIGHT_STORAGE, [1.0], timeout_s,
+                max(3, retries // 4))
+        return "saved by the vehicle (MAV_CMD_PREFLIGHT_STORAGE)"
+    except (VehicleRefused, LinkTimeout) as exc:
+        say(f"the vehicle did not confirm a save ({exc}); waiting {PX4_AUTOSAVE_S:g} s for "
+            "PX4's own save after the last change")
+        time.sleep(PX4_AUTOSAVE_S)
+        return f"left {PX4_AUTOSAVE_S:g} s for PX4's autosave"
+
+
 def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: bool = False,
+           allow_out_of_range: bool = False,
            timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
            rollback_path: Path,
            heartbeat_timeout_s: float = 5.0,
            progress: Callable[[str], None] | None = None) -> UploadReport:
     """Upload a parameter file: read back-up, check, set and verify, re-read, roll back on failure.
 
-    Nothing is sent to the vehicle before the rollback copy is saved and the check passed.
+    Nothing is sent to the vehicle before the rollback copy is saved and every check passed:
+    every value finite (always), inside the stack's documented range (unless
+    ``allow_out_of_range``), every name on the vehicle's parameter list, and with a design
+    the gains inside its certified box (unless ``force``). On PX4 the upload ends once the
+    vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after the
+    last change).
     """
     say = progress or (lambda _m: None)
+    names = list(pf.values)
+    bad = [f"{n} = {v} is not finite" for n, v in pf.values.items() if not math.isfinite(v)]
+    if bad:  # no vehicle refuses these (PX4 takes NaN and inf, then cannot save): we do
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
+                                                for n in names]),
+                           "refused before sending anything: " + "; ".join(bad))
     info = identify(link, heartbeat_timeout_s)
     say(f"vehicle {info.sysid}/{info.compid}: {info.flavor}, "
         f"{'bytewise' if info.bytewise else 'C-cast'} parameter encoding")
-    names = list(pf.values)
+    out_of_range = range_problems(pf.values, info.flavor)
+    if out_of_range and not allow_out_of_range:
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
+                                                for n in names]),
+                           "refused before sending anything: " + "; ".join(out_of_range)
+                           + " (the vehicle would accept it; use --allow-out-of-range to "
+                           "upload anyway)")
+    if out_of_range:
+        say("warning (--allow-out-of-range): " + "; ".join(out_of_range))
+    listed = download_all(link, info, timeout_s, retries)
+    unknown = [n for n in names if n not in listed.values]
+    if unknown:
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, listed.values.get(n),
+                                                             pf.values[n]) for n in names]),
+                           f"refused before sending anything: the vehicle has no parameter "
+                           f"{', '.join(unknown)} (its list has {len(listed.values)})")
+    say(f"every name is on the vehicle's list of {len(listed.values)} parameters")
     extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
     current: dict[str, tuple[float, int]] = {}
     fastest = timeout_s
@@ -293,19 +367,13 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     if design is not None and all(n in merged for n in _mapping_names(info.flavor)):
         problems = check_against_design(merged, design, info.flavor)
         if problems and not force:
-            for o in report.outcomes:
-                o.state, o.final = "unchanged", o.old
-            report.message = ("refused before sending anything: " + "; ".join(problems)
-                              + " (use --force to upload anyway)")
-            return report
+            return _refuse_all(report, "refused before sending anything: "
+                               + "; ".join(problems) + " (use --force to upload anyway)")
         if problems:
             say("warning (--force): " + "; ".join(problems))
     elif not force:
-        for o in report.outcomes:
-            o.state, o.final = "unchanged", o.old
-        report.message = ("refused before sending anything: no design to check the gains "
-                          "against (pass --design design.json, or --force)")
-        return report
+        return _refuse_all(report, "refused before sending anything: no design to check the "
+                           "gains against (pass --design design.json, or --force)")
     failure = ""
     for o in report.outcomes:
         ptype = current[o.name][1]
@@ -340,6 +408,8 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     if not failure:
         report.ok = True
         report.message = f"{len(names)} parameters set and verified"
+        if info.flavor == "px4":
+            report.message += "; " + _persist(link, info, timeout_s, retries, say)
         return report
     say(f"upload failed ({failure}); restoring the rollback copy")
     restore_ok = True

@@ -53,7 +53,7 @@ from mavquad.airframe import Airframe
 from .gcs_protocol import data_stream_intervals, ftp_nak, ping_reply, timesync_reply
 from .link import Address, Link, mavlink
 from .onboard import Cascade, gains_from_params
-from .params import INT32, Flavor, ParamStore, definitions
+from .params import INT32, Flavor, store_for
 from .physics import BodyParams, State, euler_of, initial_state, make_stepper
 
 __all__ = ["VehicleConfig", "Vehicle", "MAV_CMD_RESET_STATE", "DEFAULT_INTERVALS_S"]
@@ -87,6 +87,9 @@ class VehicleConfig:
     noise: bool = True
     #: lockstep: advance one period holding the setpoint after this much silence (0 = wait)
     lockstep_timeout_s: float = 0.0
+    #: refuse out-of-range and non-finite PARAM_SET values; by default the vehicle accepts
+    #: what the flavor's real stack accepts (``sitl_bridge.params.store_for``)
+    strict_params: bool = False
 
 
 @dataclass
@@ -122,7 +125,7 @@ class Vehicle:
         self.links = [links] if isinstance(links, Link) else list(links)
         self.link = self.links[0]
         self.clock = clock
-        self.params = ParamStore(definitions(cfg.flavor))
+        self.params = store_for(cfg.flavor, cfg.strict_params)
         self.bp = BodyParams.of(cfg.airframe)
         self.stepper = make_stepper(self.bp)
         self.state: State = initial_state()
@@ -403,6 +406,9 @@ class Vehicle:
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(cmd, ok, link, addr)
             self.send_message("AUTOPILOT_VERSION", link, addr)
+        elif cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
+            # "save the parameters" (as PX4 does); the simulated vehicle holds them in memory
+            self._ack(cmd, ok if vals[0] == 1.0 else unsup, link, addr)
         elif cmd == MAV_CMD_RESET_STATE:
             if not (all(math.isfinite(v) for v in vals[:6])
                     and abs(vals[0]) <= math.pi and abs(vals[1]) <= math.pi / 2

@@ -87,3 +87,21 @@ def test_cli_upload_defaults_are_the_uploaders() -> None:
 
     assert (cli.DEFAULT_TIMEOUT_S, cli.DEFAULT_RETRIES) == (upload.DEFAULT_TIMEOUT_S,
                                                             upload.DEFAULT_RETRIES)
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_store_follows_the_real_stack_unless_strict(flavor: str) -> None:
+    from sitl_bridge.params import store_for
+
+    rate_p = "MC_ROLLRATE_P" if flavor == "px4" else "ATC_RAT_RLL_P"
+    lax = store_for(flavor)  # type: ignore[arg-type]
+    assert lax.set(rate_p, 5.0, REAL32) == ""  # out of range: taken, as PX4 and ArduPilot do
+    assert lax[rate_p] == 5.0
+    assert lax.set(rate_p, -1.0, REAL32) == ""
+    nan_why = lax.set(rate_p, float("nan"), REAL32)
+    assert (nan_why == "") == (flavor == "px4")  # PX4 also takes NaN; ArduPilot ignores it
+    assert "does not match" in lax.set(rate_p, 0.1, INT32)  # a wrong type stays refused
+    assert "below the minimum" in lax.set("SIM_CTRL_HZ", 1, INT32)  # our own: validated
+    strict = store_for(flavor, strict=True)  # type: ignore[arg-type]
+    assert "above the maximum" in strict.set(rate_p, 5.0, REAL32)
+    assert "not finite" in strict.set(rate_p, float("inf"), REAL32)

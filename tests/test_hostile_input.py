@@ -53,7 +53,7 @@ def test_vehicle_survives_100k_fuzzed_frames_then_flies_a_passing_flight(
     port = free_udp_port()
     stats = tmp_path / "stats.json"
     log = tmp_path / "after_fuzz.mcap"
-    with running_sim(port, "--lockstep", "--stats", str(stats)) as sim:
+    with running_sim(port, "--lockstep", "--strict-params", "--stats", str(stats)) as sim:
         fz = subprocess.run(bridge("fuzz", "--connect", f"udpout:127.0.0.1:{port}", "--frames",
                                    str(FRAMES), "--seed", "11"),
                             capture_output=True, text=True, timeout=120, check=False)

@@ -99,13 +99,14 @@ def test_refused_value_is_rolled_back_and_reported(exported: Path, design_json: 
     bad = ParamFile(comments=pf.comments)
     for n, v in pf.values.items():
         bad.values[n], bad.types[n] = v, 9
-    bad.values["MC_YAWRATE_K"] = 7.5  # above the documented maximum 5: the vehicle refuses
+    bad.values["MC_YAWRATE_K"] = 7.5  # above the documented maximum 5: a strict vehicle refuses
     path = tmp_path / "bad.params"
     write_params(path, bad)
     port = free_udp_port()
-    with running_sim(port):
+    with running_sim(port, "--strict-params"):
         out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
-                     "--design", str(design_json), "--force", "--retries", "2")
+                     "--design", str(design_json), "--force", "--allow-out-of-range",
+                     "--retries", "2")
         got = vehicle_params(port, list(pf.values))
     assert out.returncode == 5, out.stdout + out.stderr
     assert "MC_YAWRATE_K: vehicle kept 1, refused 7.5" in out.stdout
@@ -189,3 +190,75 @@ def test_upload_while_a_ground_station_is_connected(exported: Path, design_json:
     assert "18 parameters set and verified" in out.stdout
     assert "18 parameters set (0 refused)" in sim.stdout
     assert seen  # the GCS keeps getting its parameter traffic
+
+
+def _with(exported: Path, tmp_path: Path, **changes: float) -> Path:
+    pf = read_params(exported)
+    pf.values.update(changes)
+    path = tmp_path / "changed.params"
+    write_params(path, pf)
+    return path
+
+
+def test_out_of_range_is_refused_by_the_upload_not_the_vehicle(exported: Path,
+                                                                design_json: Path,
+                                                                tmp_path: Path) -> None:
+    path = _with(exported, tmp_path, MC_YAWRATE_K=7.5)
+    port = free_udp_port()
+    with running_sim(port) as sim:  # the vehicle, like the real PX4, would take it
+        out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--design", str(design_json), "--force")
+        assert out.returncode == 5, out.stdout + out.stderr
+        assert ("MC_YAWRATE_K = 7.5 is outside px4's documented range [0.01, 5]"
+                in out.stdout)
+        assert "refused before sending anything" in out.stdout
+        asked = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                       "--design", str(design_json), "--force", "--allow-out-of-range")
+        got = vehicle_params(port, ["MC_YAWRATE_K"])
+    assert asked.returncode == 0, asked.stdout + asked.stderr
+    assert "18 parameters set and verified" in asked.stdout
+    assert "saved by the vehicle" in asked.stdout  # a PX4 is asked to persist
+    assert got["MC_YAWRATE_K"] == pytest.approx(7.5)  # real-stack semantics: accepted
+    assert "18 parameters set (0 refused)" in sim.stdout
+
+
+def test_unknown_name_fails_before_anything_is_sent(exported: Path, design_json: Path,
+                                                    tmp_path: Path) -> None:
+    pf = read_params(exported)
+    pf.values["MC_NO_SUCH"], pf.types["MC_NO_SUCH"] = 1.0, 9
+    path = tmp_path / "unknown.params"
+    write_params(path, pf)
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
+                     "--design", str(design_json))
+    assert out.returncode == 5, out.stdout + out.stderr
+    assert "the vehicle has no parameter MC_NO_SUCH (its list has 23)" in out.stdout
+    assert "0 parameters set (0 refused)" in sim.stdout
+
+
+def test_non_finite_values_are_never_sent(exported: Path, tmp_path: Path) -> None:
+    from sitl_bridge.link import open_link
+    from sitl_bridge.upload import upload
+
+    pf = read_params(exported)
+    pf.values["MC_ROLL_P"] = float("inf")  # a PX4 would accept it, then fail to save
+    link = open_link(f"udpout:127.0.0.1:{free_udp_port()}")  # nobody there: nothing is asked
+    try:
+        rep = upload(link, pf, design=None, force=True, allow_out_of_range=True,
+                     rollback_path=tmp_path / "rb.params")
+    finally:
+        link.close()
+    assert not rep.ok
+    assert rep.message == "refused before sending anything: MC_ROLL_P = inf is not finite"
+    assert not (tmp_path / "rb.params").exists()
+
+
+def test_silent_udpout_gets_the_first_client_hint(tmp_path: Path) -> None:
+    out = bridge("params", "download", "--connect", f"udpout:127.0.0.1:{free_udp_port()}",
+                 "--heartbeat-timeout", "1", "-o", str(tmp_path / "x.params"))
+    assert out.returncode == 3, out.stderr
+    assert "answers only the first UDP client" in out.stderr
+    assert "udpin:127.0.0.1:14550" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.params").exists()

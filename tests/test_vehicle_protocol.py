@@ -19,7 +19,7 @@ mavlink = mavutil.mavlink
 @pytest.fixture(params=["px4", "ardupilot"])
 def gcs(request: pytest.FixtureRequest) -> Iterator[tuple[object, str, Sim]]:
     port = free_udp_port()
-    with running_sim(port, "--flavor", request.param) as sim:
+    with running_sim(port, "--flavor", request.param, "--strict-params") as sim:
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                           dialect="common")
         conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
