@@ -567,6 +567,26 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_autopilot(args: argparse.Namespace) -> int:
+    from .stacks.autopilot import EXIT_CODES, run_autopilot
+    from .stacks.launch import install_signal_handlers
+
+    if not (math.isfinite(args.rate_p_scale) and 0 < args.rate_p_scale <= 10):
+        raise LinkError(f"--rate-p-scale {args.rate_p_scale} must be in (0, 10]")
+    design = _load_design(args.design)
+    install_signal_handlers()
+    verdict, summary = run_autopilot(
+        args.stack, design, Path(args.out), sitl=args.sitl, rate_p_scale=args.rate_p_scale,
+        say=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    for ax in summary["axes"]:
+        i, p = ax["identified_dominant"], ax["predicted_dominant"]
+        print(f"{ax['axis']:<6} identified {i[0]:.3f}{i[1]:+.3f}i  predicted {p[0]:.3f}"
+              f"{p[1]:+.3f}i  distance {ax['distance']:.3f} (sigma {ax['sigma']:.3f})  "
+              f"{ax['verdict']}")
+    print(f"verdict: {verdict} ({args.stack}; summary in {Path(args.out) / 'summary.json'})")
+    return EXIT_CODES[verdict]
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -729,6 +749,16 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--no-pin", action="store_true",
                     help="do not pin each worker's flights to the CPU of its slot number")
     cp.set_defaults(func=_cmd_campaign)
+    ap = sub.add_parser("autopilot", help="fly a design on a real PX4 or ArduPilot SITL, "
+                        "record it and check its poles")
+    ap.add_argument("--stack", choices=("px4", "ardupilot"), required=True)
+    ap.add_argument("--design", required=True)
+    ap.add_argument("--out", required=True, help="folder for summary.json, MCAP and logs")
+    ap.add_argument("--sitl", help="folder holding px4/ and ardupilot/ (default: "
+                    "$MAVQUAD_SITL_DIR, else <repo>/../shared/sitl)")
+    ap.add_argument("--rate-p-scale", type=float, default=1.0,
+                    help="scale the uploaded rate P gains (rehearse a mistuned vehicle)")
+    ap.set_defaults(func=_cmd_autopilot)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")
     dm.set_defaults(func=_cmd_demo)

@@ -1,0 +1,121 @@
+"""``sitl-bridge autopilot``: a design flown by a real PX4 or ArduPilot, recorded and checked.
+
+Start the stack in a fresh cwd, give it the airframe, upload the design's parameters (the
+verified upload, with its rollback copy), fly the check manoeuvre, record our MCAP, collect
+the autopilot's own log, run the pole check and write ``DIR/summary.json``. Every process
+started is stopped, also on failure and on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+from mavquad.design import LoadedDesign, design_hash
+
+from .. import __version__
+from ..client import identify
+from ..gains import AXIS_NAMES, export_paramfile
+from ..link import Link, open_link
+from ..paramfile import write_params
+from ..params import Flavor
+from ..record import Recorder
+from ..upload import upload
+from .authority import ardupilot_authority, px4_authority
+from .flight import fly_check, set_params
+from .launch import StackError, sitl_dir
+from .verdict import check_flight_data, overall
+
+__all__ = ["run_autopilot", "EXIT_CODES"]
+
+#: As check-log: 0 PASS, 1 FAIL, 3 INCONCLUSIVE (2: unusable input, raised before).
+EXIT_CODES = {"PASS": 0, "FAIL": 1, "INCONCLUSIVE": 3}
+
+
+class _Stack(Protocol):
+    cwd: Path
+
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+    def logs(self) -> list[Path]: ...
+    @property
+    def url(self) -> str: ...
+
+
+def _make_stack(stack: Flavor, sitl: Path, design: LoadedDesign) -> tuple[_Stack, dict[str, float]]:
+    if stack == "px4":
+        from .px4 import Px4Sitl, stack_params
+        return Px4Sitl(sitl), stack_params(design.airframe)
+    from .ardupilot import ArduPilotSitl
+    ap = ArduPilotSitl(sitl, design.airframe)
+    return ap, ap.runtime_params()
+
+
+def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
+                  rate_p_scale: float = 1.0, stop: Callable[[], bool] = lambda: False,
+                  say: Callable[[str], None] = lambda _m: None) -> tuple[str, dict[str, Any]]:
+    """Fly ``design`` on ``stack``; returns the verdict and the summary written to
+    ``out/summary.json``. ``rate_p_scale`` scales every uploaded rate P (and so the flown
+    K): a deliberately mistuned vehicle, to see the check FAIL."""
+    root = sitl_dir(sitl)
+    out.mkdir(parents=True, exist_ok=True)
+    pf, issues = export_paramfile(design, stack, __version__)
+    if rate_p_scale != 1.0:
+        for _angle, prefix in AXIS_NAMES[stack]:
+            pf.values[prefix + "P"] *= rate_p_scale
+        pf.comments.append(f"rate P scaled by {rate_p_scale:g} (deliberately mistuned)")
+    params_path = out / ("design.params" if stack == "px4" else "design.parm")
+    write_params(params_path, pf)
+    sp, extra = _make_stack(stack, root, design)
+    authority = (px4_authority if stack == "px4" else ardupilot_authority)(design.airframe)
+    summary: dict[str, Any] = {"stack": stack, "design_sha256": design_hash(design.doc),
+                               "sitl": str(root), "authority": authority.describe(),
+                               "range_issues": [str(i) for i in issues]}
+    link: Link | None = None
+    t0 = time.monotonic()
+    try:
+        say(f"starting {stack} in {sp.cwd}")
+        sp.start()
+        say(f"{stack} up after {time.monotonic() - t0:.1f} s; connecting on {sp.url}")
+        link = open_link(sp.url)
+        info = identify(link, 30.0)
+        set_params(link, info, extra, say)
+        rep = upload(link, pf, design=design, force=rate_p_scale != 1.0,
+                     allow_out_of_range=True,
+                     rollback_path=out / f"rollback{params_path.suffix}",
+                     progress=lambda m: say("upload: " + m))
+        if not rep.ok:
+            raise StackError(f"parameter upload failed: {rep.message}")
+        summary["upload"] = rep.message
+        summary["parameters_flown"] = {**extra, **pf.values}
+        mcap = out / "flight.mcap"
+        rec = Recorder(mcap, design_doc=design.doc,
+                       metadata={"stack": stack, "sitl": str(root)})
+        try:
+            data = fly_check(link, info, rec, stack=stack, stop=stop, say=say)
+        finally:
+            rec.close()
+        summary["mcap"] = str(mcap)
+    finally:
+        if link is not None:
+            link.close()
+        sp.stop()
+    logs = sp.logs()
+    copied = []
+    for src in logs:
+        dst = out / src.name
+        shutil.copy2(src, dst)
+        copied.append(str(dst))
+    summary["autopilot_logs"] = copied
+    shutil.rmtree(sp.cwd, ignore_errors=True)  # its parameters and logs are copied or in DIR
+    checks = check_flight_data(data, design)
+    verdict = overall(checks)
+    summary["verdict"] = verdict
+    summary["axes"] = [c.as_dict() for c in checks]
+    summary["radius"] = float(design.doc["radius"])
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return verdict, summary

@@ -1,0 +1,86 @@
+"""PX4 SITL with its own simulator SIH, given the design's airframe through SIH_* parameters.
+
+The shipped ``bin/px4-*`` command links may be plain files (a copy without symlinks), so
+the launcher makes real links to ``bin/px4`` in the temporary cwd and puts them first on
+PATH; a user's own ``build/px4_sitl_default`` works the same way.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from mavquad.airframe import Airframe
+
+from .authority import HOVER_THRUST, sih_params
+from .launch import SitlMissing, StackProcess, temp_cwd
+
+__all__ = ["Px4Sitl", "px4_root", "stack_params", "READY", "gcs_url"]
+
+READY = r"Ready for takeoff!"
+#: PX4's GCS link sends to this port (+ instance); listen with udpin.
+GCS_PORT = 14550
+BOOT_TIMEOUT_S = 60.0
+
+
+def px4_root(sitl: Path) -> Path:
+    """``<sitl>/px4`` (or ``sitl`` itself when it holds ``bin/px4``)."""
+    for root in (sitl / "px4", sitl):
+        if (root / "bin" / "px4").is_file() and (root / "etc").is_dir():
+            return root
+    raise SitlMissing(f"no PX4 SITL (bin/px4 and etc/) under {sitl}")
+
+
+def gcs_url(instance: int = 0) -> str:
+    """The connection string that works for PX4's GCS link (first-client rule: udpin)."""
+    return f"udpin:127.0.0.1:{GCS_PORT + instance}"
+
+
+def stack_params(af: Airframe) -> dict[str, float]:
+    """Everything besides the design's gains that the check flight sets on PX4.
+
+    SIH_* give the airframe; MPC_THR_HOVER matches the hover thrust; COM_RC_IN_MODE 4 (no
+    RC); MC_YAW_TQ_CUTOFF 0 removes the 2 Hz yaw-torque low-pass the design does not model;
+    MC_AT_EN 0 keeps autotune off.
+    """
+    return {**sih_params(af), "MPC_THR_HOVER": HOVER_THRUST, "COM_RC_IN_MODE": 4,
+            "MC_YAW_TQ_CUTOFF": 0.0}
+
+
+class Px4Sitl:
+    """One PX4 SITL instance in a fresh temporary cwd (stopped by :meth:`stop` or at exit)."""
+
+    def __init__(self, sitl: Path, instance: int = 0, cwd: Path | None = None) -> None:
+        self.root = px4_root(sitl)
+        self.instance = instance
+        self.cwd = cwd or temp_cwd("px4")
+        self.proc: StackProcess | None = None
+
+    def start(self, timeout_s: float = BOOT_TIMEOUT_S) -> None:
+        """Start and wait for "Ready for takeoff!"."""
+        bin_dir = self.cwd / "bin"
+        bin_dir.mkdir(exist_ok=True)
+        src = self.root / "bin"
+        for f in src.iterdir():
+            if f.name.startswith("px4") and not (bin_dir / f.name).exists():
+                target = f if f.name.endswith(".sh") or f.name == "px4" else src / "px4"
+                (bin_dir / f.name).symlink_to(target.resolve())
+        env = {"PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}",
+               "PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim", "HEADLESS": "1"}
+        self.proc = StackProcess("px4", [str(bin_dir / "px4"), "-d", "-i", str(self.instance),
+                                         str(self.root / "etc")], self.cwd, env)
+        self.proc.wait_for_output(READY, timeout_s)
+
+    @property
+    def url(self) -> str:
+        """Where to connect."""
+        return gcs_url(self.instance)
+
+    def logs(self) -> list[Path]:
+        """The ULog files it wrote, oldest first."""
+        return sorted((self.cwd / "log").rglob("*.ulg"), key=lambda p: p.stat().st_mtime)
+
+    def stop(self) -> None:
+        """Stop it (idempotent)."""
+        if self.proc is not None:
+            self.proc.stop()

@@ -1,0 +1,117 @@
+"""Closed-loop poles of a real attitude loop from its response to attitude-setpoint steps.
+
+Per axis, the logged angle (deviation from its level before the doublet) is fitted with the
+response of ``G(s) = g c0 / (s^2 + c1 s + c0)`` to the logged setpoint (held between
+samples, simulated exactly by ``scipy.signal.lsim``) by least squares; the identified poles are
+the roots of ``s^2 + c1 s + c0``. The prediction is fitted the same way: the design's K on
+that axis with the airframe's actuator lag, ``b k_a / (tau s^3 + s^2 + b k_r s + b k_a)``,
+simulated on the same setpoints, so what is compared is the same kind of number on both
+sides. Uncertainty: standard errors of (c1, c0) from the fit's Jacobian and residual,
+carried to the poles by finite differences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize, signal
+
+__all__ = ["AxisFit", "fit_axis", "predicted_response", "AXES", "dominant"]
+
+AXES = ("roll", "pitch", "yaw")
+#: Resampling rate of the fit, Hz.
+FIT_HZ = 100.0
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """A second-order fit of one axis' setpoint-to-angle response."""
+
+    poles: tuple[complex, complex]
+    gain: float
+    #: standard error of the dominant (slowest) pole (abs, 1/s)
+    pole_sigma: float
+    #: rms of the residual over rms of the response
+    nrmse: float
+    samples: int
+
+
+def _roots(c1: float, c0: float) -> tuple[complex, complex]:
+    r = np.roots([1.0, c1, c0]).astype(complex)
+    r = sorted(r, key=lambda z: (z.real, z.imag))
+    return complex(r[0]), complex(r[1])
+
+
+def _dominant(c1: float, c0: float) -> complex:
+    return dominant(_roots(c1, c0))
+
+
+def dominant(poles: tuple[complex, ...]) -> complex:
+    """The slowest pole (largest real part; of a pair, the one with positive imaginary part)."""
+    return max(poles, key=lambda z: (round(z.real, 12), z.imag))
+
+
+def _resample(t_s: NDArray[np.float64], y: NDArray[np.float64], grid: NDArray[np.float64],
+              hold: bool) -> NDArray[np.float64]:
+    if hold:
+        idx = np.clip(np.searchsorted(t_s, grid, side="right") - 1, 0, len(t_s) - 1)
+        return np.asarray(y[idx], dtype=float)
+    return np.interp(grid, t_s, y)
+
+
+def fit_axis(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
+             sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64], start_s: float,
+             end_s: float, lead_s: float = 0.5) -> AxisFit:
+    """Fit the window ``[start_s - lead_s, end_s]`` (vehicle time, s; angles in rad)."""
+    grid = np.arange(start_s - lead_s, end_s, 1.0 / FIT_HZ)
+    y = _resample(t_s, angle_rad, grid, hold=False)
+    r = _resample(sp_t_s, sp_rad, grid, hold=True)
+    before = grid < start_s
+    y = y - (np.mean(y[before]) if before.any() else y[0])
+    r = r - (r[before][-1] if before.any() else r[0])
+    tt = grid - grid[0]
+
+    def resid(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        c1, c0, g = x
+        _, out, _ = signal.lsim(([g * c0], [1.0, c1, c0]), r, tt)
+        return np.asarray(out - y, dtype=float)
+
+    best = None
+    for c1, c0 in ((4.0, 8.0), (10.0, 25.0), (2.0, 4.0)):
+        sol = optimize.least_squares(resid, [c1, c0, 1.0],
+                                     bounds=([1e-3, 1e-3, 0.2], [200.0, 2000.0, 5.0]))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    c1, c0, g = (float(v) for v in best.x)
+    res = best.fun
+    dof = max(1, len(res) - 3)
+    s2 = float(res @ res) / dof
+    try:
+        cov = np.linalg.inv(best.jac.T @ best.jac) * s2
+        sig = np.sqrt(np.clip(np.diag(cov)[:2], 0, None))
+    except np.linalg.LinAlgError:
+        sig = np.array([np.inf, np.inf])
+    dom = _dominant(c1, c0)  # the slowest pole: the one the promise is read on
+    dp = [abs(_dominant(c1 + sig[0], c0) - dom), abs(_dominant(c1, c0 + sig[1]) - dom)]
+    # residuals are correlated (100 Hz samples of a ~1 Hz response): a factor of 3 on the
+    # white-noise standard error, a deliberate widening
+    sigma = 3.0 * float(np.hypot(*dp))
+    nrmse = float(np.sqrt(np.mean(res ** 2)) / max(np.sqrt(np.mean(y ** 2)), 1e-12))
+    return AxisFit(_roots(c1, c0), g, sigma, nrmse, len(y))
+
+
+def predicted_response(sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
+                       k_angle: float, k_rate: float, b: float, tau_s: float,
+                       start_s: float, end_s: float, lead_s: float = 0.5
+                       ) -> tuple[AxisFit, tuple[complex, ...]]:
+    """The design's loop on one axis simulated on the setpoints, fitted as :func:`fit_axis`
+    fits the flight; also the design loop's own poles (with the lag)."""
+    grid = np.arange(start_s - lead_s, end_s, 1.0 / FIT_HZ)
+    r = _resample(sp_t_s, sp_rad, grid, hold=True)
+    den = [tau_s, 1.0, b * k_rate, b * k_angle] if tau_s > 0 else [1.0, b * k_rate, b * k_angle]
+    _, y, _ = signal.lsim(([b * k_angle], den), r - r[0], grid - grid[0])
+    poles = tuple(sorted((complex(z) for z in np.roots(den)), key=lambda z: (z.real, z.imag)))
+    return fit_axis(grid, np.asarray(y), grid, r, start_s, end_s, lead_s), poles

@@ -1,0 +1,91 @@
+"""The pole check of a real-stack flight: identified against predicted, per axis, three verdicts.
+
+Per axis the dominant (slowest) pole of the fitted response is compared with the same fit of
+the design's predicted response (:mod:`.stepid`). With ``r`` the design's retention radius
+and ``sigma`` the identified pole's standard error:
+
+* the axis is undecided (INCONCLUSIVE) when ``sigma > r`` or the fit explains too little
+  (normalised rms residual above :data:`MAX_NRMSE`);
+* otherwise it FAILs when ``|identified - predicted| > r + 2 sigma``, else PASSes.
+
+The flight FAILs when any axis FAILs, PASSes when at least one axis PASSes and none FAILs,
+and is INCONCLUSIVE otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mavquad.design import LoadedDesign
+
+from .flight import FlightData
+from .stepid import AXES, AxisFit, dominant, fit_axis, predicted_response
+
+__all__ = ["AxisCheck", "check_flight_data", "MAX_NRMSE", "overall"]
+
+MAX_NRMSE = 0.3
+
+
+@dataclass(frozen=True)
+class AxisCheck:
+    """One axis: identified and predicted fits, distance, verdict."""
+
+    axis: str
+    identified: AxisFit
+    predicted: AxisFit
+    design_loop_poles: tuple[complex, ...]
+    distance: float
+    verdict: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        def c(z: complex) -> list[float]:
+            return [round(z.real, 5), round(z.imag, 5)]
+        return {"axis": self.axis, "verdict": self.verdict,
+                "identified_poles": [c(z) for z in self.identified.poles],
+                "predicted_poles": [c(z) for z in self.predicted.poles],
+                "identified_dominant": c(dominant(self.identified.poles)),
+                "predicted_dominant": c(dominant(self.predicted.poles)),
+                "distance": round(self.distance, 5),
+                "sigma": round(self.identified.pole_sigma, 5),
+                "nrmse": round(self.identified.nrmse, 5), "gain": round(self.identified.gain, 5),
+                "design_loop_poles_with_lag": [c(z) for z in self.design_loop_poles]}
+
+
+def check_flight_data(data: FlightData, design: LoadedDesign) -> list[AxisCheck]:
+    """Check every doublet of a flight against the design (see the module docstring)."""
+    t = np.asarray(data.t_s)
+    e = np.asarray(data.euler_rad, dtype=float).reshape(-1, 3)
+    if len(t) < 10 or not data.windows:
+        return []
+    e[:, 2] = np.unwrap(e[:, 2])
+    st = np.asarray(data.sp_t_s)
+    se = np.asarray(data.sp_euler_rad, dtype=float).reshape(-1, 3)
+    b = design.airframe.b()
+    radius = float(design.doc["radius"])
+    out = []
+    for axis, start, end in data.windows:
+        ident = fit_axis(t, e[:, axis], st, se[:, axis], start, end)
+        pred, raw = predicted_response(st, se[:, axis], float(design.k[axis, 2 * axis]),
+                                       float(design.k[axis, 2 * axis + 1]), float(b[axis]),
+                                       design.airframe.actuator_tau_s, start, end)
+        dist = abs(dominant(ident.poles) - dominant(pred.poles))
+        if ident.pole_sigma > radius or ident.nrmse > MAX_NRMSE:
+            verdict = "INCONCLUSIVE"
+        elif dist > radius + 2 * ident.pole_sigma:
+            verdict = "FAIL"
+        else:
+            verdict = "PASS"
+        out.append(AxisCheck(AXES[axis], ident, pred, raw, float(dist), verdict))
+    return out
+
+
+def overall(checks: list[AxisCheck]) -> str:
+    """FAIL if any axis fails, PASS if one passes and none fails, else INCONCLUSIVE."""
+    kinds = {c.verdict for c in checks}
+    if "FAIL" in kinds:
+        return "FAIL"
+    return "PASS" if "PASS" in kinds else "INCONCLUSIVE"
