@@ -1,0 +1,87 @@
+"""ArduPilot ArduCopter SITL with ``--model JSON``, its physics served by :mod:`.jsonsim`.
+
+Besides ArduPilot's own ``copter.parm``, a second defaults file makes the vehicle the
+airframe our physics flies: quad X (FRAME_CLASS 1, FRAME_TYPE 1; copter.parm's FRAME_TYPE 0
+is plus), no battery voltage compensation (MOT_BAT_VOLT_MAX / MIN 0), hover at half thrust
+(MOT_THST_HOVER 0.5, not learnt), the motor curve our physics inverts (MOT_THST_EXPO,
+MOT_SPIN_MIN / MAX, MOT_PWM_MIN / MAX 1000 / 2000). Home is at 0 m altitude: at the default
+584 m the air-density compensation scales every output by about 1.06.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from mavquad.airframe import Airframe
+
+from .jsonsim import PORT, SPIN_MAX, SPIN_MIN, THST_EXPO, airframe_json
+from .launch import SitlMissing, StackProcess, temp_cwd
+
+__all__ = ["ArduPilotSitl", "ardupilot_root", "AIRFRAME_DEFAULTS", "LOOP_PARAMS"]
+
+#: Lat, lon, altitude (m), heading (deg): ArduPilot's usual test site at 0 m.
+HOME = "-35.363261,149.165230,0,0"
+AIRFRAME_DEFAULTS = {"FRAME_CLASS": 1, "FRAME_TYPE": 1, "MOT_BAT_VOLT_MAX": 0,
+                     "MOT_BAT_VOLT_MIN": 0, "MOT_THST_HOVER": 0.5, "MOT_HOVER_LEARN": 0,
+                     "MOT_THST_EXPO": THST_EXPO, "MOT_SPIN_MIN": SPIN_MIN,
+                     "MOT_SPIN_MAX": SPIN_MAX, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000,
+                     "LOG_DISARMED": 0}
+#: Loop shaping the design does not model, turned off for the check flight: the rate
+#: feedforward (otherwise ATC_INPUT_TC's 0.15 s input shaping dominates the response) and the
+#: 2.5 Hz yaw error filter.
+LOOP_PARAMS = {"ATC_RATE_FF_ENAB": 0, "ATC_RAT_YAW_FLTE": 0}
+BASE_PORT = 5760
+
+
+def ardupilot_root(sitl: Path) -> Path:
+    """``<sitl>/ardupilot`` (or ``sitl`` itself) holding ``arducopter`` and ``copter.parm``."""
+    for root in (sitl / "ardupilot", sitl):
+        if (root / "arducopter").is_file() and (root / "copter.parm").is_file():
+            return root
+    raise SitlMissing(f"no ArduPilot SITL (arducopter and copter.parm) under {sitl}")
+
+
+class ArduPilotSitl:
+    """ArduCopter plus our JSON physics, both in a fresh temporary cwd."""
+
+    def __init__(self, sitl: Path, airframe: Airframe, cwd: Path | None = None) -> None:
+        self.root = ardupilot_root(sitl)
+        self.airframe = airframe
+        self.cwd = cwd or temp_cwd("ardupilot")
+        self.physics: StackProcess | None = None
+        self.proc: StackProcess | None = None
+
+    def runtime_params(self) -> dict[str, float]:
+        """Set over MAVLink after boot (shown in the summary as flown)."""
+        return dict(LOOP_PARAMS)
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        """Start the physics, then ArduCopter; wait until its MAVLink port is up."""
+        parm = self.cwd / "mavquad-airframe.parm"
+        parm.write_text("".join(f"{k} {v}\n" for k, v in AIRFRAME_DEFAULTS.items()))
+        self.physics = StackProcess("jsonsim", [sys.executable, "-m",
+                                                "sitl_bridge.stacks.jsonsim", "--airframe-json",
+                                                airframe_json(self.airframe), "--port",
+                                                str(PORT)], self.cwd)
+        self.physics.wait_for_output(r"jsonsim: serving", 30.0)
+        self.proc = StackProcess("arducopter", [
+            str(self.root / "arducopter"), "--model", "JSON:127.0.0.1", "--speedup", "1",
+            "-w", "-I0", "--home", HOME, "--defaults",
+            f"{self.root / 'copter.parm'},{parm}", "--serial0", "tcp:0"], self.cwd)
+        self.proc.wait_for_output(r"5760", timeout_s)
+
+    @property
+    def url(self) -> str:
+        """Where to connect (TCP, the first serial port)."""
+        return f"tcp:127.0.0.1:{BASE_PORT}"
+
+    def logs(self) -> list[Path]:
+        """The DataFlash logs it wrote, oldest first."""
+        return sorted((self.cwd / "logs").glob("*.BIN"), key=lambda p: p.stat().st_mtime)
+
+    def stop(self) -> None:
+        """Stop ArduCopter, then the physics (idempotent)."""
+        for sp in (self.proc, self.physics):
+            if sp is not None:
+                sp.stop()
