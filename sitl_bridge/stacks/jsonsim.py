@@ -121,15 +121,15 @@ class JsonPhysics:
             acc = [0.0, 0.0, 0.0]
         self.t_s += dt_s
         sf = (acc[0], acc[1], acc[2] - G_M_S2)  # specific force, NED
-        # rotate into body axes: R^T sf
+        # rotate into body axes: R^T sf, R = body -> NED (its third column is zx, zy, zz)
         r00 = 1 - 2 * (qy * qy + qz * qz)
         r01 = 2 * (qx * qy - qw * qz)
-        r02 = 2 * (qx * qz + qw * qy)
         r10 = 2 * (qx * qy + qw * qz)
         r11 = 1 - 2 * (qx * qx + qz * qz)
-        r12 = 2 * (qy * qz - qw * qx)
-        body = (r00 * sf[0] + r10 * sf[1] + zx * sf[2], r01 * sf[0] + r11 * sf[1] + zy * sf[2],
-                r02 * sf[0] + r12 * sf[1] + zz * sf[2])
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        body = (r00 * sf[0] + r10 * sf[1] + r20 * sf[2], r01 * sf[0] + r11 * sf[1] + r21 * sf[2],
+                zx * sf[0] + zy * sf[1] + zz * sf[2])
         return {"timestamp": self.t_s, "imu": {"gyro": [p, q, r], "accel_body": list(body)},
                 "position": list(self.pos), "velocity": list(self.vel),
                 "quaternion": [qw, qx, qy, qz]}
