@@ -573,10 +573,20 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.rate_p_scale) and 0 < args.rate_p_scale <= 10):
         raise LinkError(f"--rate-p-scale {args.rate_p_scale} must be in (0, 10]")
+    overrides = {}
+    for text in args.param:
+        name, sep, value = text.partition("=")
+        try:
+            overrides[name.strip()] = float(value)
+        except ValueError:
+            raise LinkError(f"--param {text!r}: give NAME=VALUE with a number") from None
+        if not sep or not name.strip() or not math.isfinite(overrides[name.strip()]):
+            raise LinkError(f"--param {text!r}: give NAME=VALUE with a finite number")
     design = _load_design(args.design)
     install_signal_handlers()
     verdict, summary = run_autopilot(
         args.stack, design, Path(args.out), sitl=args.sitl, rate_p_scale=args.rate_p_scale,
+        overrides=overrides,
         say=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     for ax in summary["axes"]:
         i, p = ax["identified_dominant"], ax["predicted_dominant"]
@@ -758,6 +768,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "$MAVQUAD_SITL_DIR, else <repo>/../shared/sitl)")
     ap.add_argument("--rate-p-scale", type=float, default=1.0,
                     help="scale the uploaded rate P gains (rehearse a mistuned vehicle)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="upload this value too (replaces the exported one; repeatable)")
     ap.set_defaults(func=_cmd_autopilot)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")

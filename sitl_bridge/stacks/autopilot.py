@@ -18,19 +18,21 @@ from typing import Any, Protocol
 from mavquad.design import LoadedDesign, design_hash
 
 from .. import __version__
-from ..client import identify
+from ..client import VehicleInfo, identify
+from ..errors import LinkError, LinkTimeout
 from ..gains import AXIS_NAMES, export_paramfile
 from ..link import Link, open_link
 from ..paramfile import write_params
-from ..params import Flavor
+from ..params import REAL32, Flavor
 from ..record import Recorder
 from ..upload import upload
 from .authority import ardupilot_authority, px4_authority
 from .flight import fly_check, set_params
 from .launch import StackError, sitl_dir
+from .stepid import LoopModel
 from .verdict import check_flight_data, overall
 
-__all__ = ["run_autopilot", "EXIT_CODES"]
+__all__ = ["run_autopilot", "EXIT_CODES", "loop_models"]
 
 #: As check-log: 0 PASS, 1 FAIL, 3 INCONCLUSIVE (2: unusable input, raised before).
 EXIT_CODES = {"PASS": 0, "FAIL": 1, "INCONCLUSIVE": 3}
@@ -55,15 +57,51 @@ def _make_stack(stack: Flavor, sitl: Path, design: LoadedDesign) -> tuple[_Stack
     return ap, ap.runtime_params()
 
 
+def _connect(url: str, timeout_s: float, stop: Callable[[], bool]) -> tuple[Link, VehicleInfo]:
+    """Open the link and find the vehicle, retrying while a just-started stack resets or
+    refuses connections."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        link = None
+        try:
+            link = open_link(url)
+            return link, identify(link, 10.0)
+        except (OSError, LinkError, LinkTimeout) as exc:
+            if link is not None:
+                link.close()
+            if time.monotonic() > deadline or stop():
+                raise StackError(f"no vehicle on {url} within {timeout_s:g} s: {exc}") from None
+            time.sleep(1.0)
+
+
+def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]:
+    """What each axis' real loop adds to the design's, as measured (README, "Real PX4 and
+    ArduPilot in the loop"): on ArduPilot the rate integral I / P; on PX4 nothing beyond the
+    actuator lag (IMU_GYRO_CUTOFF's 40 Hz filter made the prediction worse, not better)."""
+    if stack == "px4":
+        return {}
+    out = {}
+    for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
+        p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
+        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
+    return out
+
+
 def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
-                  rate_p_scale: float = 1.0, stop: Callable[[], bool] = lambda: False,
+                  rate_p_scale: float = 1.0, overrides: dict[str, float] | None = None,
+                  stop: Callable[[], bool] = lambda: False,
                   say: Callable[[str], None] = lambda _m: None) -> tuple[str, dict[str, Any]]:
     """Fly ``design`` on ``stack``; returns the verdict and the summary written to
     ``out/summary.json``. ``rate_p_scale`` scales every uploaded rate P (and so the flown
-    K): a deliberately mistuned vehicle, to see the check FAIL."""
+    K): a deliberately mistuned vehicle, to see the check FAIL. ``overrides`` replace or add
+    uploaded parameters (part of the loop the check predicts)."""
     root = sitl_dir(sitl)
     out.mkdir(parents=True, exist_ok=True)
     pf, issues = export_paramfile(design, stack, __version__)
+    for name, value in (overrides or {}).items():
+        pf.values[name] = value
+        pf.types.setdefault(name, REAL32)
+    model_values = dict(pf.values)  # what the loop is configured to be (before mistuning)
     if rate_p_scale != 1.0:
         for _angle, prefix in AXIS_NAMES[stack]:
             pf.values[prefix + "P"] *= rate_p_scale
@@ -81,8 +119,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         say(f"starting {stack} in {sp.cwd}")
         sp.start()
         say(f"{stack} up after {time.monotonic() - t0:.1f} s; connecting on {sp.url}")
-        link = open_link(sp.url)
-        info = identify(link, 30.0)
+        link, info = _connect(sp.url, 60.0, stop)
         set_params(link, info, extra, say)
         rep = upload(link, pf, design=design, force=rate_p_scale != 1.0,
                      allow_out_of_range=True,
@@ -112,10 +149,11 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         copied.append(str(dst))
     summary["autopilot_logs"] = copied
     shutil.rmtree(sp.cwd, ignore_errors=True)  # its parameters and logs are copied or in DIR
-    checks = check_flight_data(data, design)
+    checks = check_flight_data(data, design, loop_models(stack, model_values))
     verdict = overall(checks)
     summary["verdict"] = verdict
     summary["axes"] = [c.as_dict() for c in checks]
+    summary["doublet_windows_vehicle_s"] = [list(w) for w in data.windows]
     summary["radius"] = float(design.doc["radius"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return verdict, summary

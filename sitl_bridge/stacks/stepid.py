@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, signal
 
-__all__ = ["AxisFit", "fit_axis", "predicted_response", "AXES", "dominant"]
+__all__ = ["AxisFit", "fit_axis", "predicted_response", "AXES", "dominant", "LoopModel",
+           "loop_polynomials"]
 
 AXES = ("roll", "pitch", "yaw")
 #: Resampling rate of the fit, Hz.
@@ -103,15 +104,65 @@ def fit_axis(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
     return AxisFit(_roots(c1, c0), g, sigma, nrmse, len(y))
 
 
+@dataclass(frozen=True)
+class LoopModel:
+    """What a stack adds to the design's loop on one axis (0 = absent).
+
+    ``gyro_lp_hz``: two-pole Butterworth low-pass on the measured rate the rate loop uses
+    (PX4 IMU_GYRO_CUTOFF, ArduPilot INS_GYRO_FILTER); ``target_lp_hz``: one-pole low-pass on
+    the rate target the angle loop hands the rate loop (ArduPilot ATC_RAT_*_FLTT).
+    """
+
+    gyro_lp_hz: float = 0.0
+    target_lp_hz: float = 0.0
+    #: rate-loop integral over proportional gain, 1/s (ArduPilot ATC_RAT_*_I / _P)
+    i_over_p_1_s: float = 0.0
+
+
+def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
+                     model: LoopModel = LoopModel()
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Numerator and denominator of angle / angle setpoint for one axis.
+
+    ``theta = b / (s^2 (tau s + 1)) u``, ``u = k_rate (1 + i / s) (T(s) P_angle (theta_r -
+    theta) - F(s) s theta)`` with ``P_angle = k_angle / k_rate``, F the gyro filter, T the target
+    filter (K in N per rad and N per rad/s, b in 1/(kg m), tau in s).
+    """
+    if model.gyro_lp_hz > 0:
+        wc = 2 * np.pi * model.gyro_lp_hz
+        nf, df = np.array([wc * wc]), np.array([1.0, np.sqrt(2) * wc, wc * wc])
+    else:
+        nf, df = np.array([1.0]), np.array([1.0])
+    if model.target_lp_hz > 0:
+        wt = 2 * np.pi * model.target_lp_hz
+        nt, dt = np.array([wt]), np.array([1.0, wt])
+    else:
+        nt, dt = np.array([1.0]), np.array([1.0])
+    plant = np.polymul([1.0, 0.0, 0.0], [tau_s, 1.0] if tau_s > 0 else [1.0])
+    # a rate-loop PI: u = k_rate (1 + i / s) (error); multiply through by s
+    pi_num = np.array([1.0, model.i_over_p_1_s])
+    if model.i_over_p_1_s > 0:
+        plant = np.polymul(plant, [1.0, 0.0])
+    else:
+        pi_num = np.array([1.0])
+    den = np.polyadd(np.polymul(np.polymul(plant, df), dt),
+                     b * np.polymul(pi_num, np.polyadd(
+                         k_rate * np.polymul(np.polymul([1.0, 0.0], nf), dt),
+                         k_angle * np.polymul(nt, df))))
+    num = b * k_angle * np.polymul(pi_num, np.polymul(nt, df))
+    return np.atleast_1d(num), np.atleast_1d(den)
+
+
 def predicted_response(sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
                        k_angle: float, k_rate: float, b: float, tau_s: float,
-                       start_s: float, end_s: float, lead_s: float = 0.5
+                       start_s: float, end_s: float, lead_s: float = 0.5,
+                       model: LoopModel = LoopModel()
                        ) -> tuple[AxisFit, tuple[complex, ...]]:
-    """The design's loop on one axis simulated on the setpoints, fitted as :func:`fit_axis`
-    fits the flight; also the design loop's own poles (with the lag)."""
+    """The design's loop on one axis (with ``model``'s filters) simulated on the setpoints,
+    fitted as :func:`fit_axis` fits the flight; also that loop's own poles."""
     grid = np.arange(start_s - lead_s, end_s, 1.0 / FIT_HZ)
     r = _resample(sp_t_s, sp_rad, grid, hold=True)
-    den = [tau_s, 1.0, b * k_rate, b * k_angle] if tau_s > 0 else [1.0, b * k_rate, b * k_angle]
-    _, y, _ = signal.lsim(([b * k_angle], den), r - r[0], grid - grid[0])
+    num, den = loop_polynomials(k_angle, k_rate, b, tau_s, model)
+    _, y, _ = signal.lsim((num, den), r - r[0], grid - grid[0])
     poles = tuple(sorted((complex(z) for z in np.roots(den)), key=lambda z: (z.real, z.imag)))
     return fit_axis(grid, np.asarray(y), grid, r, start_s, end_s, lead_s), poles

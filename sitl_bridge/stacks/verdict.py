@@ -1,8 +1,10 @@
 """The pole check of a real-stack flight: identified against predicted, per axis, three verdicts.
 
 Per axis the dominant (slowest) pole of the fitted response is compared with the same fit of
-the design's predicted response (:mod:`.stepid`). With ``r`` the design's retention radius
-and ``sigma`` the identified pole's standard error:
+the design's predicted response (:mod:`.stepid`): the design's K, the actuator lag, and what
+the stack is known to add (its :class:`~.stepid.LoopModel`: on ArduPilot the rate
+integral ATC_RAT_*_I, which cannot be 0 within its documented range). With ``r`` the
+design's retention radius and ``sigma`` the identified pole's standard error:
 
 * the axis is undecided (INCONCLUSIVE) when ``sigma > r`` or the fit explains too little
   (normalised rms residual above :data:`MAX_NRMSE`);
@@ -22,7 +24,7 @@ import numpy as np
 from mavquad.design import LoadedDesign
 
 from .flight import FlightData
-from .stepid import AXES, AxisFit, dominant, fit_axis, predicted_response
+from .stepid import AXES, AxisFit, LoopModel, dominant, fit_axis, predicted_response
 
 __all__ = ["AxisCheck", "check_flight_data", "MAX_NRMSE", "overall"]
 
@@ -39,6 +41,9 @@ class AxisCheck:
     design_loop_poles: tuple[complex, ...]
     distance: float
     verdict: str
+    model: LoopModel
+    #: the same fit of the design's loop with the actuator lag only (no stack model)
+    lag_only: AxisFit
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -52,11 +57,21 @@ class AxisCheck:
                 "distance": round(self.distance, 5),
                 "sigma": round(self.identified.pole_sigma, 5),
                 "nrmse": round(self.identified.nrmse, 5), "gain": round(self.identified.gain, 5),
-                "design_loop_poles_with_lag": [c(z) for z in self.design_loop_poles]}
+                "predicted_loop_poles": [c(z) for z in self.design_loop_poles],
+                "stack_model": {"gyro_lp_hz": self.model.gyro_lp_hz,
+                                "target_lp_hz": self.model.target_lp_hz,
+                                "i_over_p_1_s": round(self.model.i_over_p_1_s, 6)},
+                "lag_only_dominant": c(dominant(self.lag_only.poles)),
+                "lag_only_distance": round(abs(dominant(self.identified.poles)
+                                               - dominant(self.lag_only.poles)), 5)}
 
 
-def check_flight_data(data: FlightData, design: LoadedDesign) -> list[AxisCheck]:
-    """Check every doublet of a flight against the design (see the module docstring)."""
+def check_flight_data(data: FlightData, design: LoadedDesign,
+                      models: dict[int, LoopModel] | None = None) -> list[AxisCheck]:
+    """Check every doublet of a flight against the design (see the module docstring).
+
+    ``models`` gives, per axis index, what the stack adds to the design's loop (default:
+    nothing but the actuator lag)."""
     t = np.asarray(data.t_s)
     e = np.asarray(data.euler_rad, dtype=float).reshape(-1, 3)
     if len(t) < 10 or not data.windows:
@@ -69,9 +84,12 @@ def check_flight_data(data: FlightData, design: LoadedDesign) -> list[AxisCheck]
     out = []
     for axis, start, end in data.windows:
         ident = fit_axis(t, e[:, axis], st, se[:, axis], start, end)
-        pred, raw = predicted_response(st, se[:, axis], float(design.k[axis, 2 * axis]),
-                                       float(design.k[axis, 2 * axis + 1]), float(b[axis]),
-                                       design.airframe.actuator_tau_s, start, end)
+        model = (models or {}).get(axis, LoopModel())
+        args = (st, se[:, axis], float(design.k[axis, 2 * axis]),
+                float(design.k[axis, 2 * axis + 1]), float(b[axis]),
+                design.airframe.actuator_tau_s, start, end)
+        pred, raw = predicted_response(*args, model=model)
+        lag_only = pred if model == LoopModel() else predicted_response(*args)[0]
         dist = abs(dominant(ident.poles) - dominant(pred.poles))
         if ident.pole_sigma > radius or ident.nrmse > MAX_NRMSE:
             verdict = "INCONCLUSIVE"
@@ -79,7 +97,8 @@ def check_flight_data(data: FlightData, design: LoadedDesign) -> list[AxisCheck]
             verdict = "FAIL"
         else:
             verdict = "PASS"
-        out.append(AxisCheck(AXES[axis], ident, pred, raw, float(dist), verdict))
+        out.append(AxisCheck(AXES[axis], ident, pred, raw, float(dist), verdict, model,
+                             lag_only))
     return out
 
 
