@@ -592,7 +592,8 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
         i, p = ax["identified_dominant"], ax["predicted_dominant"]
         print(f"{ax['axis']:<6} identified {i[0]:.3f}{i[1]:+.3f}i  predicted {p[0]:.3f}"
               f"{p[1]:+.3f}i  distance {ax['distance']:.3f} (sigma {ax['sigma']:.3f})  "
-              f"{ax['verdict']}")
+              f"{ax['verdict']}; design's poles {ax['promise']} (lag only "
+              f"{ax['lag_only_distance']:.3f} away)")
     print(f"verdict: {verdict} ({args.stack}; summary in {Path(args.out) / 'summary.json'})")
     return EXIT_CODES[verdict]
 

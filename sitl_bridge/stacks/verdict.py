@@ -44,6 +44,7 @@ class AxisCheck:
     model: LoopModel
     #: the same fit of the design's loop with the actuator lag only (no stack model)
     lag_only: AxisFit
+    radius: float
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -62,8 +63,23 @@ class AxisCheck:
                                 "target_lp_hz": self.model.target_lp_hz,
                                 "i_over_p_1_s": round(self.model.i_over_p_1_s, 6)},
                 "lag_only_dominant": c(dominant(self.lag_only.poles)),
-                "lag_only_distance": round(abs(dominant(self.identified.poles)
-                                               - dominant(self.lag_only.poles)), 5)}
+                "lag_only_distance": round(self.lag_only_distance, 5),
+                "promise": self.promise}
+
+    @property
+    def lag_only_distance(self) -> float:
+        """Identified dominant pole to the design's loop with the lag only, 1/s."""
+        return float(abs(dominant(self.identified.poles) - dominant(self.lag_only.poles)))
+
+    @property
+    def promise(self) -> str:
+        """Whether the real loop keeps the design's poles (its K plus the lag) within the
+        radius: "kept", "missed", or "undecided" (as the verdict decides, on the lag-only
+        prediction)."""
+        if self.verdict == "INCONCLUSIVE":
+            return "undecided"
+        r = self.radius
+        return "missed" if self.lag_only_distance > r + 2 * self.identified.pole_sigma else "kept"
 
 
 def check_flight_data(data: FlightData, design: LoadedDesign,
@@ -98,7 +114,7 @@ def check_flight_data(data: FlightData, design: LoadedDesign,
         else:
             verdict = "PASS"
         out.append(AxisCheck(AXES[axis], ident, pred, raw, float(dist), verdict, model,
-                             lag_only))
+                             lag_only, radius))
     return out
 
 
