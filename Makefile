@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test lint typecheck unit bench clean venv
+.PHONY: demo test lint typecheck unit realstack bench clean venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,11 @@ typecheck: $(STAMP)
 	$(BIN)/mypy mavquad
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not realstack"
+
+# the real PX4 / ArduPilot SITL flights (#13): about 15 min, one stack at a time
+realstack: $(STAMP)
+	$(BIN)/python -m pytest -m realstack
 
 test: lint typecheck unit
 

@@ -138,3 +138,17 @@ def test_px4_mistuned_rate_p_fails(design_json: Path, tmp_path: Path) -> None:
     s = _flight("px4", design_json, tmp_path / "px4-mistuned", "--rate-p-scale", "0.5")
     assert s["verdict"] == "FAIL", s["stdout"]
     assert s["returncode"] == 1
+
+
+def test_ardupilot_flies_the_design_and_its_integral_is_what_moves_yaw(
+        design_json: Path, tmp_path: Path) -> None:
+    s = _flight("ardupilot", design_json, tmp_path / "ardupilot")
+    assert s["verdict"] == "PASS", s["stdout"]  # with the rate integral in the model
+    assert s["returncode"] == 0
+    yaw = next(a for a in s["axes"] if a["axis"] == "yaw")  # type: ignore[attr-defined]
+    assert yaw["verdict"] == "PASS"
+    assert yaw["stack_model"]["i_over_p_1_s"] > 0.5  # ATC_RAT_YAW_I 0.01 over P 0.016
+    # the integral ArduPilot's documented range forces (>= 0.01) moves the yaw pair off the
+    # design's by more than the radius: the promise is missed, and the check says so
+    assert yaw["promise"] == "missed"
+    assert [Path(p).suffix for p in s["autopilot_logs"]] == [".BIN"]  # type: ignore[attr-defined]

@@ -6,9 +6,12 @@ the stack is known to add (its :class:`~.stepid.LoopModel`: on ArduPilot the rat
 integral ATC_RAT_*_I, which cannot be 0 within its documented range). With ``r`` the
 design's retention radius and ``sigma`` the identified pole's standard error:
 
-* the axis is undecided (INCONCLUSIVE) when ``sigma > r`` or the fit explains too little
-  (normalised rms residual above :data:`MAX_NRMSE`);
-* otherwise it FAILs when ``|identified - predicted| > r + 2 sigma``, else PASSes.
+* the axis is undecided (INCONCLUSIVE) when the fit explains too little (normalised rms
+  residual above :data:`MAX_NRMSE`);
+* otherwise it FAILs when ``|identified - predicted| > r + 2 sigma`` (the pole is outside the
+  disc with margin, however wide sigma is), PASSes when the distance is within that and
+  ``sigma <= r`` (the fit is sharp enough to place the pole in the disc), and is INCONCLUSIVE
+  otherwise.
 
 The flight FAILs when any axis FAILs, PASSes when at least one axis PASSes and none FAILs,
 and is INCONCLUSIVE otherwise.
@@ -76,10 +79,8 @@ class AxisCheck:
         """Whether the real loop keeps the design's poles (its K plus the lag) within the
         radius: "kept", "missed", or "undecided" (as the verdict decides, on the lag-only
         prediction)."""
-        if self.verdict == "INCONCLUSIVE":
-            return "undecided"
-        r = self.radius
-        return "missed" if self.lag_only_distance > r + 2 * self.identified.pole_sigma else "kept"
+        return {"PASS": "kept", "FAIL": "missed", "INCONCLUSIVE": "undecided"}[
+            _decide(self.lag_only_distance, self.identified, self.radius)]
 
 
 def check_flight_data(data: FlightData, design: LoadedDesign,
@@ -107,15 +108,18 @@ def check_flight_data(data: FlightData, design: LoadedDesign,
         pred, raw = predicted_response(*args, model=model)
         lag_only = pred if model == LoopModel() else predicted_response(*args)[0]
         dist = abs(dominant(ident.poles) - dominant(pred.poles))
-        if ident.pole_sigma > radius or ident.nrmse > MAX_NRMSE:
-            verdict = "INCONCLUSIVE"
-        elif dist > radius + 2 * ident.pole_sigma:
-            verdict = "FAIL"
-        else:
-            verdict = "PASS"
+        verdict = _decide(dist, ident, radius)
         out.append(AxisCheck(AXES[axis], ident, pred, raw, float(dist), verdict, model,
                              lag_only, radius))
     return out
+
+
+def _decide(distance: float, ident: AxisFit, radius: float) -> str:
+    if ident.nrmse > MAX_NRMSE:
+        return "INCONCLUSIVE"
+    if distance > radius + 2 * ident.pole_sigma:
+        return "FAIL"
+    return "PASS" if ident.pole_sigma <= radius else "INCONCLUSIVE"
 
 
 def overall(checks: list[AxisCheck]) -> str:
