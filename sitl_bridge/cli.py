@@ -1,4 +1,5 @@
-"""The ``sitl-bridge`` command: sim, fly, params, check-log, log, relay, fuzz, campaign, demo.
+"""The ``sitl-bridge`` command: sim, fly, params, check-log, log, relay, fuzz, campaign,
+autopilot, demo.
 
 Thin: parsing, printing and exit codes. Exit codes: 0 done; 1 a pole check FAILed; 2 bad
 input (one line naming the culprit); 3 no vehicle heartbeat; 4 the link failed (mid-flight,

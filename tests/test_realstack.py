@@ -8,6 +8,7 @@ failure. CPU hungry: few, marked ``slow`` and ``realstack``, run one at a time.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -47,6 +48,7 @@ def px4() -> Iterator[object]:
         yield stack
     finally:
         stack.stop()
+        shutil.rmtree(stack.cwd, ignore_errors=True)
 
 
 @pytest.fixture
@@ -63,6 +65,7 @@ def ardupilot(loaded_design: object) -> Iterator[object]:
         yield stack
     finally:
         stack.stop()
+        shutil.rmtree(stack.cwd, ignore_errors=True)
 
 
 def _upload_verify_rollback(url: str, flavor: str, design_json: Path, tmp_path: Path,

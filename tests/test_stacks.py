@@ -151,3 +151,16 @@ def test_step_fit_recovers_known_poles(zeta: float, wn: float) -> None:
     assert np.max(np.abs(np.sort_complex(got) - np.sort_complex(want))) < 0.1 * wn
     assert fit.nrmse < 0.1
     assert math.isfinite(fit.pole_sigma)
+
+
+def test_autopilot_without_binaries_is_one_clear_line(design_json: Path, tmp_path: Path) -> None:
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-m", "sitl_bridge.cli", "autopilot", "--stack",
+                          "ardupilot", "--design", str(design_json), "--out",
+                          str(tmp_path / "o"), "--sitl", str(tmp_path / "none")],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 2
+    assert out.stderr.strip() == (f"sitl-bridge autopilot: error: no SITL folder at "
+                                  f"{tmp_path / 'none'} (--sitl)")
+    assert not (tmp_path / "o").exists()

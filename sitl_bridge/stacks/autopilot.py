@@ -115,6 +115,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                                "range_issues": [str(i) for i in issues]}
     link: Link | None = None
     t0 = time.monotonic()
+    flown = False
     try:
         say(f"starting {stack} in {sp.cwd}")
         sp.start()
@@ -137,10 +138,13 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         finally:
             rec.close()
         summary["mcap"] = str(mcap)
+        flown = True
     finally:
         if link is not None:
             link.close()
         sp.stop()
+        if not flown:  # interrupted or failed: nothing of the stack's cwd is kept
+            shutil.rmtree(sp.cwd, ignore_errors=True)
     logs = sp.logs()
     copied = []
     for src in logs:
