@@ -46,7 +46,8 @@ def main() -> None:
         for name, factor in (("flight_correct.mcap", 1.0), ("flight_mistuned.mcap", 0.5)):
             port = _port()
             sim = subprocess.Popen([sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
-                                    f"udpin:127.0.0.1:{port}", "--lockstep", "--seed", "1"])
+                                    f"udpin:127.0.0.1:{port}", "--lockstep", "--seed", "1",
+                                    "--strict-params"])  # as when the files were made
             try:
                 time.sleep(1.0)
                 gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
