@@ -151,7 +151,7 @@ def test_everything_a_keyed_vehicle_sends_is_signed(key_file: Path) -> None:
         gcs = open_link(f"udpout:127.0.0.1:{port}", signing_key=key)
         try:
             identify(gcs, 5.0)
-            got = _received(gcs, 0.5)
+            got = _received(gcs, 1.2)  # HEARTBEAT and SYS_STATUS come at 1 Hz
         finally:
             gcs.close()
     assert {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"} <= set(got)
