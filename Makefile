@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test test-under-load lint typecheck unit bench mutate clean venv
+.PHONY: demo test test-under-load lint typecheck unit realstack bench mutate clean venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,9 +36,13 @@ typecheck: $(STAMP)
 WORKERS ?= 2
 unit: $(STAMP)
 	@rc=0; \
-	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone" --durations=10 || rc=$$?; \
-	$(BIN)/python -m pytest -m alone --durations=5 || rc=$$?; \
+	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack" --durations=10 || rc=$$?; \
+	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	exit $$rc
+
+# the real PX4 / ArduPilot SITL flights (#13): about 15 min, one stack at a time
+realstack: $(STAMP)
+	$(BIN)/python -m pytest -m realstack
 
 test: lint typecheck unit
 

@@ -1,4 +1,5 @@
-"""The ``sitl-bridge`` command: sim, fly, params, check-log, log, relay, fuzz, campaign, demo.
+"""The ``sitl-bridge`` command: sim, fly, params, check-log, log, relay, fuzz, campaign,
+autopilot, demo.
 
 Thin: parsing, printing and exit codes. Exit codes: 0 done; 1 a pole check FAILed; 2 bad
 input (one line naming the culprit); 3 no vehicle heartbeat; 4 the link failed (mid-flight,
@@ -167,7 +168,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     if args.lockstep_timeout_ms < 0:
         raise LinkError(f"--lockstep-timeout-ms {args.lockstep_timeout_ms} must be >= 0")
     cfg = VehicleConfig(af, args.flavor, args.physics_hz, args.lockstep, args.seed,
-                        args.noise == "default", args.lockstep_timeout_ms / 1000.0)
+                        args.noise == "default", args.lockstep_timeout_ms / 1000.0,
+                        strict_params=args.strict_params)
     veh = Vehicle(cfg, links)
     bound = int(links[0].sock.getsockname()[1])
     try:
@@ -334,7 +336,8 @@ def _params_upload(args: argparse.Namespace) -> int:
                   f"{want[:12]}..., not from {args.design}", file=sys.stderr)
     link = open_link(args.connect, signing_key=_key(args))
     try:
-        report = upload(link, pf, design=design, force=args.force, timeout_s=args.timeout,
+        report = upload(link, pf, design=design, force=args.force,
+                        allow_out_of_range=args.allow_out_of_range, timeout_s=args.timeout,
                         retries=args.retries, rollback_path=rollback_path_for(path),
                         progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     finally:
@@ -639,6 +642,37 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_autopilot(args: argparse.Namespace) -> int:
+    from .stacks.autopilot import EXIT_CODES, run_autopilot
+    from .stacks.launch import install_signal_handlers
+
+    if not (math.isfinite(args.rate_p_scale) and 0 < args.rate_p_scale <= 10):
+        raise LinkError(f"--rate-p-scale {args.rate_p_scale} must be in (0, 10]")
+    overrides = {}
+    for text in args.param:
+        name, sep, value = text.partition("=")
+        try:
+            overrides[name.strip()] = float(value)
+        except ValueError:
+            raise LinkError(f"--param {text!r}: give NAME=VALUE with a number") from None
+        if not sep or not name.strip() or not math.isfinite(overrides[name.strip()]):
+            raise LinkError(f"--param {text!r}: give NAME=VALUE with a finite number")
+    design = _load_design(args.design)
+    install_signal_handlers()
+    verdict, summary = run_autopilot(
+        args.stack, design, Path(args.out), sitl=args.sitl, rate_p_scale=args.rate_p_scale,
+        overrides=overrides,
+        say=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    for ax in summary["axes"]:
+        i, p = ax["identified_dominant"], ax["predicted_dominant"]
+        print(f"{ax['axis']:<6} identified {i[0]:.3f}{i[1]:+.3f}i  predicted {p[0]:.3f}"
+              f"{p[1]:+.3f}i  distance {ax['distance']:.3f} (sigma {ax['sigma']:.3f})  "
+              f"{ax['verdict']}; design's poles {ax['promise']} (lag only "
+              f"{ax['lag_only_distance']:.3f} away)")
+    print(f"verdict: {verdict} ({args.stack}; summary in {Path(args.out) / 'summary.json'})")
+    return EXIT_CODES[verdict]
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -682,6 +716,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lockstep-timeout-ms", type=float, default=0.0,
                    help="lockstep: after this much silence advance one period holding the last "
                    "setpoint, as a lost packet does (0: wait for every tick)")
+    s.add_argument("--strict-params", action="store_true",
+                   help="refuse PARAM_SET values outside the documented ranges, and NaN/inf "
+                   "(default: accept what the flavor's real stack accepts)")
     s.add_argument("--cpu", type=_cpu_arg, help="pin to this CPU, or 'any' (default in "
                    "lockstep: the CPU the streamer picks too, from the port: both on one core)")
     s.set_defaults(func=_cmd_sim)
@@ -731,6 +768,9 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--force", action="store_true",
                     help="upload even outside the certified box or without --design")
     pu.set_defaults(func=_cmd_params, params_func=_params_upload)
+    pu.add_argument("--allow-out-of-range", action="store_true",
+                    help="upload values outside the stack's documented ranges (the real "
+                    "stacks accept them; refused by default)")
     pd = psub.add_parser("download", help="read every parameter into a file")
     pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
     pd.add_argument("-o", "--output", required=True)
@@ -811,6 +851,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start a vehicle and a streamer for every flight (default: warm "
                     "workers keep theirs across loss-free flights)")
     cp.set_defaults(func=_cmd_campaign)
+    ap = sub.add_parser("autopilot", help="fly a design on a real PX4 or ArduPilot SITL, "
+                        "record it and check its poles")
+    ap.add_argument("--stack", choices=("px4", "ardupilot"), required=True)
+    ap.add_argument("--design", required=True)
+    ap.add_argument("--out", required=True, help="folder for summary.json, MCAP and logs")
+    ap.add_argument("--sitl", help="folder holding px4/ and ardupilot/ (default: "
+                    "$MAVQUAD_SITL_DIR, else <repo>/../shared/sitl)")
+    ap.add_argument("--rate-p-scale", type=float, default=1.0,
+                    help="scale the uploaded rate P gains (rehearse a mistuned vehicle)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="upload this value too (replaces the exported one; repeatable)")
+    ap.set_defaults(func=_cmd_autopilot)
     dm = sub.add_parser("demo", help="design, export, fly twice, record, check, report")
     dm.add_argument("--out", default="out")
     dm.set_defaults(func=_cmd_demo)

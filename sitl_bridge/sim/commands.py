@@ -94,6 +94,10 @@ class Commands:
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED, link, addr)
             self.telemetry.send_message("AUTOPILOT_VERSION", link, addr)
+        elif cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
+            # "save the parameters" (as PX4 does); the simulated vehicle holds them in memory
+            self._ack(cmd, mavlink.MAV_RESULT_ACCEPTED if vals[0] == 1.0
+                      else mavlink.MAV_RESULT_UNSUPPORTED, link, addr)
         elif cmd == MAV_CMD_RESET_STATE:
             self._reset(cmd, vals, link, addr)
         elif cmd == MAV_CMD_NEW_FLIGHT and msg.get_type() == "COMMAND_INT":

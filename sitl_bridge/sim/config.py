@@ -40,6 +40,9 @@ class VehicleConfig:
     noise: bool = True
     #: lockstep: advance one period holding the setpoint after this much silence (0 = wait)
     lockstep_timeout_s: float = 0.0
+    #: refuse out-of-range and non-finite PARAM_SET values; by default the vehicle accepts
+    #: what the flavor's real stack accepts (``sitl_bridge.params.store_for``)
+    strict_params: bool = False
 
 
 @dataclass

@@ -22,7 +22,7 @@ from typing import Any
 
 from ..gcs_protocol import data_stream_intervals, ftp_nak, ping_reply, timesync_reply
 from ..link import Address, Link, mavlink
-from ..params import ParamStore, definitions
+from ..params import store_for
 from ..physics import State
 from .body import Body
 from .commands import Commands
@@ -44,7 +44,7 @@ class Vehicle:
         self.links = [links] if isinstance(links, Link) else list(links)
         self.link = self.links[0]
         self.clock = clock
-        self.params = ParamStore(definitions(cfg.flavor))
+        self.params = store_for(cfg.flavor, cfg.strict_params)
         self.stats = Stats()
         self.body = Body(cfg, self.params, self.stats, self.statustext)
         self.telemetry = Telemetry(cfg, self.params, self.body, self.links, self._error_counts)
