@@ -36,7 +36,7 @@ typecheck: $(STAMP)
 WORKERS ?= 2
 unit: $(STAMP)
 	@rc=0; \
-	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack" --durations=10 || rc=$$?; \
+	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
 	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	exit $$rc
 

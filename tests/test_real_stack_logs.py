@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ARDUCOPTER = Path(os.environ.get("ARDUPILOT_SITL",
                                  ROOT / ".." / "shared" / "sitl" / "ardupilot" / "arducopter"))
 DEFAULTS = ARDUCOPTER.parent / "copter.parm"
-pytestmark = [pytest.mark.slow,
+pytestmark = [pytest.mark.slow, pytest.mark.realstack_quick,
               pytest.mark.skipif(not ARDUCOPTER.exists(),
                                  reason=f"ArduPilot SITL not found at {ARDUCOPTER} "
                                         "(set ARDUPILOT_SITL)")]

@@ -19,7 +19,7 @@ import pytest
 from sitl_bridge.paramfile import read_params
 from sitl_bridge.stacks.launch import SitlMissing, sitl_dir
 
-pytestmark = [pytest.mark.slow, pytest.mark.realstack]
+pytestmark = [pytest.mark.slow]
 
 
 def _sitl() -> Path:
@@ -106,11 +106,13 @@ def _upload_verify_rollback(url: str, flavor: str, design_json: Path, tmp_path: 
     assert read_params(down).values[probe] == pytest.approx(probe_default, rel=1e-6)
 
 
+@pytest.mark.realstack_quick
 def test_px4_upload_verify_rollback(px4: object, design_json: Path, tmp_path: Path) -> None:
     _upload_verify_rollback(px4.url, "px4", design_json, tmp_path,  # type: ignore[attr-defined]
                             "MC_ROLLRATE_P", 0.15, 0.9)
 
 
+@pytest.mark.realstack_quick
 def test_ardupilot_upload_verify_rollback(ardupilot: object, design_json: Path,
                                           tmp_path: Path) -> None:
     _upload_verify_rollback(ardupilot.url, "ardupilot", design_json,  # type: ignore[attr-defined]
@@ -127,6 +129,7 @@ def _flight(stack: str, design_json: Path, out: Path, *extra: str) -> dict[str, 
     return summary
 
 
+@pytest.mark.realstack
 def test_px4_flies_the_design_and_the_check_decides(design_json: Path, tmp_path: Path) -> None:
     s = _flight("px4", design_json, tmp_path / "px4")
     assert s["verdict"] == "PASS", s["stdout"]
@@ -137,12 +140,14 @@ def test_px4_flies_the_design_and_the_check_decides(design_json: Path, tmp_path:
     assert s["parameters_flown"]["SIH_KDW"] == 0.0  # type: ignore[index]
 
 
+@pytest.mark.realstack
 def test_px4_mistuned_rate_p_fails(design_json: Path, tmp_path: Path) -> None:
     s = _flight("px4", design_json, tmp_path / "px4-mistuned", "--rate-p-scale", "0.5")
     assert s["verdict"] == "FAIL", s["stdout"]
     assert s["returncode"] == 1
 
 
+@pytest.mark.realstack
 def test_ardupilot_flies_the_design_and_its_integral_is_what_moves_yaw(
         design_json: Path, tmp_path: Path) -> None:
     s = _flight("ardupilot", design_json, tmp_path / "ardupilot")
