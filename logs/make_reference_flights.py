@@ -4,8 +4,7 @@
   onboard with its PX4 parameters, lockstep, seed 1, 10 s from roll 0.3, pitch -0.2, yaw
   0.1 rad with the recorded flight's three further resets. check-log: PASS.
 * ``flight_mistuned.mcap``: the same, but the vehicle's rate P gains were halved behind
-  the design's back (PX4 refuses the ones that fall below its minimum; the sim log says
-  which). check-log: FAIL (the yaw pair about 1.1 rad/s away).
+  the design's back (the vehicle takes every value, as the real PX4 does). check-log: FAIL (the yaw pair about 1.1 rad/s away).
 
     .venv/bin/python logs/make_reference_flights.py
 """
@@ -47,8 +46,7 @@ def main() -> None:
         for name, factor in (("flight_correct.mcap", 1.0), ("flight_mistuned.mcap", 0.5)):
             port = _port()
             sim = subprocess.Popen([sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
-                                    f"udpin:127.0.0.1:{port}", "--lockstep", "--seed", "1",
-                                    "--strict-params"])  # as when the files were made
+                                    f"udpin:127.0.0.1:{port}", "--lockstep", "--seed", "1"])
             try:
                 time.sleep(1.0)
                 gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
