@@ -678,7 +678,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     signal.signal(signal.SIGTERM, _raise_interrupt)  # stop and clean up, as on Ctrl-C
-    res = run_demo(out, lambda m: print(f"sitl-bridge demo: {m}", file=sys.stderr, flush=True))
+    try:
+        res = run_demo(out, lambda m: print(f"sitl-bridge demo: {m}", file=sys.stderr,
+                                            flush=True))
+    except RuntimeError as exc:  # a step that failed says which and why, in one line
+        print(f"sitl-bridge demo: error: {exc}", file=sys.stderr)
+        return 1
     for mode, f in res["flights"].items():
         print(f"{mode}: {f['summary']}")
         print(f"{mode}: pole check {f['check'].verdict}")

@@ -107,7 +107,10 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
                     _step(say, "5/8 upload the PX4 parameters (verified, with rollback copy)")
                     link = open_link(f"udpout:127.0.0.1:{port}")
                     try:
+                        # the export's range issues are in the report; the vehicle, like the
+                        # real PX4, takes a value below a documented minimum
                         rep = upload(link, files["px4"], design=design,
+                                     allow_out_of_range=True,
                                      rollback_path=rollback_path_for(out / "design_px4.params"))
                     finally:
                         link.close()
