@@ -159,6 +159,13 @@ class PostClient:
 
         self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
 
+    def excitation(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+                   normalized: tuple[float, float, float]) -> None:
+        """Forward the known excitation inside a torque setpoint."""
+        from .recorder_proc import _SEVEN, KIND_EXCITATION
+
+        self._send(KIND_EXCITATION, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
     def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
               t_vehicle_s: float | None = None) -> None:
         """Forward an event line."""
