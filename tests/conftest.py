@@ -56,11 +56,16 @@ def default_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.Temp
 @pytest.fixture(scope="session")
 def flown_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
                  paper_airframe: Airframe) -> DesignResult:
-    """The design `mavquad design` makes with no options: the flown plant (20k members)."""
+    """`mavquad design --stack px4` (20k sampled members): the flown plant with the defaults,
+    gains kept within PX4's documented ranges, so that its exported parameters pass the
+    upload's range guard (the tests upload it to PX4-flavoured vehicles and fly it)."""
     from mavquad.design import default_spec
+    from mavquad.stacks import STACK_LIMITS
 
     return _once_per_run(request, tmp_path_factory, "flown_design",
-                         lambda: run_design(default_spec(paper_airframe), samples=20_000))
+                         lambda: run_design(default_spec(paper_airframe,
+                                                         limits=STACK_LIMITS["px4"]),
+                                            samples=20_000))
 
 
 @pytest.fixture

@@ -234,7 +234,7 @@ def test_never_armed_dataflash_is_inconclusive() -> None:
     assert doc["verdict"] == "INCONCLUSIVE"
     assert any("never armed" in r for r in doc["reasons"])
     assert doc["flavor"] == "ardupilot"
-    assert len(doc["param_poles"]) == 6
+    assert len(doc["param_poles"]) == 9  # the flown plant: 6 + the 3 actuator lags
     assert "check" not in doc  # no pole table presented as evidence
 
 
@@ -446,13 +446,13 @@ def test_ulog_with_known_poles_passes_or_fails(tmp_path: Path, design_json: Path
         for i in range(3):
             k[i, 2 * i + 1] *= 0.5
     path = tmp_path / "flight.ulg"
-    write_flight(path, k, design.airframe)
+    write_flight(path, k, design.airframe, flight_s=12.0)
     res = run("check-log", str(path), "--design", str(design_json), "--json")
     doc = json.loads(res.stdout)
     # the precheck lets it through: armed, flown, 250 Hz, input known, setpoint held
-    assert doc["reasons"] == []
+    assert doc["precheck_reasons"] == []
     assert any("attitude setpoint spans" in f for f in doc["facts"])
-    assert doc["flown_s"][0][1] - doc["flown_s"][0][0] == pytest.approx(8.0, abs=0.6)
+    assert doc["flown_s"][0][1] - doc["flown_s"][0][0] == pytest.approx(12.0, abs=0.6)
     if mistuned:
         assert res.returncode == 1, res.stdout
         assert doc["verdict"] == "FAIL"
@@ -465,7 +465,7 @@ def test_ulog_with_known_poles_passes_or_fails(tmp_path: Path, design_json: Path
         assert doc["param_differences"] == []
     from sitl_bridge.logs.stackparams import closed_loop_poles as poles_of
 
-    assert len(doc["param_poles"]) == 6
+    assert len(doc["param_poles"]) == 9  # the flown plant: 6 + the 3 actuator lags
     assert sorted(poles_of(k, design.airframe), key=lambda z: (z.real, z.imag)) == pytest.approx(
         sorted((complex(*p) for p in doc["param_poles"]), key=lambda z: (z.real, z.imag)),
         abs=1e-3)  # the poles the log's (float32) parameters give are the flown K's

@@ -66,13 +66,14 @@ def test_export_carries_design_identity(exported: Path, design_json: Path) -> No
         assert pf.values[n] == pytest.approx(v, rel=1e-7)  # float32 in the file
 
 
-def test_strict_export_refuses_out_of_range(design_json: Path, tmp_path: Path) -> None:
-    out = bridge("params", "export", str(design_json), "--flavor", "ardupilot", "--strict",
+def test_strict_export_refuses_out_of_range(ideal_design_json: Path, tmp_path: Path) -> None:
+    # the paper's-plant design: its pitch pair needs an angle P of 2.38 on ArduPilot
+    out = bridge("params", "export", str(ideal_design_json), "--flavor", "ardupilot", "--strict",
                  "-o", str(tmp_path / "a.parm"))
     assert out.returncode == 2
     assert "ATC_ANG_PIT_P = 2.37572 outside [3, 12]" in out.stderr
     assert not (tmp_path / "a.parm").exists()
-    lax = bridge("params", "export", str(design_json), "--flavor", "ardupilot",
+    lax = bridge("params", "export", str(ideal_design_json), "--flavor", "ardupilot",
                  "-o", str(tmp_path / "a.parm"))
     assert lax.returncode == 0
     assert "warning: ATC_RAT_YAW_P" in lax.stderr

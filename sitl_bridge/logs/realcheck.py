@@ -64,6 +64,9 @@ class RealCheck:
         # the keys of our own recordings' document, so one reader handles both: empty when
         # nothing was identified (no pole table is evidence then)
         inner = self.check.to_json() if self.check is not None else {}
+        doc["precheck_reasons"] = list(self.reasons)
+        doc["reasons"] = self.reasons + [r for r in inner.get("reasons", [])
+                                         if r not in self.reasons]
         for key in ("identified_poles", "sigma", "predicted_poles", "matches", "residues"):
             doc[key] = inner.get(key, [])
         if self.check is not None:
@@ -128,6 +131,9 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     for a, b in pc.flown_s:
         keep |= (log.t_state_s >= a) & (log.t_state_s <= b)
     flown = dataclasses.replace(log, t_state_s=log.t_state_s[keep], states=log.states[keep])
+    # the logged controller output is not given to the fit as a known input yet: tried on a
+    # synthetic ULog with a known PRBS, the known-input fit missed the poles by 0.5 rad/s (not
+    # understood); the state-feedback fit of the free response is used
     res.check = check_flight(flown, design)
     res.verdict = res.check.verdict
     return res

@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
-from mavquad.model import input_matrix, nominal_a
+from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant
+from mavquad.plant import closed_loop_poles as plant_poles
 
 from ..gains import AXIS_NAMES, k_to_params, params_to_k
 from ..params import Flavor
@@ -44,13 +45,13 @@ def log_gains(params: Mapping[str, float], airframe: Airframe
 
 
 def closed_loop_poles(k: NDArray[np.float64], airframe: Airframe) -> NDArray[np.complex128]:
-    """Eigenvalues of ``A - B K`` on (7)-(8) for ``airframe``'s b, rad/s, sorted by real part.
+    """Poles of ``u = -K x`` on the flown plant of ``airframe`` (its actuator lag, a 250 Hz
+    hold: :mod:`mavquad.plant`, as the design predicts them), rad/s, sorted by real part.
 
-    The stacks' D terms, filters, integrators and the actuator lag are not in this model.
+    The stacks' D terms, filters and integrators are not in this model.
     """
-    a = nominal_a()
-    b = input_matrix(airframe.b())
-    poles = np.linalg.eigvals(a - b @ np.asarray(k, dtype=float))
+    plant = FlownPlant(airframe.actuator_tau_s, DEFAULT_RATE_HZ, 0)
+    poles = plant_poles(np.asarray(k, dtype=float), airframe.b(), plant)[0]
     return np.asarray(sorted(poles, key=lambda z: (z.real, z.imag)), dtype=complex)
 
 
