@@ -4,7 +4,8 @@
   onboard with its PX4 parameters, lockstep, seed 1, 10 s from roll 0.3, pitch -0.2, yaw
   0.1 rad with the recorded flight's three further resets. check-log: PASS.
 * ``flight_mistuned.mcap``: the same, but the vehicle's rate P gains were halved behind
-  the design's back (the vehicle takes every value, as the real PX4 does). check-log: FAIL (the yaw pair about 1.1 rad/s away).
+  the design's back (the vehicle takes every value, as the real PX4 does). check-log: FAIL
+  (the retained poles about 1 rad/s away).
 
     .venv/bin/python logs/make_reference_flights.py
 """
