@@ -74,16 +74,30 @@ def test_airframe_for_replaces_only_what_is_varied() -> None:
                                                               af.actuator_tau_s)
 
 
-def test_predicted_poles_without_lag_are_the_design_poles(loaded_design: LoadedDesign) -> None:
-    from dataclasses import replace
+def test_predicted_poles_on_the_nominal_airframe_are_the_design_flown_poles(
+        loaded_design: LoadedDesign) -> None:
+    from mavquad.plant import FlownPlant
 
-    af = replace(loaded_design.airframe, actuator_tau_s=0.0, omega_r_rad_s=0.0)
-    pred = predicted_poles(loaded_design, af)
-    for d in loaded_design.desired:  # the design retains them within its radius
-        assert min(abs(p - d) for p in pred) <= loaded_design.radius
-    lagged = predicted_poles(loaded_design, loaded_design.airframe)
-    assert lagged.shape == (6,)
-    assert np.all(lagged.real < 0)
+    pred = predicted_poles(loaded_design, loaded_design.airframe)
+    assert pred.shape == (6,)
+    for d in loaded_design.desired:  # retained exactly, but for Table I's rotor coupling
+        assert min(abs(p - d) for p in pred) < 0.01
+    # independent: python-control's ZOH discretisation of each axis with the 20 ms lag, with
+    # the rotor coupling of Table I (0.12 1/s) left out, moves the retained poles by far less
+    # than the radius
+    import control
+
+    af, k, out = loaded_design.airframe, loaded_design.k, []
+    for i, b in enumerate(af.b()):
+        a = np.array([[0, 1, 0], [0, 0, b], [0, 0, -1 / af.actuator_tau_s]])
+        bm = np.array([[0], [0], [1 / af.actuator_tau_s]])
+        c = np.array([[k[i, 2 * i], k[i, 2 * i + 1], 0.0]])
+        sysd = control.c2d(control.ss(a, bm, c, 0), 1 / 250, "zoh")
+        out.extend(np.log(np.asarray(control.poles(control.feedback(sysd, 1)), dtype=complex))
+                   * 250)
+    for d in loaded_design.desired:
+        assert min(abs(p - d) for p in out) < 0.01
+    assert FlownPlant().rate_hz == 250.0
 
 
 def _row(i: int, verdict: str, ixx: float, gamma_ok: bool = True, pred_ok: bool = False
@@ -139,10 +153,13 @@ def test_20_flight_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path
     report = (out / "report.md").read_text()
     assert _report_number(report, r"flown and pole-checked: (\d+) of 20") == len(checked)
     assert _report_number(report, r"\*\*PASS (\d+), FAIL") == passed
-    assert _report_number(report, r"FAIL (\d+): pass rate") == len(checked) - passed
+    failed = sum(r["verdict"] == "FAIL" for r in checked)
+    assert _report_number(report, r"FAIL (\d+), INCONCLUSIVE") == failed
+    undecided = len(checked) - passed - failed
+    assert _report_number(report, r"INCONCLUSIVE (\d+): pass rate") == undecided
     rate = _report_number(report, r"pass rate ([\d.]+) %")
     assert rate == pytest.approx(100 * passed / len(checked), abs=0.01)
-    gamma_bad = sum(not r["gamma_ok"] for r in checked)
+    gamma_bad = sum(r["verdict"] in ("PASS", "FAIL") and not r["gamma_ok"] for r in checked)
     assert _report_number(report, r"residues right of gamma: (\d+) flights") == gamma_bad
     pred_ok = sum(r["pred_ok"] for r in checked)
     assert _report_number(report, r"exactly\): (\d+) of") == pred_ok
