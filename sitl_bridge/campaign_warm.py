@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -226,7 +227,10 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
             row["status"], row["detail"] = "crashed", flown.get("detail", "")
         row["wall_s"] = flown.get("wall_s")
     except WarmError as exc:
-        if _STOPPING.is_set():
+        # a warm streamer leaves mid-flight on its own only when told to stop (Ctrl-C or
+        # SIGTERM reach it with the campaign's process group, maybe before this worker hears
+        # of it): a clean or signalled exit is an interruption, which a rerun flies again
+        if _STOPPING.is_set() or ww.proc.poll() in (0, 130, -signal.SIGTERM, -signal.SIGINT):
             row["status"] = "interrupted"
             return row
         ww.close()  # started afresh for the next flight

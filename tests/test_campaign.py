@@ -244,8 +244,10 @@ def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
     import time
 
     out = tmp_path / "cut"
-    args = ("campaign", "--design", str(design_json), "--flights", "8", "--workers", "2",
-            "--out", str(out))
+    # 16 flights of 20 s: long enough that the signal lands mid-campaign however fast the
+    # warm workers fly
+    args = ("campaign", "--design", str(design_json), "--flights", "16", "--workers", "2",
+            "--duration", "20", "--out", str(out))
     proc = subprocess.Popen(bridge(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.monotonic() + 120
@@ -259,13 +261,13 @@ def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
     assert "the same command resumes" in err
     assert _flight_processes(out) == []  # no vehicle, streamer or relay left behind
     kept = len(list(out.glob("flights/flight_????.json")))
-    assert 2 <= kept < 8
+    assert 2 <= kept < 16
     again = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=300,
                            check=False)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert f"8/8 flights ({kept} already done)" in again.stderr
+    assert f"16/16 flights ({kept} already done)" in again.stderr
     rows = [json.loads(p.read_text()) for p in sorted(out.glob("flights/flight_????.json"))]
-    assert [r["index"] for r in rows] == list(range(8))
+    assert [r["index"] for r in rows] == list(range(16))
     assert all(r["status"] == "ok" for r in rows)  # the cut flights were flown again
 
 

@@ -19,7 +19,6 @@ from pymavlink import mavutil
 from sitl_procs import bridge, free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
-from mavquad.model import input_matrix, nominal_a
 from sitl_bridge.gains import k_to_params, params_to_k
 from sitl_bridge.link import mavlink
 from sitl_bridge.record import Recorder
@@ -149,7 +148,18 @@ def test_tampered_flight_fails_near_the_gains_flown(design_json: Path, tmp_path:
     assert res["verdict"] == "FAIL"
     assert flown_params["MC_YAWRATE_P"] == pytest.approx(tampered["MC_YAWRATE_P"], rel=1e-6)
     flown = params_to_k(flown_params, d.airframe, "px4")
-    expected = np.linalg.eigvals(nominal_a() - input_matrix(d.airframe.b()) @ flown)
+    # the gains actually flown, on the flown plant (python-control's ZOH of each lagged axis:
+    # independent of mavquad.plant)
+    import control
+
+    tau, expected_l = d.airframe.actuator_tau_s, []
+    for i, b in enumerate(d.airframe.b()):
+        a = np.array([[0, 1, 0], [0, 0, b], [0, 0, -1 / tau]])
+        c = np.array([[flown[i, 2 * i], flown[i, 2 * i + 1], 0.0]])
+        sysd = control.c2d(control.ss(a, np.array([[0], [0], [1 / tau]]), c, 0), 0.004, "zoh")
+        expected_l.extend(np.log(np.asarray(control.poles(control.feedback(sysd, 1)),
+                                            dtype=complex)) / 0.004)
+    expected = np.array(expected_l)
     ident = np.array([complex(*p) for p in res["identified_poles"]])
     dominant = [p for p in expected if p.real > -4]
     for p in dominant:  # the poles of the gains actually flown (within 10 % of |p|)
