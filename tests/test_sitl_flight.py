@@ -13,11 +13,13 @@ from pymavlink import mavutil
 from sitl_procs import bridge, fly, free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
-from mavquad.response import linear_response
 
-#: |telemetry - linear prediction| allowed at 0.25, 0.5 and 1.0 s, rad. Covers the
-#: 20 ms actuator lag, the rotor gyro coupling, body vs Euler rates and 0.002 rad noise.
-PREDICTION_TOL_RAD = 0.02
+#: |telemetry - flown-plant prediction| allowed at 0.25, 0.5 and 1.0 s, rad. The prediction
+#: (lag and hold, linear) leaves out the rotor gyro coupling, body vs Euler rates at 0.3 rad,
+#: the real-time loop's sub-period latency and 0.002 rad noise: measured 0.012-0.036 rad
+#: over runs on a busy machine; the same flight with the rate gains halved is off by more
+#: than 0.1 rad at 0.25 s.
+PREDICTION_TOL_RAD = 0.04
 #: Largest |angle| allowed over t in [2, 10] s once converged, rad.
 SETTLED_TOL_RAD = 0.015
 
@@ -26,12 +28,40 @@ def _trace(path: Path) -> np.ndarray:
     return np.loadtxt(path, delimiter=",", skiprows=1)
 
 
+def _flown_response(k: np.ndarray, b: np.ndarray, tau_s: float, period_s: float = 0.004,
+                    t_end_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's initial-condition response on the plant that flies: each axis's lag,
+    the command -K x held for a period (ZOH), by the exact matrix exponential."""
+    from scipy.linalg import expm
+
+    from mavquad.response import PAPER_X0
+
+    a = np.zeros((9, 9))
+    bm = np.zeros((9, 3))
+    for i in range(3):
+        a[2 * i, 2 * i + 1] = 1.0
+        a[2 * i + 1, 6 + i] = b[i]
+        a[6 + i, 6 + i] = -1.0 / tau_s
+        bm[6 + i, i] = 1.0 / tau_s
+    aug = np.zeros((12, 12))
+    aug[:9, :9], aug[:9, 9:] = a * period_s, bm * period_s
+    e = expm(aug)
+    phi, gam = e[:9, :9], e[:9, 9:]
+    n = int(round(t_end_s / period_s)) + 1
+    x = np.zeros(9)
+    x[:6] = PAPER_X0
+    out = np.zeros((n, 6))
+    for j in range(n):
+        out[j] = x[:6]
+        x = phi @ x + gam @ (-k @ x[:6])
+    return out, np.arange(n) * period_s
+
+
 def _check_against_design(trace: np.ndarray, design_path: Path) -> None:
     d = design_from_dict(json.loads(design_path.read_text()))
     t = trace[:, 0]
     assert t[-1] >= 9.9
-    grid = np.linspace(0, 3, 3001)
-    pred = linear_response(d.k, d.airframe.b(), grid).x
+    pred, grid = _flown_response(d.k, d.airframe.b(), d.airframe.actuator_tau_s)
     for tt in (0.25, 0.5, 1.0):
         i = int(np.argmin(np.abs(t - tt)))
         j = int(np.argmin(np.abs(grid - t[i])))
