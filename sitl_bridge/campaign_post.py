@@ -30,7 +30,7 @@ from .campaign import FlightPlan, _add_check, _add_theory, _base_row, _write_jso
 from .link import mavlink
 from .logcheck import LogError, check_flight, read_log
 from .record import Recorder
-from .recorder_proc import _HEADER, KIND_START, _read_exact, _record
+from .recorder_proc import _HEADER, KIND_START, RecordForwarder, _read_exact, _record
 from .vary import airframe_for
 
 __all__ = ["KIND_END", "PostClient", "main"]
@@ -83,7 +83,7 @@ def check_and_write_row(job: dict[str, Any], mcap: Path, wall_s: float) -> dict[
     return row
 
 
-class PostClient:
+class PostClient(RecordForwarder):
     """The streamer's side of the worker's :mod:`sitl_bridge.campaign_post` child: the
     methods of :class:`~sitl_bridge.recorder_proc.RecorderClient`, one flight after another
     on one pipe, and nothing waits at the end of a flight."""
@@ -137,41 +137,6 @@ class PostClient:
                 self._last_flush = now
         except (BrokenPipeError, ValueError):
             raise RecordingError(f"the recording child {self.proc.pid} stopped") from None
-
-    def mavlink(self, msg: Any, direction: str) -> None:
-        """Forward one MAVLink frame."""
-        from .recorder_proc import KIND_RX, KIND_TX
-
-        buf = msg.get_msgbuf()
-        if buf:
-            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
-
-    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
-        """Forward a state sample."""
-        from .recorder_proc import _SEVEN, KIND_STATE
-
-        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
-
-    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-               normalized: tuple[float, float, float]) -> None:
-        """Forward a torque setpoint."""
-        from .recorder_proc import _SEVEN, KIND_TORQUE
-
-        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
-
-    def excitation(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-                   normalized: tuple[float, float, float]) -> None:
-        """Forward the known excitation inside a torque setpoint."""
-        from .recorder_proc import _SEVEN, KIND_EXCITATION
-
-        self._send(KIND_EXCITATION, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
-
-    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
-              t_vehicle_s: float | None = None) -> None:
-        """Forward an event line."""
-        from .recorder_proc import KIND_EVENT
-
-        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
 
     def finish(self, flown: bool, wall_s: float) -> None:
         """The flight ended (``flown``: to its end, so the child checks it)."""

@@ -66,7 +66,40 @@ def _away_from_us(pid: int) -> None:
         pass
 
 
-class RecorderClient:
+class RecordForwarder:
+    """What a streamer records, as records on a pipe: the methods of
+    :class:`~sitl_bridge.record.Recorder`, over a subclass's ``_send(kind, payload)``."""
+
+    def _send(self, kind: int, payload: bytes) -> None:
+        raise NotImplementedError
+
+    def mavlink(self, msg: Any, direction: str) -> None:
+        """Forward one MAVLink frame (as packed or received)."""
+        buf = msg.get_msgbuf()
+        if buf:
+            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
+
+    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
+        """Forward a state sample."""
+        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
+
+    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+               normalized: tuple[float, float, float]) -> None:
+        """Forward a torque setpoint."""
+        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
+    def excitation(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
+                   normalized: tuple[float, float, float]) -> None:
+        """Forward the known excitation inside a torque setpoint."""
+        self._send(KIND_EXCITATION, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
+
+    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
+              t_vehicle_s: float | None = None) -> None:
+        """Forward an event line."""
+        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
+
+
+class RecorderClient(RecordForwarder):
     """The streamer's side: same methods as :class:`~sitl_bridge.record.Recorder`."""
 
     def __init__(self, path: str | Path, *, design_doc: Mapping[str, Any] | None = None,
@@ -113,31 +146,6 @@ class RecorderClient:
         return RecordingError(f"recording to {self.path} failed: "
                               f"{reason or f'recorder exited with {self._proc.returncode}'}; "
                               f"the file is readable up to its last complete chunk")
-
-    def mavlink(self, msg: Any, direction: str) -> None:
-        """Forward one MAVLink frame (as packed or received)."""
-        buf = msg.get_msgbuf()
-        if buf:
-            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
-
-    def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
-        """Forward a state sample."""
-        self._send(KIND_STATE, _SEVEN.pack(t_vehicle_s, *x))
-
-    def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-               normalized: tuple[float, float, float]) -> None:
-        """Forward a torque setpoint."""
-        self._send(KIND_TORQUE, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
-
-    def excitation(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
-                   normalized: tuple[float, float, float]) -> None:
-        """Forward the known excitation inside a torque setpoint."""
-        self._send(KIND_EXCITATION, _SEVEN.pack(t_vehicle_s, *torque_nm, *normalized))
-
-    def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
-              t_vehicle_s: float | None = None) -> None:
-        """Forward an event line."""
-        self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
 
     def close(self) -> None:
         """End the pipe and wait for the child to finish the file."""
