@@ -175,7 +175,12 @@ def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) ->
                                        "--record", str(path), "--flush-interval", "0.5"),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
-        time.sleep(6.0)
+        deadline = time.monotonic() + 60  # start-up (imports, arming) varies with the load:
+        while not (path.exists() and path.stat().st_size > 0):  # its first chunk is the flight
+            assert time.monotonic() < deadline, "no recording within 60 s"
+            assert proc.poll() is None
+            time.sleep(0.05)
+        time.sleep(6.0)  # the recording is open: about 6 s of real-time arming and flight
         os.killpg(proc.pid, signal.SIGKILL)  # the streamer and its recorder child
         proc.wait(timeout=10)
     assert path.stat().st_size > 0
@@ -186,7 +191,7 @@ def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) ->
     assert "recovered" in chk.stderr
     info = run("log", "info", str(path))
     assert "NOT closed cleanly" in info.stdout
-    # about 6 s flown, at most about a second lost: most of the state is there
+    # about 5-6 s flown, at most about a second lost: most of the state is there
     n_state = int([ln for ln in info.stdout.splitlines() if ln.startswith("/state")][0].split()[1])
     assert n_state > 3.5 * 250
 
