@@ -447,8 +447,15 @@ def _worker_cpu() -> int | None:
 def _flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
                  pin: bool) -> dict[str, Any]:
     """A flight on a Dask worker: whatever goes wrong there is a result, not a lost flight."""
+    return flight_as_result(run_flight, plan, cfg, design_text, out_dir, pin)
+
+
+def flight_as_result(fly: Callable[..., dict[str, Any]], plan: FlightPlan, cfg: CampaignConfig,
+                     design_text: str, out_dir: str, pin: bool) -> dict[str, Any]:
+    """``fly(plan, cfg, design_text, out_dir, cpu)``, any exception turned into the flight's
+    row (written), or an "interrupted" row while the campaign stops."""
     try:
-        return run_flight(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
+        return fly(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
     except Exception as exc:  # noqa: BLE001 - reported as the flight's result
         if _STOPPING.is_set():
             return {"index": plan.index, "status": "interrupted"}

@@ -47,8 +47,8 @@ from .campaign import (
     FlightPlan,
     _add_theory,
     _base_row,
-    _worker_cpu,
     _write_json_atomically,
+    flight_as_result,
 )
 from .errors import BridgeError
 from .vary import airframe_for
@@ -251,18 +251,7 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
 def _warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
                       pin: bool) -> dict[str, Any]:
     """A warm flight on a Dask worker (or a loop's thread); any failure is its result."""
-    try:
-        return run_flight_warm(plan, cfg, design_text, out_dir, _worker_cpu() if pin else None)
-    except Exception as exc:  # noqa: BLE001 - reported as the flight's result
-        if _STOPPING.is_set():
-            return {"index": plan.index, "status": "interrupted"}
-        row = _base_row(plan, None)
-        row["status"], row["detail"] = "crashed", f"on the worker: {type(exc).__name__}: {exc}"
-        try:
-            _write_json_atomically(Path(out_dir) / "flights" / f"{plan.stem}.json", row)
-        except OSError:
-            pass
-        return row
+    return flight_as_result(run_flight_warm, plan, cfg, design_text, out_dir, pin)
 
 
 # -- the warm streamer process ------------------------------------------------------------
