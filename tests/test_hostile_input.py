@@ -82,6 +82,9 @@ def test_vehicle_survives_100k_fuzzed_frames_then_flies_a_passing_flight(
     assert "verdict: PASS" in ck.stdout
 
 
+# a flood of 100,000 frames competes for the CPU with the parallel part of the suite: there its
+# telemetry watchdog fired (1 run in 3); alone it passed every run
+@pytest.mark.alone
 def test_streamer_survives_100k_fuzzed_frames_mid_flight(design_json: Path,
                                                           tmp_path: Path) -> None:
     """Lockstep, so what is judged is what the hostile frames did to the flight, not what a
