@@ -93,8 +93,8 @@ def test_streamer_survives_100k_fuzzed_frames_mid_flight(design_json: Path,
     log = tmp_path / "fuzzed.mcap"
     with running_sim(vport, "--lockstep"):
         with running_relay(vport, rport, "--fuzz-down", str(FRAMES), "--fuzz-rate", "20000",
-                           "--fuzz-after", "1", "--seed", "12") as relay:
-            out = fly(rport, design_json, "--duration", "8", "--record", str(log))
+                           "--fuzz-after", "0.2", "--seed", "12") as relay:
+            out = fly(rport, design_json, "--duration", "60", "--record", str(log))
         after = fly(vport, design_json, "--duration", "10", "--record",
                     str(tmp_path / "after.mcap"))
     # what the relay managed to inject during the flight: the rate is a promise that a busy
