@@ -79,7 +79,8 @@ def check_and_write_row(job: dict[str, Any], mcap: Path, wall_s: float) -> dict[
         _add_check(row, res)
     except LogError as exc:
         row["status"], row["detail"] = "check-failed", str(exc)
-    _write_json_atomically(Path(job["row"]), row)
+    # exclusive: a flight its supervisor gave up on (a timeout) has its row already
+    _write_json_atomically(Path(job["row"]), row, exclusive=True)
     return row
 
 

@@ -230,15 +230,18 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
         # a warm streamer leaves mid-flight on its own only when told to stop (Ctrl-C or
         # SIGTERM reach it with the campaign's process group, maybe before this worker hears
         # of it): a clean or signalled exit is an interruption, which a rerun flies again
-        try:  # its stdout closes a moment before the process can be reaped
-            code = ww.proc.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            code = None
+        timed_out = "within" in str(exc)
+        code = None
+        if not timed_out:
+            try:  # its stdout closes a moment before the process can be reaped
+                code = ww.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                pass
         if _STOPPING.is_set() or code in (0, 130, -signal.SIGTERM, -signal.SIGINT):
             row["status"] = "interrupted"
             return row
         ww.close()  # started afresh for the next flight
-        if "within" in str(exc):
+        if timed_out:
             row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
         else:
             row["status"], row["detail"] = "crashed", f"warm worker: {exc}"
