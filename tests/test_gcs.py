@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import queue
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -76,6 +77,15 @@ def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) ->
     with running_sim(api, "--lockstep", "--gcs", f"udpin:127.0.0.1:{gport}") as sim:
         conn = _gcs(gport)
         try:
+            # lockstep flies ~30x real time, so a GCS taking the default streams gets ~10k
+            # datagrams/s: it asks for what it reads and keeps a deeper socket buffer, as a
+            # real one would (under load the default 208 kB buffer overflowed: 1 s gaps)
+            conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)  # type: ignore[attr-defined]
+            for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                           mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                           mavlink.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET):
+                conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,  # type: ignore[attr-defined]
+                                           msg_id, -1, 0, 0, 0, 0, 0)
             conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,  # type: ignore[attr-defined]
                                        mavlink.MAVLINK_MSG_ID_ATTITUDE, 50_000, 0, 0, 0, 0, 0)
             conn.mav.param_request_list_send(1, 1)  # type: ignore[attr-defined]
