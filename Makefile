@@ -62,11 +62,18 @@ test-under-load: $(STAMP)
 
 # Mutation testing of the pure core (not part of `make test` nor CI; configured in
 # pyproject.toml [tool.mutmut]): a fresh run, then the survivors listed (README, Testing).
+# `make mutate`: mutmut over the pure core, one module at a time, each against its fast tests
+# ([tool.mutmut.per_module] in pyproject.toml); `make mutate MODULE=mavquad/charpoly.py`: one.
+# Results and cache per module in mutants/<stem>/ (`rm -rf mutants` for a fresh count).
+MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py \
+	mavquad/certify.py mavquad/verdict.py mavquad/plant.py mavquad/spread.py mavquad/flown.py \
+	sitl_bridge/gains.py
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
-	rm -rf mutants
-	$(BIN)/mutmut run --max-children 2
-	$(BIN)/mutmut results
+	for m in $(or $(MODULE),$(MUTATE_MODULES)); do \
+		$(BIN)/python tools/mutate.py $$m run --max-children 2 || exit 1; \
+		echo "== $$m: not killed"; $(BIN)/python tools/mutate.py $$m results || exit 1; \
+	done
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/spread.py
