@@ -1,0 +1,126 @@
+"""Tests written against the mutants of ``mavquad/retention.py`` that survived its tests (#17,
+``make mutate MODULE=mavquad/retention.py``). References computed here: the one-line
+messages a user sees (each rule of the spec at and just past its boundary), the axis
+quadratics ``s^2 + b k_rate s + b k_angle`` solved by the quadratic formula, and the
+per-axis pole positions written out by hand.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavquad.airframe import Airframe
+from mavquad.errors import DesignInputError, InfeasibleDesign
+from mavquad.retention import DesignSpec, plan_axes, retention_margins
+
+AF = Airframe.paper()
+B = AF.b()
+PAIR = (complex(-2, 2), complex(-2, -2))
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"desired": ()}, "give at least one desired pole"),
+    ({"desired": (-4, -5, -6, -7, -8, -9, -10), "gamma": -10.0},
+     "7 desired poles for a 6th-order plant"),
+    ({"desired": (complex(math.nan, 0),)}, "desired pole nan is not finite"),
+    ({"desired": (complex(-2, math.inf), complex(-2, -math.inf))},
+     "desired pole -2+infi is not finite"),
+    ({"desired": (0.0,)},
+     "desired pole 0 is not in the open left half plane (real part must be negative)"),
+    ({"desired": (complex(-2, 2), complex(-2, -2.5))},
+     "desired pole -2+2i has no conjugate -2-2i; complex poles come in pairs"),
+    ({"desired": PAIR, "gamma": math.nan}, "gamma line must be finite, got nan"),
+    ({"desired": PAIR, "gamma": -1.5},
+     "gamma line -1.5 is right of desired pole -2+2i: residue poles would be allowed to be "
+     "more dominant than the poles you retain"),
+    ({"desired": PAIR, "radius": 0.0}, "radius must be positive, got 0.0"),
+    ({"desired": PAIR, "radius": math.nan}, "radius must be positive, got nan"),
+    ({"desired": PAIR, "radius": 2.0},  # |(-2+2i) - (-2-2i)| = 4 = 2 x radius: touching
+     "desired poles -2+2i and -2-2i are closer than 2 x radius = 4; their disks overlap"),
+    ({"desired": PAIR, "fixed": {"k7": 0.1}},
+     "unknown gain 'k7' in --fix; gains are k1, k2, k3, k4, k5, k6"),
+    ({"desired": PAIR, "fixed": {"k1": math.inf}}, "fixed gain k1=inf is not finite"),
+    ({"desired": PAIR, "band_width": 1.0, "band_margin": 1.0},
+     "residue band needs band_width > band_margin >= 0"),
+    ({"desired": PAIR, "band_margin": -0.1}, "residue band needs band_width > band_margin >= 0"),
+])
+def test_spec_refuses_in_exactly_one_line(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(DesignInputError) as err:
+        DesignSpec(AF, **kwargs)  # type: ignore[arg-type]
+    assert str(err.value) == message
+
+
+def test_spec_accepts_each_rule_at_its_boundary() -> None:
+    six = DesignSpec(AF, desired=(-4, -5, -6, -7, -8, -9), gamma=-9.0)  # 6 poles, gamma on one
+    assert six.desired == tuple(complex(v) for v in (-4, -5, -6, -7, -8, -9))
+    assert all(type(d) is complex for d in six.desired)
+    spec = DesignSpec(AF, desired=PAIR, gamma=-2.0, radius=1.99, band_width=0.5,
+                      band_margin=0.0, fixed={"k3": 0.01})
+    assert spec.band == (-2.5, -2.0)  # (gamma - width, gamma - margin), by hand
+    assert spec.free_names == ("k1", "k2", "k4", "k5", "k6")
+    np.testing.assert_array_equal(spec.b, B)
+
+
+def test_retention_margins_takes_each_pole_once_in_the_given_order() -> None:
+    # two desired poles both nearest the same pole: the second must take another one
+    poles = np.array([[-3.0 + 0j, -3.3, -8, -9, -10, -11],
+                      [-2.0 + 2j, -2 - 2j, -3.05, -6, -1.5, -7]])
+    shift, res = retention_margins(poles, [-3.05, -3.0])
+    # by hand: row 0: -3.05 takes -3 (0.05), -3 then takes -3.3 (0.3); row 1: -3.05 takes
+    # itself, -3 then takes -1.5 (1.5, nearer than -2+-2i at sqrt(5)), leaving -2+-2i
+    np.testing.assert_allclose(shift, [0.3, 1.5], atol=1e-12)
+    np.testing.assert_allclose(res, [-8.0, -2.0], atol=1e-12)
+    one_shift, one_res = retention_margins(poles[0], [-3.0])  # a single member, 1-D
+    assert one_shift.shape == (1,)
+    assert one_shift[0] == 0.0
+    assert one_res[0] == -3.3
+
+
+def _axis_roots(k_angle: float, k_rate: float, b: float) -> set[complex]:
+    """Roots of s^2 + b k_rate s + b k_angle, by the quadratic formula, rounded."""
+    a, c = b * k_rate, b * k_angle
+    disc = complex(a * a - 4 * c) ** 0.5
+    return {complex(round(z.real, 9), round(z.imag, 9)) for z in ((-a + disc) / 2,
+                                                                  (-a - disc) / 2)}
+
+
+def test_plans_place_every_axis_where_the_plan_says() -> None:
+    spec = DesignSpec(AF, desired=(complex(-2, 2), complex(-2, -2), -3.5), gamma=-4.0)
+    plans = plan_axes(spec)
+    assert plans
+    seen_pair = seen_real = False
+    for assignment in plans:
+        assert len(assignment) == 3
+        for i, axis_plans in enumerate(assignment):
+            for p in axis_plans:
+                roots = _axis_roots(p.k_angle, p.k_rate, B[i])
+                want = {complex(round(z.real, 9), round(z.imag, 9))
+                        for z in (*p.retained, *p.residues)}
+                assert roots == want, (i, p)
+                assert all(z.real < spec.gamma for z in p.residues)
+                assert all(abs(z - d) > spec.radius for z in p.residues for d in spec.desired)
+                seen_pair |= len(p.retained) == 2
+                seen_real |= p.retained == (complex(-3.5),)
+    assert seen_pair
+    assert seen_real
+
+
+def test_fixed_gains_that_cannot_retain_a_pair_say_what_they_would_need() -> None:
+    # roll fixed; every assignment giving roll the pair fails, and roll's residues of the
+    # others sit at the fixed quadratic's roots -b k2 / 2 +- ...: right of gamma -10
+    fixed = {"k1": 0.005, "k2": 0.003}
+    spec = DesignSpec(AF, desired=PAIR, gamma=-10.0, fixed=fixed)
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(spec)
+    text = str(err.value)
+    assert text.startswith("no gains retain the desired poles with every residue pole left "
+                           "of gamma -10: ")
+    need_angle, need_rate = 8.0 / B[0], 4.0 / B[0]  # (s+2)^2 + 4 = s^2 + 4 s + 8
+    assert (f"roll axis: fixed gains cannot retain -2-2i and -2+2i (they need "
+            f"k_angle={need_angle:.6g}, k_rate={need_rate:.6g})") in text
+    slow = (-B[0] * 0.003 + math.sqrt((B[0] * 0.003) ** 2 - 4 * B[0] * 0.005)) / 2
+    assert (f"roll axis: residue pole {slow:.4f} is not left of the gamma line -10 "
+            "(set by fixed gains)") in text
