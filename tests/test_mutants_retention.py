@@ -7,6 +7,7 @@ per-axis pole positions written out by hand.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -14,7 +15,8 @@ import pytest
 
 from mavquad.airframe import Airframe
 from mavquad.errors import DesignInputError, InfeasibleDesign
-from mavquad.retention import DesignSpec, plan_axes, retention_margins
+from mavquad.model import UncertaintySet, input_matrix
+from mavquad.retention import DesignSpec, plan_axes, retention_margins, vertex_box_ok
 
 AF = Airframe.paper()
 B = AF.b()
@@ -124,3 +126,57 @@ def test_fixed_gains_that_cannot_retain_a_pair_say_what_they_would_need() -> Non
     slow = (-B[0] * 0.003 + math.sqrt((B[0] * 0.003) ** 2 - 4 * B[0] * 0.005)) / 2
     assert (f"roll axis: residue pole {slow:.4f} is not left of the gamma line -10 "
             "(set by fixed gains)") in text
+
+
+def _gains_of(pairs: list[tuple[complex, complex]]) -> dict[str, float]:
+    """Gains placing each axis' two poles: k_rate = -(p1 + p2) / b, k_angle = p1 p2 / b."""
+    out = {}
+    for i, (p1, p2) in enumerate(pairs):
+        out[f"k{2 * i + 1}"] = float((p1 * p2).real / B[i])
+        out[f"k{2 * i + 2}"] = float(-(p1 + p2).real / B[i])
+    return out
+
+
+def _brute_force_box_ok(spec: DesignSpec, gains: dict[str, float], rel: dict[str, float],
+                        q_points: np.ndarray) -> bool:
+    """Every vertex of the gain box x every q point, judged from LAPACK's eigenvalues with a
+    nearest-pole matching written here."""
+    names = [f"k{i}" for i in range(1, 7)]
+    centre = np.array([gains[n] for n in names])
+    half = np.array([rel.get(n, 0.0) for n in names]) * np.abs(centre)
+    bm = input_matrix(B)
+    for bits in itertools.product([-1.0, 1.0], repeat=6):
+        g = centre + np.array(bits) * half
+        k = np.zeros((3, 6))
+        for i in range(3):
+            k[i, 2 * i], k[i, 2 * i + 1] = g[2 * i], g[2 * i + 1]
+        for q in q_points:
+            poles = list(np.linalg.eigvals(spec.uncertainty.a_of_q(q) - bm @ k))
+            for d in spec.desired:
+                j = min(range(len(poles)), key=lambda i: abs(poles[i] - d))
+                if abs(poles[j] - d) >= spec.radius:
+                    return False
+                poles.pop(j)
+            if max(p.real for p in poles) >= spec.gamma:
+                return False
+    return True
+
+
+def test_vertex_box_ok_agrees_with_a_brute_force_over_gains_and_q() -> None:
+    unc = UncertaintySet("gyro", ((-0.05, 0.03), (-0.02, 0.04)))
+    spec = DesignSpec(AF, uncertainty=unc)  # -2 +- 2i and -3 retained, gamma -3.0
+    gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
+    q_points = np.vstack([unc.vertices(), [[-0.01, 0.01]]])  # the corners and the centre
+    verdicts = []
+    for w in (0.0, 0.002, 0.005, 0.008, 0.012, 0.03):  # the edge is near 0.0062
+        rel = dict.fromkeys(gains, w)
+        want = _brute_force_box_ok(spec, gains, rel, q_points)
+        assert vertex_box_ok(spec, gains, rel) is want, w
+        verdicts.append(want)
+    assert verdicts == [True, True, True, False, False, False]  # both answers exercised
+    # a fixed gain has no width, whatever half_widths says
+    fixed = DesignSpec(AF, uncertainty=unc, fixed={"k3": gains["k3"]})
+    rel = dict.fromkeys(gains, 0.008) | {"k3": 5.0}
+    assert _brute_force_box_ok(fixed, gains, dict(rel, k3=0.0), q_points)
+    assert not _brute_force_box_ok(fixed, gains, rel, q_points)
+    assert vertex_box_ok(fixed, gains, rel) is True
