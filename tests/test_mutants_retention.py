@@ -180,3 +180,44 @@ def test_vertex_box_ok_agrees_with_a_brute_force_over_gains_and_q() -> None:
     assert _brute_force_box_ok(fixed, gains, dict(rel, k3=0.0), q_points)
     assert not _brute_force_box_ok(fixed, gains, rel, q_points)
     assert vertex_box_ok(fixed, gains, rel) is True
+
+
+@pytest.mark.parametrize("fixed", [
+    {},
+    {"k1": 22.75 / B[0]},  # roll's angle gain: s^2 + c1 s + 22.75, e.g. (s + 3.5)(s + 6.5)
+    {"k2": 10.0 / B[0]},  # roll's rate gain: s^2 + 10 s + c0
+    {"k1": 22.75 / B[0], "k2": 10.0 / B[0]},  # both: roll's poles are -3.5 and -6.5
+    {"k1": 8.0 / B[0], "k2": 4.0 / B[0]},  # both: roll's poles are -2 +- 2i
+])
+def test_plans_with_fixed_gains_keep_them_and_put_free_residues_on_the_band_grid(
+        fixed: dict[str, float]) -> None:
+    spec = DesignSpec(AF, desired=(complex(-2, 2), complex(-2, -2), -3.5), gamma=-4.0,
+                      fixed=fixed)
+    lo, hi = -4.0 - 10.0, -4.0 - 0.5  # the band: gamma - band_width .. gamma - band_margin
+    grid = {round(hi - i * (hi - lo) / 6, 9) for i in range(7)}  # 7 points, by hand
+    n_plans = 0
+    for assignment in plan_axes(spec):
+        for i, axis_plans in enumerate(assignment):
+            for p in axis_plans:
+                n_plans += 1
+                want = {complex(round(z.real, 9), round(z.imag, 9))
+                        for z in (*p.retained, *p.residues)}
+                assert _axis_roots(p.k_angle, p.k_rate, B[i]) == want, (i, p)
+                angle, rate = fixed.get(f"k{2 * i + 1}"), fixed.get(f"k{2 * i + 2}")
+                if angle is not None:
+                    assert p.k_angle == pytest.approx(angle, rel=1e-9)
+                if rate is not None:
+                    assert p.k_rate == pytest.approx(rate, rel=1e-9)
+                if angle is None and rate is None:
+                    assert {round(z.real, 9) for z in p.residues} <= grid, p
+                    assert all(z.imag == 0 for z in p.residues)
+    assert n_plans > 0
+    if fixed:  # roll's fixed gains put it where the comment says, in some assignment
+        roll = {(p.retained, p.residues) for a in plan_axes(spec) for p in a[0]}
+        if len(fixed) == 2 and fixed["k2"] == 4.0 / B[0]:
+            assert ((complex(-2, -2), complex(-2, 2)), ()) in roll
+        elif len(fixed) == 2:
+            assert any(np.allclose(sorted(z.real for z in (*r, *s)), [-6.5, -3.5])
+                       for r, s in roll)
+        else:
+            assert any(r == (complex(-3.5),) and abs(s[0] - (-6.5)) < 1e-9 for r, s in roll)
