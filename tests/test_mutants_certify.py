@@ -66,3 +66,34 @@ def test_a_nominal_member_with_wrong_root_counts_fails_before_any_segment(
     assert res.min_margin == 0.0
     assert res.root_bound == pytest.approx(14.0 * 1.001 + 1e-9, rel=1e-12)
     assert res.vertices == 2
+
+
+def test_the_root_bound_is_fujiwaras_on_a_cubic_whose_last_term_dominates() -> None:
+    fam = [1.0, 1.0, 4.0, 54.0]  # 2 x max(1, 4^(1/2), (54 / 2)^(1/3)) = 2 x 3 = 6
+    assert _fujiwara(fam) == pytest.approx(6.0, rel=1e-15)
+    res = certify_coefficients([fam], None, DESIRED, RADIUS, GAMMA)
+    assert res.root_bound == pytest.approx(6.0 * 1.001 + 1e-9, rel=1e-12)
+    assert np.all(np.abs(np.roots(fam)) <= res.root_bound)
+
+
+def test_certify_box_refuses_what_the_mapping_theorem_does_not_cover() -> None:
+    import sympy as sp
+
+    from mavquad.airframe import Airframe
+    from mavquad.certify import certify_box
+    from mavquad.charpoly import ClosedLoopPolynomial, closed_loop_polynomial
+    from mavquad.errors import StructureError
+
+    k1, k2 = sp.symbols("k1 k2", real=True)
+    square = ClosedLoopPolynomial((sp.Integer(1), k1 + k2, k1 ** 2), (k1, k2), (),
+                                  lambda *a: [np.ones_like(a[0]), a[0] + a[1], a[0] ** 2])
+    with pytest.raises(StructureError, match=r"^coefficients are not multiaffine in \(k, q\); "
+                                             r"the mapping theorem does not apply$"):
+        certify_box(square, [1.0, 1.0], [2.0, 2.0], nominal=[1.5, 1.5], desired=[-2.0],
+                    radius=0.5, gamma=-3.0)
+    gyro = closed_loop_polynomial(b=Airframe.paper().b(), uncertainty="gyro")
+    g = np.full(6, 0.002)
+    with pytest.raises(StructureError,
+                       match=r"^polynomial depends on q but no q bounds were given$"):
+        certify_box(gyro, 0.9 * g, 1.1 * g, nominal=g, desired=[-2.0], radius=0.5,
+                    gamma=-3.0)
