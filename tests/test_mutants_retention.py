@@ -163,12 +163,12 @@ def _brute_force_box_ok(spec: DesignSpec, gains: dict[str, float], rel: dict[str
 
 
 def test_vertex_box_ok_agrees_with_a_brute_force_over_gains_and_q() -> None:
-    unc = UncertaintySet("gyro", ((-0.05, 0.03), (-0.02, 0.04)))
+    unc = UncertaintySet("gyro", ((0.1, 0.3), (0.1, 0.3)))  # off zero: q matters
     spec = DesignSpec(AF, uncertainty=unc)  # -2 +- 2i and -3 retained, gamma -3.0
     gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
-    q_points = np.vstack([unc.vertices(), [[-0.01, 0.01]]])  # the corners and the centre
+    q_points = np.vstack([unc.vertices(), [[0.2, 0.2]]])  # the corners and the centre
     verdicts = []
-    for w in (0.0, 0.002, 0.005, 0.008, 0.012, 0.03):  # the edge is near 0.0062
+    for w in (0.0, 0.001, 0.003, 0.004, 0.006, 0.03):  # edge near 0.0034 (0.0063 at q = 0)
         rel = dict.fromkeys(gains, w)
         want = _brute_force_box_ok(spec, gains, rel, q_points)
         assert vertex_box_ok(spec, gains, rel) is want, w
@@ -176,7 +176,7 @@ def test_vertex_box_ok_agrees_with_a_brute_force_over_gains_and_q() -> None:
     assert verdicts == [True, True, True, False, False, False]  # both answers exercised
     # a fixed gain has no width, whatever half_widths says
     fixed = DesignSpec(AF, uncertainty=unc, fixed={"k3": gains["k3"]})
-    rel = dict.fromkeys(gains, 0.008) | {"k3": 5.0}
+    rel = dict.fromkeys(gains, 0.0045) | {"k3": 5.0}  # k3 fixed: edge near 0.0057
     assert _brute_force_box_ok(fixed, gains, dict(rel, k3=0.0), q_points)
     assert not _brute_force_box_ok(fixed, gains, rel, q_points)
     assert vertex_box_ok(fixed, gains, rel) is True
