@@ -62,7 +62,7 @@ def _sampled_closed_loop(k_angle: float, k_rate: float, lag_s: float, period_s: 
 
 
 @pytest.mark.parametrize("lag_s", [0.0, 0.03])
-@pytest.mark.parametrize("delay", [0, 1, 2])
+@pytest.mark.parametrize("delay", [0, 1, 2, 3])
 def test_sampled_axis_polynomial_against_expm_and_a_shift_register(lag_s: float,
                                                                    delay: int) -> None:
     plant = FlownPlant(lag_s=lag_s, rate_hz=250.0, delay_periods=delay)
