@@ -97,3 +97,20 @@ def test_certify_box_refuses_what_the_mapping_theorem_does_not_cover() -> None:
                        match=r"^polynomial depends on q but no q bounds were given$"):
         certify_box(gyro, 0.9 * g, 1.1 * g, nominal=g, desired=[-2.0], radius=0.5,
                     gamma=-3.0)
+
+
+def test_certify_box_checks_the_nominal_members_counts_with_q_too() -> None:
+    from mavquad.airframe import Airframe
+    from mavquad.certify import certify_box
+    from mavquad.charpoly import closed_loop_polynomial
+
+    b = Airframe.paper().b()
+    gyro = closed_loop_polynomial(b=b, uncertainty="gyro")
+    # roll at -2 +- 2i (retained); pitch at -1 and -6: a residue right of gamma -3; yaw -5, -7
+    g = np.array([8 / b[0], 4 / b[0], 6 / b[1], 7 / b[1], 35 / b[2], 12 / b[2]])
+    res = certify_box(gyro, 0.999 * g, 1.001 * g, nominal=g, desired=[-2 + 2j, -2 - 2j],
+                      radius=0.5, gamma=-3.0, q_bounds=[[-1e-3, 1e-3], [-1e-3, 1e-3]])
+    assert res.passed is False
+    assert res.reason.startswith("nominal residue pole -1")
+    assert res.reason.endswith("is not left of the gamma line -3.0")
+    assert res.segments == 0
