@@ -69,7 +69,7 @@ def test_a_nominal_member_with_wrong_root_counts_fails_before_any_segment(
 
 
 def test_the_root_bound_is_fujiwaras_on_a_cubic_whose_last_term_dominates() -> None:
-    fam = [1.0, 1.0, 4.0, 54.0]  # 2 x max(1, 4^(1/2), (54 / 2)^(1/3)) = 2 x 3 = 6
+    fam = [1.0, 1.0, 6.25, 54.0]  # 2 x max(1, 6.25^(1/2), (54 / 2)^(1/3)) = 2 x 3 = 6
     assert _fujiwara(fam) == pytest.approx(6.0, rel=1e-15)
     res = certify_coefficients([fam], None, DESIRED, RADIUS, GAMMA)
     assert res.root_bound == pytest.approx(6.0 * 1.001 + 1e-9, rel=1e-12)
