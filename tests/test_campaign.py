@@ -1,4 +1,4 @@
-"""Robustness campaigns (#7): SPEC parsing and sampling, theory, and a 20-flight campaign on a
+"""Robustness campaigns (#7): SPEC parsing and sampling, theory, and an 8-flight campaign on a
 Dask LocalCluster with 2 workers whose report is checked against the per-flight results."""
 
 from __future__ import annotations
@@ -132,26 +132,32 @@ def _report_number(report: str, pattern: str) -> float:
     return float(m.group(1))
 
 
-def test_20_flight_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path) -> None:
+#: Flights of the local-cluster campaign: two per ixx bin of the report (Latin hypercube), so
+#: every bin's count is checked against the CSV, with both workers busy throughout.
+CAMPAIGN_FLIGHTS = 2 * BINS
+
+
+def test_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path) -> None:
+    n = CAMPAIGN_FLIGHTS
     out = tmp_path / "campaign"
-    args = ("campaign", "--design", str(design_json), "--flights", "20", "--vary", SPEC,
+    args = ("campaign", "--design", str(design_json), "--flights", str(n), "--vary", SPEC,
             "--seed", "7", "--workers", "2", "--out", str(out))
     run = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=600, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "LocalCluster, 2 workers" in run.stderr
-    assert "20/20 flights (0 already done)" in run.stderr  # the progress line's last state
+    assert f"{n}/{n} flights (0 already done)" in run.stderr  # the progress line's last state
     rows = [json.loads(p.read_text()) for p in sorted((out / "flights").glob("flight_????.json"))]
-    assert [r["index"] for r in rows] == list(range(20))
+    assert [r["index"] for r in rows] == list(range(n))
     assert all((out / r["mcap"]).exists() for r in rows)
     with open(out / "results.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
-    assert [int(t["index"]) for t in table] == list(range(20))
+    assert [int(t["index"]) for t in table] == list(range(n))
     assert [t["verdict"] for t in table] == [r["verdict"] for r in rows]
     checked = [r for r in rows if r["status"] == "ok"]
     passed = sum(r["verdict"] == "PASS" for r in checked)
-    assert len(checked) >= 18  # crashes and timeouts are results, but should be rare here
+    assert len(checked) >= n - 1  # crashes and timeouts are results, but should be rare here
     report = (out / "report.md").read_text()
-    assert _report_number(report, r"flown and pole-checked: (\d+) of 20") == len(checked)
+    assert _report_number(report, rf"flown and pole-checked: (\d+) of {n}") == len(checked)
     assert _report_number(report, r"\*\*PASS (\d+), FAIL") == passed
     failed = sum(r["verdict"] == "FAIL" for r in checked)
     assert _report_number(report, r"FAIL (\d+), INCONCLUSIVE") == failed
@@ -179,7 +185,7 @@ def test_20_flight_campaign_on_a_local_cluster(design_json: Path, tmp_path: Path
     again = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=300,
                            check=False)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert "20/20 flights (19 already done)" in again.stderr
+    assert f"{n}/{n} flights ({n - 1} already done)" in again.stderr
     assert json.loads((out / "flights" / "flight_0004.json").read_text())["index"] == 4
     other = subprocess.run(bridge(*args[:-2], "--out", str(out), "--seed", "8"),
                            capture_output=True, text=True, timeout=60, check=False)
@@ -212,7 +218,7 @@ def test_campaign_on_an_existing_dask_cluster(design_json: Path, tmp_path: Path)
         out = tmp_path / "remote"
         run = subprocess.run(bridge("campaign", "--design", str(design_json), "--flights", "2",
                                     "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out),
-                                    "--connect-timeout", "30"),
+                                    "--connect-timeout", "30", "--duration", "4"),
                              capture_output=True, text=True, timeout=300, check=False)
     finally:
         for p in reversed(procs):
@@ -244,9 +250,11 @@ def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
     import time
 
     out = tmp_path / "cut"
-    # 16 flights of 20 s: long enough that the signal lands mid-campaign however fast the
-    # warm workers fly
-    args = ("campaign", "--design", str(design_json), "--flights", "16", "--workers", "2",
+    # 6 flights of 20 s: when the second result is written, the two workers are flying the
+    # third and fourth (seconds of wall each however fast they fly), so the signal lands
+    # mid-campaign, with flights in the air and flights not started
+    n = 6
+    args = ("campaign", "--design", str(design_json), "--flights", str(n), "--workers", "2",
             "--duration", "20", "--out", str(out))
     proc = subprocess.Popen(bridge(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -261,13 +269,13 @@ def test_interrupted_campaign_stops_its_flights_and_resumes(design_json: Path,
     assert "the same command resumes" in err
     assert _flight_processes(out) == []  # no vehicle, streamer or relay left behind
     kept = len(list(out.glob("flights/flight_????.json")))
-    assert 2 <= kept < 16
+    assert 2 <= kept < n
     again = subprocess.run(bridge(*args), capture_output=True, text=True, timeout=300,
                            check=False)
     assert again.returncode == 0, again.stderr[-2000:]
-    assert f"16/16 flights ({kept} already done)" in again.stderr
+    assert f"{n}/{n} flights ({kept} already done)" in again.stderr
     rows = [json.loads(p.read_text()) for p in sorted(out.glob("flights/flight_????.json"))]
-    assert [r["index"] for r in rows] == list(range(16))
+    assert [r["index"] for r in rows] == list(range(n))
     assert all(r["status"] == "ok" for r in rows)  # the cut flights were flown again
 
 
