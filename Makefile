@@ -32,13 +32,14 @@ typecheck: $(STAMP)
 
 # Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
 # outcome depends on this machine's timing, one at a time. Both always run; the target fails
-# if either did. WORKERS=1 runs the first part in one process too.
+# if either did. WORKERS=1 runs the first part in one process too. Both share one directory
+# (MAVQUAD_TEST_SHARED) where the designs the tests fly are computed once (tests/conftest.py).
 WORKERS ?= 2
 unit: $(STAMP)
-	@rc=0; \
+	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; \
 	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
 	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
-	exit $$rc
+	rm -rf $$shared; exit $$rc
 
 # the real PX4 / ArduPilot SITL flights (#13): about 15 min, one stack at a time
 realstack: $(STAMP)

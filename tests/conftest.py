@@ -1,4 +1,5 @@
-"""Shared fixtures: each design is computed once per test run, also across xdist workers."""
+"""Shared fixtures: each design is computed once per test run, also across xdist workers (and
+across the two runs of ``make unit``, which share :data:`SHARED_ENV`)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,18 @@ from mavquad.design import DesignResult, run_design
 from mavquad.retention import DesignSpec
 
 
+#: A directory shared by the pytest runs of one ``make unit`` (its parallel and its serial
+#: part): a design computed by the first run is read by the second instead of computed again.
+#: Unset, each run computes its own.
+SHARED_ENV = "MAVQUAD_TEST_SHARED"
+
+
 def _run_root(request: pytest.FixtureRequest, factory: pytest.TempPathFactory) -> Path:
+    shared = os.environ.get(SHARED_ENV)
+    if shared:
+        root = Path(shared)
+        root.mkdir(parents=True, exist_ok=True)
+        return root
     root = factory.getbasetemp()
     if hasattr(request.config, "workerinput"):  # an xdist worker: its parent is the run's
         root = root.parent
