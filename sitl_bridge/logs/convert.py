@@ -188,6 +188,7 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
         for topic, (name, schema) in src.schemas.items():
             rec.declare(topic, name, schema)
         if src.encoded_rows is not None:
+            row_json = rec.row_json
             for topic, t_us, data in src.encoded_rows():
                 n += 1
                 if topic == "/events":
@@ -195,7 +196,7 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
                     rec.event(str(row["message"]), _LEVELS.get(str(row["level"]), "info"),
                               "vehicle", t_us / 1e6, t_us * 1000)
                 else:
-                    rec.row_json(topic, data, t_us * 1000)
+                    row_json(topic, data, t_us * 1000)
         else:
             for topic, t_us, row in src.rows():
                 n += 1
@@ -211,8 +212,9 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
             rec.state(t, tuple(x), int(t * 1e9))
         tmax = (np.asarray(airframe.max_torque_nm) if airframe is not None
                 else np.full(3, np.nan))
-        for t, u in zip(sig.t_torque_s.tolist(), sig.torque_norm.tolist(), strict=True):
-            nm = tuple(float(v) for v in np.asarray(u) * tmax)
+        nm_all = (np.asarray(sig.torque_norm, dtype=float).reshape(-1, 3) * tmax).tolist()
+        for t, u, nm in zip(sig.t_torque_s.tolist(), sig.torque_norm.tolist(), nm_all,
+                            strict=True):
             rec.torque(t, (nm[0], nm[1], nm[2]), (u[0], u[1], u[2]), int(t * 1e9))
         for name, md in import_metadata(fmt, src.params, src.info,
                                         (src.vehicle, src.vehicle_source), sig,

@@ -245,30 +245,32 @@ def _json_tokens(values: np.ndarray) -> list[str]:
 
 def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
     """:func:`_rows` already encoded as the JSON each MCAP message carries (the same
-    document, built per column rather than per message: an import's hot loop)."""
+    document, built per column rather than per message: an import's hot loop). Every
+    topic's messages are formatted in one pass, then taken in time order."""
     start_us = int(ulog.start_timestamp)
-    per_topic: list[tuple[str, Iterator[tuple[str, ...]], str]] = []
+    texts: list[bytes] = []
+    topics: list[str] = []
     stamps = []
     for d in ulog.data_list:
         keys = [f.field_name for f in d.field_data if not f.field_name.startswith("_padding")]
         tmpl = "{" + ",".join(json.dumps(k).replace("%", "%%") + ":%s" for k in keys) + "}"
         cols = [_json_tokens(d.data[k]) for k in keys]
-        per_topic.append((_topic(d.name, d.multi_id), zip(*cols, strict=True), tmpl))
-        stamps.append(np.asarray(d.data["timestamp"], dtype=np.int64))
+        texts.extend([(tmpl % row).encode() for row in zip(*cols, strict=True)])
+        ts = np.asarray(d.data["timestamp"], dtype=np.int64)
+        topics.extend([_topic(d.name, d.multi_id)] * ts.size)
+        stamps.append(ts)
     msgs = [(int(m.timestamp), m.log_level_str(), m.message) for m in ulog.logged_messages]
-    which = (np.concatenate([np.full(ts.size, k) for k, ts in enumerate(stamps)])
-             if stamps else np.zeros(0, dtype=int))
     t_all = np.concatenate(stamps) if stamps else np.zeros(0, dtype=np.int64)
     order = np.argsort(t_all, kind="stable")
+    t_sorted = t_all[order]
+    t_sorted[t_sorted == 0] = start_us
     mi = 0
-    for t, k in zip(t_all[order].tolist(), which[order].tolist(), strict=True):
-        t = t or start_us
+    for t, j in zip(t_sorted.tolist(), order.tolist(), strict=True):
         while mi < len(msgs) and msgs[mi][0] <= t:
             yield "/events", msgs[mi][0], json.dumps({"level": msgs[mi][1],
                                                       "message": msgs[mi][2]}).encode()
             mi += 1
-        topic, rows, tmpl = per_topic[k]
-        yield topic, t, (tmpl % next(rows)).encode()
+        yield topics[j], t, texts[j]
     for t, level, text in msgs[mi:]:
         yield "/events", t, json.dumps({"level": level, "message": text}).encode()
 

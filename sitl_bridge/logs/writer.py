@@ -27,6 +27,7 @@ class ImportRecorder(Recorder):
         super().__init__(path, design_doc=design_doc, metadata=metadata,
                          flush_interval_s=_NEVER_S)
         self._schemas: dict[str, tuple[str, Mapping[str, Any]]] = {}
+        self._add = self._w.add_message
 
     def declare(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> None:
         """Say which schema ``topic`` has (the channel is registered on its first row)."""
@@ -41,12 +42,14 @@ class ImportRecorder(Recorder):
         self._write(cid, t_ns, _dumps(values), t_ns)
 
     def row_json(self, topic: str, data: bytes, t_ns: int) -> None:
-        """Like :meth:`row` for a message already encoded as JSON."""
+        """Like :meth:`row` for a message already encoded as JSON (straight to the MCAP
+        writer: an import never flushes before its end)."""
         cid = self._channels.get(topic)
         if cid is None:
             name, schema = self._schemas[topic]
             cid = self._channel(topic, name, schema)
-        self._write(cid, t_ns, data, t_ns)
+        self._add(cid, t_ns, data, t_ns)
+        self.count += 1
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A named MCAP metadata record (string values)."""
