@@ -5,7 +5,14 @@ writing then run on the other core instead of lengthening every turn. The stream
 framed records down a pipe (``kind`` u8, ``log_ns`` u64, ``length`` u32, payload): raw
 MAVLink frames as received or sent (decoded in the child by pymavlink), seven packed
 doubles for a state or a torque setpoint, and JSON for an event. The child writes them with
-:class:`sitl_bridge.record.Recorder`, flushing a chunk at least every second.
+:class:`sitl_bridge.record.Recorder`, flushing a chunk at least every second; the records of
+every lockstep period (those two frames, state, torque, excitation) with JSON built from a
+template, the same bytes as the recorder's own encoding.
+
+The streamer never waits for a busy child (still importing, or outrun by a lockstep flight):
+it hands the pipe what fits every 50 ms and keeps the rest (up to 16 MiB) until the child
+catches up, at the latest when the recording closes. A streamer killed with SIGKILL loses
+what it still held (in a real-time flight, the last 50 ms).
 
 If the streamer ends (even by SIGKILL), the child reads to the end of the pipe and finishes
 the file cleanly. Killed together (the same process group), the file is truncated at the
@@ -20,7 +27,9 @@ written before the failure and reads as a truncated recording.
 from __future__ import annotations
 
 import json
+import math
 import os
+import select
 import signal
 import struct
 import subprocess
@@ -31,9 +40,9 @@ from pathlib import Path
 from typing import IO, Any
 
 from .errors import RecordingError
-from .lean import decode_frame
+from .lean import Attitude, SetActuatorControlTarget, decode_frame
 from .link import mavlink
-from .record import Recorder
+from .record import STATE_FIELDS, TORQUE_FIELDS, Recorder
 
 __all__ = ["RecorderClient", "main"]
 
@@ -43,6 +52,9 @@ KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT, KIND_EXCITATI
 #: The client hands its buffer to the pipe at least this often, s.
 _PIPE_FLUSH_S = 0.05
 _PIPE_BYTES = 1 << 20
+#: Records the client holds for a busy child before it waits for it, bytes (about 4 min of
+#: lockstep flight; the child writes them in seconds once it catches up).
+_BACKLOG_BYTES = 16 << 20
 
 
 def _grow_pipe(fd: int) -> None:
@@ -114,22 +126,45 @@ class RecorderClient(RecordForwarder):
         _away_from_us(self._proc.pid)
         _grow_pipe(self._proc.stdin.fileno())
         self._pipe: IO[bytes] = self._proc.stdin
+        self._fd = self._pipe.fileno()
+        os.set_blocking(self._fd, False)  # a full pipe never stalls the flight: see _drain
+        self._backlog = bytearray()
         self._last_flush = time.monotonic()
         self._send(KIND_START, json.dumps({"design": design_doc,
                                            "metadata": dict(metadata or {})}).encode())
 
     def _send(self, kind: int, payload: bytes, log_ns: int | None = None) -> None:
-        try:
-            self._pipe.write(_HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
-                                          len(payload)))
-            self._pipe.write(payload)
-            self.count += 1
-            now = time.monotonic()
-            if now - self._last_flush >= _PIPE_FLUSH_S:
-                self._pipe.flush()
-                self._last_flush = now
-        except (BrokenPipeError, ValueError):
-            raise self._failure() from None
+        if self._pipe.closed:
+            raise self._failure()
+        backlog = self._backlog
+        backlog += _HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
+                                len(payload))
+        backlog += payload
+        self.count += 1
+        now = time.monotonic()
+        if now - self._last_flush >= _PIPE_FLUSH_S or len(backlog) >= _BACKLOG_BYTES:
+            self._drain(block=len(backlog) >= _BACKLOG_BYTES)
+            self._last_flush = now
+
+    def _drain(self, *, block: bool) -> None:
+        """Hand the backlog to the pipe: as much as it takes now (``block``: all of it).
+
+        While the child is busy (a lockstep flight outruns its JSON encoding, or it is
+        still importing) the records wait here instead of stalling the streamer; past
+        :data:`_BACKLOG_BYTES` the streamer waits for the child after all.
+        """
+        backlog = self._backlog
+        while backlog:
+            try:
+                n = os.write(self._fd, backlog)
+            except BlockingIOError:
+                if not block:
+                    return
+                select.select([], [self._fd], [], 1.0)
+                continue
+            except OSError:  # EPIPE: the child stopped
+                raise self._failure() from None
+            del backlog[:n]
 
     def _failure(self) -> RecordingError:
         """The child's reason for stopping, as an error (the child has exited or will)."""
@@ -151,6 +186,7 @@ class RecorderClient(RecordForwarder):
         """End the pipe and wait for the child to finish the file."""
         if self._pipe.closed:
             return
+        self._drain(block=True)
         try:
             self._pipe.close()
         except BrokenPipeError:
@@ -198,20 +234,106 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+#: How much of the pipe the child takes per read, bytes.
+_READ_BYTES = 1 << 16
+
+
 def _copy(src: IO[bytes], rec: Recorder, parser: Any) -> None:
-    """Write every record of the pipe until it ends."""
+    """Write every record of the pipe until it ends (a record cut short by the end of the
+    pipe is left out). The pipe is read in blocks of up to :data:`_READ_BYTES`."""
+    fast = _HotRecords(rec)
+    buf = b""
+    pos = 0
+    head_size = _HEADER.size
+    unpack_head = _HEADER.unpack_from
+    read = getattr(src, "read1", src.read)
     while True:
-        head = _read_exact(src, _HEADER.size)
-        if head is None:
+        block = read(_READ_BYTES)
+        if not block:
             break
-        kind, log_ns, n = _HEADER.unpack(head)
-        payload = _read_exact(src, n)
-        if payload is None:
-            break
-        try:
-            _record(rec, parser, kind, log_ns, payload)
-        except (mavlink.MAVError, struct.error, ValueError, TypeError, OverflowError):
-            continue  # a frame that cannot be represented is left out, not fatal
+        buf = buf[pos:] + block if pos < len(buf) else block
+        pos = 0
+        end = len(buf)
+        while end - pos >= head_size:
+            kind, log_ns, n = unpack_head(buf, pos)
+            stop = pos + head_size + n
+            if stop > end:
+                break
+            payload = buf[pos + head_size:stop]
+            pos = stop
+            try:
+                if not fast.record(kind, log_ns, payload):
+                    _record(rec, parser, kind, log_ns, payload)
+            except (mavlink.MAVError, struct.error, ValueError, TypeError, OverflowError):
+                continue  # a frame that cannot be represented is left out, not fatal
+
+
+class _HotRecords:
+    """The records of every lockstep period (ATTITUDE and SET_ACTUATOR_CONTROL_TARGET frames,
+    state, torque setpoint, excitation) written with JSON built from a template: the same
+    bytes as :class:`~sitl_bridge.record.Recorder`'s ``json.dumps`` of the same dict (floats
+    as ``repr``, the same key order), at a fraction of the cost. Anything else, the first
+    record of each topic (which registers its channel) and any record with a non-finite
+    value go the ordinary way: :meth:`record` returns False for them."""
+
+    _STATE = ("{" + ",".join(f'"{f}":%r' for f in (*STATE_FIELDS, "t_vehicle_s")) + "}")
+    _TORQUE = ("{" + ",".join(f'"{f}":%r' for f in (*TORQUE_FIELDS, "t_vehicle_s")) + "}")
+    _ATT = ('{"mavpackettype":"ATTITUDE","time_boot_ms":%d,' + ",".join(
+        f'"{f}":%r' for f in Attitude._fields[1:]) + ',"direction":"%s"}')
+    _SET = ('{"mavpackettype":"SET_ACTUATOR_CONTROL_TARGET","time_usec":%d,"group_mlx":%d,'
+            '"target_system":%d,"target_component":%d,"controls":[' + ",".join(["%r"] * 8)
+            + '],"direction":"%s"}')
+
+    def __init__(self, rec: Recorder) -> None:
+        self._rec = rec
+        self._write = rec._write
+        self._att_id = Attitude._msgid
+        self._set_id = SetActuatorControlTarget._msgid
+        self._topics = {KIND_STATE: "/state", KIND_TORQUE: "/torque_setpoint",
+                        KIND_EXCITATION: "/excitation"}
+
+    def record(self, kind: int, log_ns: int, payload: bytes) -> bool:
+        """Write one record if it is a hot one with finite values; False: not written."""
+        if kind >= KIND_STATE:
+            topic = self._topics.get(kind)
+            cid = self._rec._channels.get(topic) if topic else None
+            if cid is None or len(payload) != _SEVEN.size:
+                return False
+            v = _SEVEN.unpack(payload)
+            if not math.isfinite(sum(v)):
+                return False
+            text = (self._STATE % (*v[1:], v[0])) if kind == KIND_STATE else \
+                (self._TORQUE % (*v[1:], v[0]))
+            self._write(cid, log_ns, text.encode(), int(v[0] * 1e9))
+            return True
+        if kind not in (KIND_RX, KIND_TX):
+            return False
+        msg = decode_frame(payload)
+        if msg is None:
+            return False
+        direction = "rx" if kind == KIND_RX else "tx"
+        if msg._msgid == self._att_id:
+            cid = self._rec._channels.get("/mavlink/ATTITUDE")
+            f = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                 msg.yawspeed)
+            if cid is None or not math.isfinite(sum(f)):
+                return False
+            ms = msg.time_boot_ms
+            text = self._ATT % (ms, *f, direction)
+            pub = ms * 1_000_000 if ms else log_ns
+        else:
+            cid = self._rec._channels.get("/mavlink/SET_ACTUATOR_CONTROL_TARGET")
+            c = msg.controls
+            if cid is None or not math.isfinite(sum(c)):
+                return False
+            us = msg.time_usec
+            text = self._SET % (us, msg.group_mlx, msg.target_system,
+                                msg.target_component, *c, direction)
+            pub = us * 1000 if us else log_ns
+        if not 0 <= pub < 1 << 64:  # as Recorder.mavlink: a hostile time field
+            pub = log_ns
+        self._write(cid, log_ns, text.encode(), pub)
+        return True
 
 
 def _record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) -> None:
