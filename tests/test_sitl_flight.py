@@ -58,10 +58,13 @@ def _flown_response(k: np.ndarray, b: np.ndarray, tau_s: float, period_s: float 
     return out, np.arange(n) * period_s
 
 
-def _check_against_design(trace: np.ndarray, design_path: Path) -> None:
+def _check_against_design(trace: np.ndarray, design_path: Path, duration_s: float = 10.0
+                          ) -> None:
+    """The trace follows the design's predicted response over its first second and stays
+    settled from 2 s to its end (the whole ``duration_s`` flown)."""
     d = design_from_dict(json.loads(design_path.read_text()))
     t = trace[:, 0]
-    assert t[-1] >= 9.9
+    assert t[-1] >= duration_s - 0.1
     pred, grid = _flown_response(d.k, d.airframe.b(), d.airframe.actuator_tau_s)
     for tt in (0.25, 0.5, 1.0):
         i = int(np.argmin(np.abs(t - tt)))
@@ -73,6 +76,11 @@ def _check_against_design(trace: np.ndarray, design_path: Path) -> None:
     assert np.max(np.abs(late[:, [1, 3, 5]])) < SETTLED_TOL_RAD
 
 
+#: Real-time flights (the serial part of `make unit` waits for them): the response is checked
+#: over the first second and settled from 2 s on, so 5 s gives 3 s of settled flight.
+REAL_TIME_FLIGHT_S = 5.0
+
+
 @pytest.mark.alone  # real time: the identified poles move when the flight shares its core
 @pytest.mark.parametrize("mode", ["offboard", "onboard"])
 def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
@@ -80,7 +88,8 @@ def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
     port = free_udp_port()
     trace = tmp_path / "trace.csv"
     with running_sim(port) as sim:
-        out = fly(port, design_json, "--mode", mode, "--duration", "10", "--trace", str(trace))
+        out = fly(port, design_json, "--mode", mode, "--duration", str(REAL_TIME_FLIGHT_S),
+                  "--trace", str(trace))
         assert out.returncode == 0, out.stderr
     received = int(out.stdout.split(" ATTITUDE received")[0].split()[-1])
     late = int(out.stdout.split("ATTITUDE received, ")[1].split(" late or lost")[0])
@@ -96,7 +105,7 @@ def test_real_time_flight_follows_the_design(mode: str, design_json: Path,
         assert "setpoints (0 refused)" in summary
     else:
         assert "18 parameters set (0 refused)" in summary
-    _check_against_design(_trace(trace), design_json)
+    _check_against_design(_trace(trace), design_json, REAL_TIME_FLIGHT_S)
 
 
 @pytest.mark.alone  # "fast" is a wall time
