@@ -17,7 +17,6 @@ from mavquad.airframe import Airframe
 from mavquad.design import DesignResult, run_design
 from mavquad.retention import DesignSpec
 
-
 #: A directory shared by the pytest runs of one ``make unit`` (its parallel and its serial
 #: part): a design computed by the first run is read by the second instead of computed again.
 #: Unset, each run computes its own.
