@@ -52,6 +52,14 @@ def _once_per_run(request: pytest.FixtureRequest, factory: pytest.TempPathFactor
 
 
 @pytest.fixture(scope="session")
+def once_per_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                 ) -> Callable[[str, Callable[[], Any]], Any]:
+    """``once_per_run(name, make)``: ``make()`` computed once per test run, also across xdist
+    workers (for fixtures that run a command or compute a design; the value is pickled)."""
+    return lambda name, make: _once_per_run(request, tmp_path_factory, name, make)
+
+
+@pytest.fixture(scope="session")
 def paper_airframe() -> Airframe:
     return Airframe.paper()
 

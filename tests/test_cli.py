@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,12 +23,21 @@ def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.fixture(scope="module")
-def design_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("cli")
-    out = run("design", "--samples", "2000", "-o", "design.json", cwd=d)
-    assert out.returncode == 0, out.stderr
-    assert "certificate: PASSED" in out.stdout
-    return d / "design.json"
+def design_file(tmp_path_factory: pytest.TempPathFactory, once_per_run: Any) -> Path:
+    """`mavquad design` run once per test run (whichever xdist worker asks first); the
+    others read its document, written here for each."""
+    def make() -> tuple[int, str, str, str]:
+        d = tmp_path_factory.mktemp("cli")
+        out = run("design", "--samples", "2000", "-o", "design.json", cwd=d)
+        text = (d / "design.json").read_text() if out.returncode == 0 else ""
+        return out.returncode, out.stdout, out.stderr, text
+
+    rc, stdout, stderr, text = once_per_run("cli_design", make)
+    assert rc == 0, stderr
+    assert "certificate: PASSED" in stdout
+    path = tmp_path_factory.mktemp("cli") / "design.json"
+    path.write_text(text)
+    return path
 
 
 def test_design_writes_a_versioned_document(design_file: Path) -> None:
