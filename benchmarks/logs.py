@@ -6,10 +6,11 @@
   ``recv_msg`` every record, ``to_dict`` each, i.e. every value decoded once).
 * tlog: the import against pymavlink's tlog reader alone (``recv_msg`` every frame).
 
-Each figure is the best of ``--repeat`` runs; the ratio is import time / bare time
-(target: within 2x). For context the last columns time a bare ``mcap`` Writer (zstd, as the
-recorder) writing the import's own messages, already encoded, and give import time /
-(bare reader + bare writer): what the conversion itself adds to the two libraries it joins.
+Each figure is the best of ``--repeat`` runs, in CPU time (``time.process_time``, so MB/s
+are per CPU second); the ratio is import time / bare time (target: within 2x). For context
+the last columns time a bare ``mcap`` Writer (zstd, as the recorder) writing the import's
+own messages, already encoded, and give import time / (bare reader + bare writer): what the
+conversion itself adds to the two libraries it joins.
 Inputs: the real samples in ../shared/logs (or ``--ulog``/``--bin``) and a tlog of 60 s of
 50 Hz ATTITUDE + 1 Hz HEARTBEAT written here.
 
@@ -33,11 +34,13 @@ SHARED = ROOT / ".." / "shared" / "logs"
 
 
 def _best(fn: Callable[[], object], repeat: int) -> float:
+    """Best CPU time of ``repeat`` calls, s (this process's user + system time: on a shared
+    machine, wall time mostly measures the other jobs)."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
