@@ -55,6 +55,8 @@ _PIPE_BYTES = 1 << 20
 #: Records the client holds for a busy child before it waits for it, bytes (about 4 min of
 #: lockstep flight; the child writes them in seconds once it catches up).
 _BACKLOG_BYTES = 16 << 20
+#: At most this much of the backlog per write (a pipe holds 1 MiB at most), bytes.
+_WRITE_BYTES = 1 << 18
 
 
 def _grow_pipe(fd: int) -> None:
@@ -129,6 +131,7 @@ class RecorderClient(RecordForwarder):
         self._fd = self._pipe.fileno()
         os.set_blocking(self._fd, False)  # a full pipe never stalls the flight: see _drain
         self._backlog = bytearray()
+        self._sent = 0  # bytes at the backlog's head already in the pipe
         self._last_flush = time.monotonic()
         self._send(KIND_START, json.dumps({"design": design_doc,
                                            "metadata": dict(metadata or {})}).encode())
@@ -142,8 +145,9 @@ class RecorderClient(RecordForwarder):
         backlog += payload
         self.count += 1
         now = time.monotonic()
-        if now - self._last_flush >= _PIPE_FLUSH_S or len(backlog) >= _BACKLOG_BYTES:
-            self._drain(block=len(backlog) >= _BACKLOG_BYTES)
+        waiting = len(backlog) - self._sent
+        if now - self._last_flush >= _PIPE_FLUSH_S or waiting >= _BACKLOG_BYTES:
+            self._drain(block=waiting >= _BACKLOG_BYTES)
             self._last_flush = now
 
     def _drain(self, *, block: bool) -> None:
@@ -154,17 +158,23 @@ class RecorderClient(RecordForwarder):
         :data:`_BACKLOG_BYTES` the streamer waits for the child after all.
         """
         backlog = self._backlog
-        while backlog:
+        while self._sent < len(backlog):
             try:
-                n = os.write(self._fd, backlog)
+                n = os.write(self._fd, backlog[self._sent:self._sent + _WRITE_BYTES])
             except BlockingIOError:
                 if not block:
-                    return
+                    break
                 select.select([], [self._fd], [], 1.0)
                 continue
             except OSError:  # EPIPE: the child stopped
                 raise self._failure() from None
-            del backlog[:n]
+            self._sent += n
+        if self._sent == len(backlog):
+            backlog.clear()
+            self._sent = 0
+        elif self._sent > len(backlog) // 2:  # compact now and then, not on every write
+            del backlog[:self._sent]
+            self._sent = 0
 
     def _failure(self) -> RecordingError:
         """The child's reason for stopping, as an error (the child has exited or will)."""
