@@ -1,4 +1,5 @@
-"""Shared fixtures: each design is computed once per test run, also across xdist workers."""
+"""Shared fixtures: each design is computed once per test run, also across xdist workers (and
+across the two runs of ``make unit``, which share :data:`SHARED_ENV`)."""
 
 from __future__ import annotations
 
@@ -16,8 +17,18 @@ from mavquad.airframe import Airframe
 from mavquad.design import DesignResult, run_design
 from mavquad.retention import DesignSpec
 
+#: A directory shared by the pytest runs of one ``make unit`` (its parallel and its serial
+#: part): a design computed by the first run is read by the second instead of computed again.
+#: Unset, each run computes its own.
+SHARED_ENV = "MAVQUAD_TEST_SHARED"
+
 
 def _run_root(request: pytest.FixtureRequest, factory: pytest.TempPathFactory) -> Path:
+    shared = os.environ.get(SHARED_ENV)
+    if shared:
+        root = Path(shared)
+        root.mkdir(parents=True, exist_ok=True)
+        return root
     root = factory.getbasetemp()
     if hasattr(request.config, "workerinput"):  # an xdist worker: its parent is the run's
         root = root.parent
@@ -38,6 +49,14 @@ def _once_per_run(request: pytest.FixtureRequest, factory: pytest.TempPathFactor
             os.replace(tmp, path)
             return value
     return pickle.loads(path.read_bytes())
+
+
+@pytest.fixture(scope="session")
+def once_per_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                 ) -> Callable[[str, Callable[[], Any]], Any]:
+    """``once_per_run(name, make)``: ``make()`` computed once per test run, also across xdist
+    workers (for fixtures that run a command or compute a design; the value is pickled)."""
+    return lambda name, make: _once_per_run(request, tmp_path_factory, name, make)
 
 
 @pytest.fixture(scope="session")
