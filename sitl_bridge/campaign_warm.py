@@ -90,6 +90,10 @@ class WarmWorker:
         self._cond = threading.Condition()
         self._replies: dict[tuple[int, str], dict[str, Any]] = {}
         self._eof = False
+        #: set once :meth:`close` begins: a flight cut short after that is interrupted
+        self.closing = False
+        #: set when a failed flight restarts the worker: a flight it cut short flies again
+        self.restarting = False
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         self._wait(("ready", -1), _START_TIMEOUT_S)
@@ -143,6 +147,7 @@ class WarmWorker:
 
     def close(self) -> None:
         """Stop the streamer (it stops its vehicle and its post children)."""
+        self.closing = True
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -211,40 +216,47 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
         (out / "design.json").write_text(design_text)
     job = job_for(plan, cfg, out, cpu)
     row_path = Path(job["row"])
-    for stale in (row_path, Path(job["mcap"])):
-        stale.unlink(missing_ok=True)
     row = _base_row(plan, cpu)
-    ww = _warm_worker(out, name or _worker_name(), cpu)
-    try:
-        flown = ww.fly(job, cfg.timeout_s)
-        if flown["status"] == "flown":
-            checked = ww.wait_checked(plan.index, cfg.timeout_s)
-            if checked.get("rc") == 0:
-                return dict(json.loads(row_path.read_text()))
-            row["status"] = "crashed"
-            row["detail"] = f"recording or check exit {checked.get('rc')}"
-        else:
-            row["status"], row["detail"] = "crashed", flown.get("detail", "")
-        row["wall_s"] = flown.get("wall_s")
-    except WarmError as exc:
-        # a warm streamer leaves mid-flight on its own only when told to stop (Ctrl-C or
-        # SIGTERM reach it with the campaign's process group, maybe before this worker hears
-        # of it): a clean or signalled exit is an interruption, which a rerun flies again
-        timed_out = "within" in str(exc)
-        code = None
-        if not timed_out:
-            try:  # its stdout closes a moment before the process can be reaped
-                code = ww.proc.wait(timeout=2.0)
-            except subprocess.TimeoutExpired:
-                pass
-        if _STOPPING.is_set() or code in (0, 130, -signal.SIGTERM, -signal.SIGINT):
-            row["status"] = "interrupted"
-            return row
-        ww.close()  # started afresh for the next flight
-        if timed_out:
-            row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
-        else:
-            row["status"], row["detail"] = "crashed", f"warm worker: {exc}"
+    for attempt in (1, 2):
+        for stale in (row_path, Path(job["mcap"])):
+            stale.unlink(missing_ok=True)
+        ww = _warm_worker(out, name or _worker_name(), cpu)
+        try:
+            flown = ww.fly(job, cfg.timeout_s)
+            if flown["status"] == "flown":
+                checked = ww.wait_checked(plan.index, cfg.timeout_s)
+                if checked.get("rc") == 0:
+                    return dict(json.loads(row_path.read_text()))
+                row["status"] = "crashed"
+                row["detail"] = f"recording or check exit {checked.get('rc')}"
+            else:
+                row["status"], row["detail"] = "crashed", flown.get("detail", "")
+            row["wall_s"] = flown.get("wall_s")
+        except WarmError as exc:
+            timed_out = "within" in str(exc)
+            if ww.restarting and not timed_out and attempt == 1 and not _STOPPING.is_set():
+                continue  # another flight's timeout restarted the worker under this one
+            code = None
+            if not timed_out:
+                try:  # its stdout closes a moment before the process can be reaped
+                    code = ww.proc.wait(timeout=2.0)
+                except subprocess.TimeoutExpired:
+                    pass
+            # a warm streamer leaves mid-flight on its own only when told to stop: Ctrl-C or
+            # SIGTERM reach it with the campaign's process group, maybe before this worker
+            # hears of it, or the campaign's end closes every worker (close_warm, which kills
+            # a streamer slow to exit: -9); a rerun flies an interrupted flight again
+            if (_STOPPING.is_set() or (ww.closing and not ww.restarting)
+                    or code in (0, 130, -signal.SIGTERM, -signal.SIGINT)):
+                row["status"] = "interrupted"
+                return row
+            ww.restarting = True
+            ww.close()  # started afresh for the next flight
+            if timed_out:
+                row["status"], row["detail"] = "timeout", f"no end within {cfg.timeout_s:g} s"
+            else:
+                row["status"], row["detail"] = "crashed", f"warm worker: {exc}"
+        break
     design = design_from_dict(json.loads(design_text))
     _add_theory(row, design, airframe_for(plan.point, design.airframe))
     _write_json_atomically(row_path, row)
