@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-__all__ = ["BridgeError", "LinkError", "LinkTimeout", "VehicleRefused", "RecordingError"]
+__all__ = ["BridgeError", "InputError", "LinkError", "LinkTimeout", "VehicleRefused",
+           "RecordingError"]
 
 
 class BridgeError(Exception):
     """Base class of every error the bridge raises on purpose."""
+
+
+class InputError(BridgeError, ValueError):
+    """An input file or setting is unusable (a design that does not load, a bad option)."""
 
 
 class LinkError(BridgeError, ValueError):

@@ -1,0 +1,546 @@
+"""The public API of the bridge: links, parameters and flights (what ``sitl-bridge`` does).
+
+A thin, stable facade over the modules that do the work (:mod:`sitl_bridge.link`,
+:mod:`sitl_bridge.upload`, :mod:`sitl_bridge.fly`); the CLI is parsing and printing on top
+of it. Errors are the exceptions of :mod:`sitl_bridge.errors` (the CLI prints them as one
+line): :class:`~sitl_bridge.errors.InputError` for a file or setting that is unusable,
+:class:`~sitl_bridge.errors.LinkError` for a connection string or socket,
+:class:`~sitl_bridge.errors.LinkTimeout` when the vehicle does not answer,
+:class:`~sitl_bridge.errors.VehicleRefused` when it refuses.
+
+Logs and campaigns are in :mod:`sitl_bridge.api_logs`, the simulated vehicle in
+:mod:`sitl_bridge.api_sim`; everything public is re-exported by :mod:`sitl_bridge`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING
+
+from .errors import InputError, RecordingError
+
+if TYPE_CHECKING:
+    from mavquad.design import LoadedDesign
+
+    from .client import VehicleInfo
+    from .fly import FlightResult, Mode
+    from .gains import RangeIssue
+    from .link import Link
+    from .paramfile import ParamFile
+    from .params import Flavor
+    from .upload import UploadReport
+
+__all__ = ["Connection", "connect", "load_design", "ParamExport", "export_params",
+           "load_params", "save_params", "upload_params", "rollback_params",
+           "download_params", "Flight", "fly_design",
+           "DEFAULT_TIMEOUT_S", "DEFAULT_RETRIES"]
+
+#: Per parameter request: the wait for an answer, s, and the tries (as ``sitl-bridge``).
+DEFAULT_TIMEOUT_S = 0.25
+DEFAULT_RETRIES = 20
+
+Progress = Callable[[str], None]
+
+
+class Connection:
+    """An open MAVLink 2 link to one vehicle; a context manager that closes it.
+
+    Made by :func:`connect`. ``link`` is the underlying :class:`sitl_bridge.link.Link`
+    (counters: ``datagrams_rx``, ``bad_frames``, ``signing_stats``).
+    """
+
+    def __init__(self, url: str, link: Link) -> None:
+        self.url = url
+        self.link = link
+
+    def identify(self, heartbeat_timeout_s: float = 5.0) -> VehicleInfo:
+        """Wait for the vehicle's heartbeat and say who it is.
+
+        Parameters
+        ----------
+        heartbeat_timeout_s : float
+            How long to wait for a heartbeat, s.
+
+        Returns
+        -------
+        VehicleInfo
+            ``sysid``, ``compid``, ``flavor`` ("px4" or "ardupilot"), parameter encoding.
+
+        Raises
+        ------
+        LinkTimeout
+            No heartbeat within ``heartbeat_timeout_s``.
+        """
+        from .client import identify
+
+        return identify(self.link, heartbeat_timeout_s)
+
+    def counters(self) -> str:
+        """What the link received, refused or could not read (one line)."""
+        lk = self.link
+        sg = lk.signing_stats
+        text = (f"link: {lk.datagrams_rx} datagrams received, {lk.bad_frames} bad frames, "
+                f"{lk.foreign_frames} from other addresses")
+        if lk.signing_key is not None:
+            text += (f", refused by signing: {sg.unsigned} unsigned, {sg.bad_signature} bad "
+                     f"signature, {sg.replayed} replayed")
+        return text
+
+    def close(self) -> None:
+        """Close the socket (again is harmless)."""
+        self.link.close()
+
+    def __enter__(self) -> Connection:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Connection({self.url!r})"
+
+
+def connect(url: str, *, signing_key: bytes | str | Path | None = None) -> Connection:
+    """Open a link to a vehicle from a connection string, as ``--connect`` does.
+
+    Parameters
+    ----------
+    url : str
+        ``udpout:HOST:PORT`` (send to a vehicle listening there), ``udpin:HOST:PORT``
+        (listen for one) or ``tcp:HOST:PORT``.
+    signing_key : bytes or str or pathlib.Path, optional
+        MAVLink 2 signing: the 32-byte key itself, or a file holding it or a passphrase
+        (SHA-256, as MAVProxy). Everything sent is signed, only frames signed with it are
+        accepted.
+
+    Returns
+    -------
+    Connection
+        Use it in a ``with`` block, or call ``close()``.
+
+    Raises
+    ------
+    LinkError
+        A malformed URL, an address in use, a host that does not resolve, an unreadable key.
+    """
+    from .link import load_signing_key, open_link
+
+    key = signing_key
+    if isinstance(key, (str, Path)):
+        key = load_signing_key(str(key))
+    if key is not None and len(key) != 32:
+        raise InputError(f"signing key: {len(key)} bytes, a MAVLink 2 key is 32")
+    return Connection(url, open_link(url, signing_key=key))
+
+
+@contextmanager
+def _opened(vehicle: Connection | str) -> Iterator[Connection]:
+    """``vehicle`` itself, or a connection to that URL closed at the end."""
+    if isinstance(vehicle, Connection):
+        yield vehicle
+        return
+    with connect(vehicle) as conn:
+        yield conn
+
+
+def load_design(path: str | Path) -> LoadedDesign:
+    """Read a ``design.json`` (what ``--design`` reads).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The design document (schema ``mavquad.design/2``).
+
+    Returns
+    -------
+    LoadedDesign
+        Gains, box, poles (rad/s), the document itself in ``doc``.
+
+    Raises
+    ------
+    InputError
+        The file cannot be read, is not JSON, or is not a valid design (the message says which).
+    """
+    from mavquad.design import design_from_dict
+    from mavquad.errors import MavquadError
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+        return design_from_dict(doc, source=str(p))
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read design: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except MavquadError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _design(design: LoadedDesign | str | Path) -> LoadedDesign:
+    return load_design(design) if isinstance(design, (str, Path)) else design
+
+
+@dataclass(frozen=True)
+class ParamExport:
+    """A design's gains as one stack's parameters (:func:`export_params`).
+
+    Attributes
+    ----------
+    params : ParamFile
+        ``values`` (name -> value in the stack's units), ``types``, header comments.
+    issues : list of RangeIssue
+        Values outside the stack's documented ranges (the stacks accept them).
+    flavor : str
+        "px4" or "ardupilot".
+    """
+
+    params: ParamFile
+    issues: list[RangeIssue]
+    flavor: str
+
+    @property
+    def values(self) -> dict[str, float]:
+        """Parameter name -> value (the stack's units: rad/s gains, s time constants)."""
+        return dict(self.params.values)
+
+
+def export_params(design: LoadedDesign | str | Path, flavor: Flavor = "px4") -> ParamExport:
+    """Translate a design's gains into PX4 or ArduPilot rate and angle parameters.
+
+    Parameters
+    ----------
+    design : LoadedDesign or str or pathlib.Path
+        The design, or its ``design.json``.
+    flavor : {"px4", "ardupilot"}
+        The stack.
+
+    Returns
+    -------
+    ParamExport
+        The parameters and any out-of-range values (``sitl-bridge params export --strict``
+        refuses those).
+    """
+    from . import __version__
+    from .gains import export_paramfile
+
+    if flavor not in ("px4", "ardupilot"):
+        raise InputError(f"flavor {flavor!r}: choose 'px4' or 'ardupilot'")
+    pf, issues = export_paramfile(_design(design), flavor, __version__)
+    return ParamExport(pf, list(issues), flavor)
+
+
+def load_params(path: str | Path) -> ParamFile:
+    """Read a QGroundControl ``.params`` or a MAVProxy/Mission Planner ``.parm`` file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file; its format is chosen by the extension.
+
+    Returns
+    -------
+    ParamFile
+        ``values`` (name -> value), ``types`` (MAV_PARAM_TYPE), header comments.
+
+    Raises
+    ------
+    ParamFileError
+        Unreadable, a bad line, a duplicate name (the message names the line).
+    """
+    from .paramfile import read_params
+
+    return read_params(path)
+
+
+def save_params(params: ParamFile | ParamExport, path: str | Path) -> Path:
+    """Write parameters as ``.params`` (QGroundControl) or ``.parm`` (by the extension).
+
+    Parameters
+    ----------
+    params : ParamFile or ParamExport
+        What to write.
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    from .paramfile import format_of, write_params
+
+    format_of(path)
+    write_params(path, params.params if isinstance(params, ParamExport) else params)
+    return Path(path)
+
+
+def upload_params(vehicle: Connection | str, params: ParamFile | ParamExport | str | Path, *,
+           design: LoadedDesign | str | Path | None = None, force: bool = False,
+           allow_out_of_range: bool = False, rollback_path: str | Path | None = None,
+           timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
+           heartbeat_timeout_s: float = 5.0, progress: Progress | None = None
+           ) -> UploadReport:
+    """Set parameters on a vehicle with the guard, verification and rollback of
+    ``sitl-bridge params upload``.
+
+    Nothing is sent before the rollback copy is saved and every check passed (finite values,
+    documented ranges unless ``allow_out_of_range``, names on the vehicle's list, gains in
+    the design's certified box unless ``force``). Each value is set and re-read; on any
+    failure the old values are restored.
+
+    Parameters
+    ----------
+    vehicle : Connection or str
+        An open connection, or a connection string opened and closed here.
+    params : ParamFile or ParamExport or str or pathlib.Path
+        The values, or a ``.params`` / ``.parm`` file.
+    design : LoadedDesign or str or pathlib.Path, optional
+        The design the values fly; without it (or outside its box) only ``force`` uploads.
+    force : bool
+        Upload without a design or outside its certified box.
+    allow_out_of_range : bool
+        Upload values outside the stack's documented ranges.
+    rollback_path : str or pathlib.Path, optional
+        Where the old values are saved first; default beside a ``params`` file
+        (``NAME.rollback.params``). Required when ``params`` is not a file: give one path per
+        vehicle.
+    timeout_s : float
+        Wait per request, s (shortened to a few round trips on a fast link).
+    retries : int
+        Tries per request; the link is declared dead after ``timeout_s * retries`` s.
+    heartbeat_timeout_s : float
+        Wait for the vehicle's heartbeat, s.
+    progress : callable, optional
+        Called with one line of text per step (each parameter set, restored...).
+
+    Returns
+    -------
+    UploadReport
+        ``ok``, ``message``, ``failure_kind`` ("refused", "link", "mismatch" or ""),
+        ``rollback_path`` and per parameter ``outcomes`` (``name``, ``old``, ``new``,
+        ``final``, ``state``); ``table()`` formats them.
+
+    Raises
+    ------
+    LinkTimeout
+        No heartbeat, or the link died before anything was sent.
+    ParamFileError, InputError
+        An unreadable parameter file or design.
+    """
+    from .upload import rollback_path_for
+    from .upload import upload as _upload
+
+    if isinstance(params, (str, Path)):
+        path = Path(params)
+        pf = load_params(path)
+        rb = Path(rollback_path) if rollback_path is not None else rollback_path_for(path)
+    else:
+        if rollback_path is None:
+            raise InputError("upload: give rollback_path (where the old values are saved "
+                             "first) when the parameters are not a file")
+        pf = params.params if isinstance(params, ParamExport) else params
+        rb = Path(rollback_path)
+    d = None if design is None else _design(design)
+    with _opened(vehicle) as conn:
+        return _upload(conn.link, pf, design=d, force=force,
+                       allow_out_of_range=allow_out_of_range, timeout_s=timeout_s,
+                       retries=retries, rollback_path=rb,
+                       heartbeat_timeout_s=heartbeat_timeout_s, progress=progress)
+
+
+def rollback_params(vehicle: Connection | str, report: UploadReport, *,
+             timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
+             progress: Progress | None = None) -> UploadReport:
+    """Put back the values a successful :func:`upload_params` replaced (its rollback copy).
+
+    Use it when one vehicle of several refused and the others must not keep the new values.
+
+    Parameters
+    ----------
+    vehicle : Connection or str
+        The vehicle that ``report`` came from.
+    report : UploadReport
+        What :func:`upload_params` returned for it (its ``rollback_path`` holds the old values).
+    timeout_s, retries : float, int
+        As :func:`upload_params`.
+    progress : callable, optional
+        One line per step.
+
+    Returns
+    -------
+    UploadReport
+        Of the restoring upload (forced: the old values need no certificate).
+
+    Raises
+    ------
+    InputError
+        ``report`` has no rollback copy (the upload refused before saving one: nothing was
+        sent, so nothing needs restoring).
+    """
+    if report.rollback_path is None or not Path(report.rollback_path).exists():
+        raise InputError("rollback: that upload saved no rollback copy (nothing was sent)")
+    rb = Path(report.rollback_path)
+    return upload_params(vehicle, rb, force=True, allow_out_of_range=True,
+                  rollback_path=rb.with_name(f"{rb.stem}.undo{rb.suffix}"),
+                  timeout_s=timeout_s, retries=retries, progress=progress)
+
+
+def download_params(vehicle: Connection | str, *, timeout_s: float = DEFAULT_TIMEOUT_S,
+             retries: int = DEFAULT_RETRIES, heartbeat_timeout_s: float = 5.0,
+             progress: Callable[[int, int], None] | None = None) -> ParamFile:
+    """Read every parameter of a vehicle (``sitl-bridge params download``).
+
+    Parameters
+    ----------
+    vehicle : Connection or str
+        An open connection, or a connection string.
+    timeout_s : float
+        Wait per request, s.
+    retries : int
+        Tries per request.
+    heartbeat_timeout_s : float
+        Wait for the vehicle's heartbeat, s.
+    progress : callable, optional
+        Called with (parameters received, parameters the vehicle has).
+
+    Returns
+    -------
+    ParamFile
+        Every value, with the vehicle's ids and a comment saying where it came from;
+        :func:`save_params` writes it.
+
+    Raises
+    ------
+    LinkTimeout
+        No heartbeat, or parameters that never came.
+    """
+    from . import __version__
+    from .client import identify
+    from .upload import download_all
+
+    with _opened(vehicle) as conn:
+        info = identify(conn.link, heartbeat_timeout_s)
+        pf = download_all(conn.link, info, timeout_s, retries, progress)
+    pf.comments = [f"downloaded by sitl-bridge {__version__} from {info.flavor} vehicle "
+                   f"sysid {info.sysid} compid {info.compid}"]
+    return pf
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight flown by :func:`fly_design`.
+
+    Attributes
+    ----------
+    result : FlightResult
+        Received trajectory (``t_s`` in s, ``x`` = phi rad, p rad/s, theta rad, q rad/s,
+        psi rad, r rad/s), counters, ``stopped_by``.
+    record : pathlib.Path or None
+        The MCAP flight record, if one was asked for.
+    recorded_messages : int
+        Messages in it.
+    """
+
+    result: FlightResult
+    record: Path | None = None
+    recorded_messages: int = 0
+
+    def summary(self) -> str:
+        """One paragraph for the terminal (as ``sitl-bridge fly`` prints)."""
+        return self.result.summary()
+
+
+def fly_design(design: LoadedDesign | str | Path, vehicle: Connection | str, *,
+        mode: Mode = "offboard", duration_s: float = 10.0,
+        init_rad: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
+        record: str | Path | None = None, flush_interval_s: float = 1.0,
+        upload_params: bool = True, excitation: float | None = None,
+        resets: tuple[tuple[float, float, float], ...] | None = None,
+        heartbeat_timeout_s: float = 5.0, telemetry_timeout_s: float = 1.0,
+        progress: Progress | None = None, metadata: dict[str, str] | None = None,
+        on_recorded: Callable[[Path, int], None] | None = None) -> Flight:
+    """Fly a design against a vehicle (``sitl-bridge fly``), optionally recording it.
+
+    Parameters
+    ----------
+    design : LoadedDesign or str or pathlib.Path
+        The design, or its ``design.json``.
+    vehicle : Connection or str
+        An open connection, or a connection string (e.g. ``SimVehicle.url``).
+    mode : {"offboard", "onboard"}
+        Offboard: we stream torque setpoints; onboard: the vehicle's own controller flies
+        the uploaded gains.
+    duration_s : float
+        Simulated seconds.
+    init_rad : tuple of float
+        Initial roll, pitch, yaw, rad.
+    rate_hz : float
+        Control rate, Hz.
+    record : str or pathlib.Path, optional
+        Record the flight to this MCAP file (for :func:`sitl_bridge.check_log`).
+    flush_interval_s : float
+        Longest time between recorded chunks reaching the disk, s.
+    upload_params : bool
+        Onboard: upload the design's gains first.
+    excitation : float, optional
+        Offboard: PRBS excitation as a fraction of the maximum torque (default 0.5 % when
+        recording, else none).
+    resets : tuple, optional
+        Further initial conditions (rad) at equal shares of the flight (default three when
+        recording, else none).
+    heartbeat_timeout_s, telemetry_timeout_s : float
+        Wait for a heartbeat, s; stop when ATTITUDE is stale this long, s.
+    progress : callable, optional
+        One line of text per step.
+    metadata : dict, optional
+        Extra ``mavquad.flight`` metadata in the record.
+    on_recorded : callable, optional
+        Called with (record path, messages) once the record is closed, also when the flight
+        failed (the file then ends where the flight did).
+
+    Returns
+    -------
+    Flight
+        The result and the record.
+
+    Raises
+    ------
+    LinkTimeout, VehicleRefused, RecordingError
+        No heartbeat or stale telemetry; a refused command; the record could not be written.
+    """
+    from .fly import fly as _fly
+
+    d = _design(design)
+    recorder = None
+    with _opened(vehicle) as conn:
+        try:
+            if record is not None:
+                from .recorder_proc import RecorderClient
+
+                recorder = RecorderClient(str(record), design_doc=d.doc, metadata={
+                    "mode": mode, "rate_hz": str(rate_hz), "duration_s": str(duration_s),
+                    "init_rad": ",".join(f"{v:g}" for v in init_rad), "connect": conn.url,
+                    "flush_interval_s": str(flush_interval_s), **(metadata or {})},
+                    flush_interval_s=flush_interval_s)
+            res = _fly(d, conn.link, mode=mode, duration_s=duration_s, init=init_rad,
+                       rate_hz=rate_hz, heartbeat_timeout_s=heartbeat_timeout_s,
+                       progress=progress, recorder=recorder, upload_params=upload_params,
+                       telemetry_timeout_s=telemetry_timeout_s, excitation=excitation,
+                       resets=resets)
+        except RecordingError:
+            recorder = None  # it has stopped; the error says where the file ends
+            raise
+        finally:
+            count = 0
+            if recorder is not None:
+                recorder.close()
+                count = recorder.count
+                if on_recorded is not None:
+                    on_recorded(Path(str(record)), count)
+    return Flight(res, None if record is None else Path(record), count)
