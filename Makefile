@@ -28,7 +28,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check mavquad sitl_bridge tests benchmarks
 
 typecheck: $(STAMP)
-	$(BIN)/mypy mavquad
+	$(BIN)/mypy mavquad sitl_bridge
 
 # Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
 # outcome depends on this machine's timing, one at a time. Both always run; the target fails

@@ -189,6 +189,16 @@ def load_airframe(path: str | Path) -> Airframe:
     ----------
     path : str or pathlib.Path
         The TOML file.
+
+    Returns
+    -------
+    Airframe
+        The validated constants (SI units: kg m^2, m, rad/s, N m, s).
+
+    Raises
+    ------
+    AirframeError
+        Unreadable, not TOML, a missing or invalid field (the message names it).
     """
     p = Path(path)
     try:

@@ -106,6 +106,11 @@ def save_design(result: DesignResult, path: str | Path) -> Path:
         What :func:`make_design` returned.
     path : str or pathlib.Path
         The file to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
     """
     return write_atomic(path, json.dumps(design_to_dict(result), indent=2) + "\n")
 
@@ -117,6 +122,11 @@ def load_design(path: str | Path) -> LoadedDesign:
     ----------
     path : str or pathlib.Path
         The design document.
+
+    Returns
+    -------
+    LoadedDesign
+        Gains, certified box, spec and the document itself (``doc``).
 
     Raises
     ------
@@ -184,6 +194,12 @@ def spread_check(loaded: LoadedDesign, *, samples: int = 100_000, seed: int = 1)
         Random members besides every vertex.
     seed : int
         Seed of the sample.
+
+    Returns
+    -------
+    Spread
+        The sampled check (worst retained shift and residue real part, rad/s; violations),
+        with the design's radius and gamma (rad/s); ``ok`` when nothing broke them.
     """
     spec = loaded.spec()
     return Spread(sampled_check(spec, loaded.box, samples=samples, seed=seed), spec.radius,

@@ -24,7 +24,17 @@ _MAV_RESULTS = frozenset(v for v, e in mavlink.enums["MAV_RESULT"].items()
 
 @dataclass(frozen=True)
 class VehicleInfo:
-    """Who answered: MAVLink ids, flavor and parameter encoding."""
+    """Who answered: MAVLink ids, flavor and parameter encoding.
+
+    Attributes
+    ----------
+    sysid, compid : int
+        The vehicle's MAVLink system and component ids.
+    flavor : {"px4", "ardupilot"}
+        From the heartbeat's autopilot field.
+    bytewise : bool
+        PX4's parameter encoding (an integer's bytes in the float field), else a C cast.
+    """
 
     sysid: int
     compid: int

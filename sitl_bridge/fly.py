@@ -66,7 +66,23 @@ UNREAD_STREAMS = tuple(n for n in DEFAULT_INTERVALS_S if n not in ("HEARTBEAT", 
 
 @dataclass
 class FlightResult:
-    """What a flight did: the received trajectory and counters."""
+    """What a flight did: the received trajectory and counters.
+
+    Attributes
+    ----------
+    mode, flavor : str
+        "offboard" or "onboard"; "px4" or "ardupilot".
+    t_s : list of float
+        Vehicle time of each received ATTITUDE, s.
+    x : list of tuple of float
+        The state at those times: phi rad, p rad/s, theta rad, q rad/s, psi rad, r rad/s.
+    setpoints_sent, telemetry_received, late_or_lost, bad_telemetry : int
+        Counters of the stream.
+    wall_s : float
+        Wall-clock duration, s.
+    stopped_by : str
+        "duration", or why the flight ended early.
+    """
 
     mode: str
     flavor: str

@@ -35,7 +35,19 @@ class ParamFileError(BridgeError, ValueError):
 
 @dataclass
 class ParamFile:
-    """Parameters in file order, with their MAVLink types and header comments."""
+    """Parameters in file order, with their MAVLink types and header comments.
+
+    Attributes
+    ----------
+    values : dict of str to float
+        Name -> value, in the stack's units (rate gains per rad/s, angle gains 1/s).
+    types : dict of str to int
+        Name -> MAV_PARAM_TYPE (9 float32, 6 int32...).
+    comments : list of str
+        Header lines (without the ``#``).
+    sysid, compid : int
+        The vehicle's MAVLink ids the file is for.
+    """
 
     values: dict[str, float] = field(default_factory=dict)
     types: dict[str, int] = field(default_factory=dict)

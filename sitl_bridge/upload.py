@@ -170,7 +170,19 @@ def download_all(link: Link, info: VehicleInfo, timeout_s: float = DEFAULT_TIMEO
 
 @dataclass
 class ParamOutcome:
-    """What happened to one parameter."""
+    """What happened to one parameter.
+
+    Attributes
+    ----------
+    name : str
+        The parameter.
+    old, new, final : float or None
+        Its value before the upload, the one asked for, the one it holds now (the stack's
+        units; None: unknown).
+    state : str
+        "unchanged", "set", "refused", "restored", "restore-failed", "mismatch" or
+        "unknown" (the link died before the answer).
+    """
 
     name: str
     old: float | None
@@ -181,7 +193,21 @@ class ParamOutcome:
 
 @dataclass
 class UploadReport:
-    """The result of :func:`upload`, per parameter."""
+    """The result of :func:`upload`, per parameter.
+
+    Attributes
+    ----------
+    ok : bool
+        Every value set and verified.
+    outcomes : list of ParamOutcome
+        One per parameter of the upload, in file order.
+    rollback_path : pathlib.Path or None
+        Where the old values were saved (None: refused before reading them).
+    message : str
+        One line: what happened.
+    failure_kind : str
+        "refused" (by the vehicle or the guard), "link", "mismatch"; "" when ok.
+    """
 
     ok: bool
     outcomes: list[ParamOutcome] = field(default_factory=list)
