@@ -123,7 +123,8 @@ def theory_boundary(design: LoadedDesign, dim: Dimension, points: int = 241
     grid = np.linspace(lo, hi, points)
     margin = []
     for v in grid:
-        pred = list(predicted_poles(design, replace(design.airframe, **{field: float(v)})))
+        changed: dict[str, Any] = {field: float(v)}
+        pred = list(predicted_poles(design, replace(design.airframe, **changed)))
         for d in design.desired:  # the retained ones are not residues
             pred.pop(int(np.argmin([abs(p - d) for p in pred])))
         margin.append(max(p.real for p in pred) - design.gamma)

@@ -126,7 +126,7 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
                     "source": "sitl-bridge demo"})
                 link = open_link(f"udpout:127.0.0.1:{port}")
                 try:
-                    fr = fly(design, link, mode=mode, duration_s=10.0, init=INIT,  # type: ignore[arg-type]
+                    fr = fly(design, link, mode=mode, duration_s=10.0, init=INIT,
                              recorder=rec, upload_params=False)
                 finally:
                     link.close()

@@ -100,7 +100,7 @@ class SigningStats:
         return self.unsigned + self.bad_signature + self.replayed
 
 
-class _SignedMAVLink(mavlink.MAVLink):  # type: ignore[misc]
+class _SignedMAVLink(mavlink.MAVLink):
     """pymavlink's parser, counting why a frame was refused.
 
     pymavlink moves a stream's timestamp forward before it compares the signature; a forged

@@ -137,8 +137,8 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
                        "output) nor a free response (reset events) is in the log: a log with "
                        "either would decide")
     if resets == 0 and flown:
-        span = facts.setpoint_span_rad
-        if span is None:
+        sp_span = facts.setpoint_span_rad
+        if sp_span is None:
             reasons.append("no attitude setpoint logged while flying and no reset events: "
                            "the identification fits free responses and cannot tell a held "
                            "setpoint from a moving one; a log with the attitude setpoint "
@@ -146,10 +146,10 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
                            "decide")
         else:
             axis = f", {facts.setpoint_axis}" if facts.setpoint_axis else ""
-            pc.facts.append(f"attitude setpoint spans {span:.3g} rad in flight "
+            pc.facts.append(f"attitude setpoint spans {sp_span:.3g} rad in flight "
                             f"({facts.setpoint_source}{axis})")
-            if span > MAX_SETPOINT_SPAN_RAD:
-                reasons.append(f"the attitude setpoint moves by {span:.3g} rad in flight{axis} "
+            if sp_span > MAX_SETPOINT_SPAN_RAD:
+                reasons.append(f"the attitude setpoint moves by {sp_span:.3g} rad in flight{axis} "
                                f"(> {MAX_SETPOINT_SPAN_RAD:g}): the identification fits free "
                                "responses and does not yet take the setpoint as an input; a "
                                "flight that holds the setpoint (hover, position hold without "

@@ -40,9 +40,8 @@ class AxisFit:
 
 
 def _roots(c1: float, c0: float) -> tuple[complex, complex]:
-    r = np.roots([1.0, c1, c0]).astype(complex)
-    r = sorted(r, key=lambda z: (z.real, z.imag))
-    return complex(r[0]), complex(r[1])
+    roots = sorted(np.roots([1.0, c1, c0]).astype(complex), key=lambda z: (z.real, z.imag))
+    return complex(roots[0]), complex(roots[1])
 
 
 def _dominant(c1: float, c0: float) -> complex:
@@ -99,7 +98,7 @@ def fit_axis(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
     dp = [abs(_dominant(c1 + sig[0], c0) - dom), abs(_dominant(c1, c0 + sig[1]) - dom)]
     # residuals are correlated (100 Hz samples of a ~1 Hz response): a factor of 3 on the
     # white-noise standard error, a deliberate widening
-    sigma = 3.0 * float(np.hypot(*dp))
+    sigma = 3.0 * float(np.hypot(dp[0], dp[1]))
     nrmse = float(np.sqrt(np.mean(res ** 2)) / max(np.sqrt(np.mean(y ** 2)), 1e-12))
     return AxisFit(_roots(c1, c0), g, sigma, nrmse, len(y))
 
