@@ -285,7 +285,7 @@ def campaign_client(scheduler: str | None, workers: int | None, *, warm: bool = 
     Dask, else the ``tcp://HOST:PORT`` of a running scheduler. Both are closed at the end.
     """
     if workers is not None and workers < 1:
-        raise LinkError(f"--workers {workers} must be at least 1")
+        raise InputError(f"workers={workers}: must be at least 1")
     client = cluster = None
     try:
         if scheduler != "none":
@@ -383,7 +383,7 @@ def run_campaign(design: LoadedDesign | str | Path, out: str | Path, *, flights:
     from .campaign import run_campaign as _run
 
     if workers is not None and workers < 1:
-        raise LinkError(f"--workers {workers} must be at least 1")
+        raise InputError(f"workers={workers}: must be at least 1")
     out_p = Path(out)
     cfg = CampaignConfig(flights, vary, seed, sampler, duration_s, init_rad, timeout_s,
                          warm=warm)

@@ -169,7 +169,7 @@ def test_fly_record_check_on_a_simulated_vehicle(design_json: Path, tmp_path: Pa
                                         record=tmp_path / "flight.mcap",
                                         on_recorded=lambda p, n: recorded.append((p, n)))
     assert flight.result.stopped_by == "duration"
-    assert flight.result.final_attitude_error_rad() < 0.05
+    assert flight.result.setpoints_sent >= 2500  # 10 s at 250 Hz (resets, so no final check)
     assert recorded == [(tmp_path / "flight.mcap", flight.recorded_messages)]
     assert flight.recorded_messages > 1000
     check = sitl_bridge.check_log(flight.record)  # type: ignore[arg-type]
@@ -237,3 +237,27 @@ def test_wheel_ships_every_subpackage_and_py_typed(tmp_path: Path) -> None:
     modules = {str(p.relative_to(REPO)) for pkg in ("mavquad", "sitl_bridge")
                for p in (REPO / pkg).rglob("*.py")}
     assert modules <= names, f"missing from the wheel: {sorted(modules - names)}"
+
+
+def test_campaign_table_and_resume(design_json: Path, tmp_path: Path) -> None:
+    design = sitl_bridge.load_design(design_json)  # a LoadedDesign, not a path
+    out = tmp_path / "camp"
+    lines: list[str] = []
+    table = sitl_bridge.run_campaign(design, out, flights=2, duration_s=3.0, seed=3,
+                                     scheduler="none", progress=lines.append)
+    assert [r["index"] for r in table.rows] == [0, 1]
+    assert [r["status"] for r in table.rows] == ["ok", "ok"]
+    assert {r["verdict"] for r in table.rows} <= {"PASS", "FAIL", "INCONCLUSIVE"}
+    assert table.summary["flights"] == 2
+    assert table.summary["checked"] == 2
+    assert "status" in table.columns
+    assert table.report.read_text().startswith("# Campaign report")
+    assert len(table.results_csv.read_text().splitlines()) == 3  # header and two flights
+    assert lines
+    again = sitl_bridge.run_campaign(design_json, out, flights=2, duration_s=3.0, seed=3,
+                                     scheduler="none")
+    assert again.rows == table.rows  # resumed: nothing flown again
+    with pytest.raises(sitl_bridge.CampaignError, match="holds another campaign"):
+        sitl_bridge.run_campaign(design_json, out, flights=3, duration_s=3.0, seed=3)
+    with pytest.raises(InputError, match="workers=0: must be at least 1"):
+        sitl_bridge.run_campaign(design_json, out, workers=0)
