@@ -122,6 +122,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     with api.connect(args.connect, signing_key=_key(args)) as conn:
         _place(args.cpu, conn.link.endpoint.port)
         signal.signal(signal.SIGTERM, _raise_interrupt)
+        recorded: list[int] = []
         try:
             flight = api.fly_design(
                 design, conn, mode=args.mode, duration_s=args.duration, init_rad=init,
@@ -132,10 +133,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                 excitation=0.0 if args.no_excitation else None,
                 resets=() if args.no_resets else None,
                 progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
-                on_recorded=lambda _p, n: print(f"flight recorded to {args.record} ({n} "
-                                                "messages)", file=sys.stderr))
+                on_recorded=lambda _p, n: recorded.append(n))
         finally:
             print(conn.counters(), file=sys.stderr)
+            for n in recorded:  # after the counters, as before the API existed
+                print(f"flight recorded to {args.record} ({n} messages)", file=sys.stderr)
     res = flight.result
     print(res.summary())
     if args.trace:
