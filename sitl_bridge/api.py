@@ -50,8 +50,15 @@ Progress = Callable[[str], None]
 class Connection:
     """An open MAVLink 2 link to one vehicle; a context manager that closes it.
 
-    Made by :func:`connect`. ``link`` is the underlying :class:`sitl_bridge.link.Link`
-    (counters: ``datagrams_rx``, ``bad_frames``, ``signing_stats``).
+    Made by :func:`connect`.
+
+    Parameters
+    ----------
+    url : str
+        The connection string it was opened from.
+    link : Link
+        The underlying :class:`sitl_bridge.link.Link` (counters: ``datagrams_rx``,
+        ``bad_frames``, ``signing_stats``).
     """
 
     def __init__(self, url: str, link: Link) -> None:
