@@ -34,10 +34,11 @@ __version__ = "0.1.0"
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "Connection": "api", "connect": "api", "load_design": "api", "ParamExport": "api",
-    "export_params": "api", "load_params": "api", "save_params": "api",
-    "upload_params": "api", "rollback_params": "api", "download_params": "api",
-    "Flight": "api", "fly_design": "api",
+    "Connection": "api", "connect": "api", "load_design": "api", "Flight": "api",
+    "fly_design": "api",
+    "ParamExport": "api_params", "export_params": "api_params", "load_params": "api_params",
+    "save_params": "api_params", "upload_params": "api_params",
+    "rollback_params": "api_params", "download_params": "api_params",
     "SimVehicle": "api_sim",
     "PoleCheck": "api_logs", "LogCheck": "api_logs", "check_log": "api_logs",
     "import_log": "api_logs", "CampaignTable": "api_logs", "run_campaign": "api_logs",
@@ -87,21 +88,17 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from .api import (
-        Connection,
-        Flight,
+    from .api import Connection, Flight, connect, fly_design, load_design
+    from .api_logs import CampaignTable, LogCheck, PoleCheck, check_log, import_log, run_campaign
+    from .api_params import (
         ParamExport,
-        connect,
         download_params,
         export_params,
-        fly_design,
-        load_design,
         load_params,
         rollback_params,
         save_params,
         upload_params,
     )
-    from .api_logs import CampaignTable, LogCheck, PoleCheck, check_log, import_log, run_campaign
     from .api_sim import SimVehicle
     from .campaign import CampaignError
     from .client import VehicleInfo

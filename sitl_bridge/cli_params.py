@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import api
+from . import api, api_params
 from .cli_common import EXIT_INPUT, EXIT_LINK, EXIT_OK, EXIT_REFUSED, _key
 
 
@@ -20,7 +20,7 @@ def _params_export(args: argparse.Namespace) -> int:
 
     design = api.load_design(args.design)
     format_of(args.output)
-    ex = api.export_params(design, args.flavor)
+    ex = api_params.export_params(design, args.flavor)
     for issue in ex.issues:
         print(f"sitl-bridge params export: {'error' if args.strict else 'warning'}: {issue}",
               file=sys.stderr)
@@ -28,7 +28,7 @@ def _params_export(args: argparse.Namespace) -> int:
         print(f"sitl-bridge params export: --strict: {len(ex.issues)} value(s) out of range, "
               "nothing written", file=sys.stderr)
         return EXIT_INPUT
-    api.save_params(ex, args.output)
+    api_params.save_params(ex, args.output)
     print(f"{len(ex.values)} {args.flavor} parameters written to {args.output}")
     for name, value in ex.values.items():
         print(f"  {name:<16} {value:.7g}")
@@ -41,7 +41,7 @@ def _params_upload(args: argparse.Namespace) -> int:
     from .upload import rollback_path_for
 
     path = Path(args.file)
-    pf = api.load_params(path)
+    pf = api_params.load_params(path)
     design = api.load_design(args.design) if args.design else None
     if design is not None:
         want = pf.header_value("mavquad design sha256")
@@ -49,7 +49,7 @@ def _params_upload(args: argparse.Namespace) -> int:
             print(f"sitl-bridge params upload: warning: {path} was exported from design "
                   f"{want[:12]}..., not from {args.design}", file=sys.stderr)
     with api.connect(args.connect, signing_key=_key(args)) as conn:
-        report = api.upload_params(conn, pf, design=design, force=args.force,
+        report = api_params.upload_params(conn, pf, design=design, force=args.force,
                             allow_out_of_range=args.allow_out_of_range, timeout_s=args.timeout,
                             retries=args.retries, rollback_path=rollback_path_for(path),
                             progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
@@ -72,9 +72,9 @@ def _params_download(args: argparse.Namespace) -> int:
         print(f"\r  {n}/{total} parameters", end="", file=sys.stderr, flush=True)
 
     with api.connect(args.connect, signing_key=_key(args)) as conn:
-        pf = api.download_params(conn, timeout_s=args.timeout, retries=args.retries,
+        pf = api_params.download_params(conn, timeout_s=args.timeout, retries=args.retries,
                           heartbeat_timeout_s=args.heartbeat_timeout, progress=progress)
     print(file=sys.stderr)
-    api.save_params(pf, args.output)
+    api_params.save_params(pf, args.output)
     print(f"{len(pf.values)} parameters written to {args.output}")
     return EXIT_OK
