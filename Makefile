@@ -25,7 +25,7 @@ demo: $(STAMP)
 	$(BIN)/sitl-bridge demo --out $(OUT)
 
 lint: $(STAMP)
-	$(BIN)/ruff check mavquad sitl_bridge tests benchmarks tools
+	$(BIN)/ruff check mavquad sitl_bridge tests benchmarks tools examples
 
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad sitl_bridge

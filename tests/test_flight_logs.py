@@ -7,7 +7,6 @@ import os
 import signal
 import struct
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -238,12 +237,20 @@ def test_sigterm_finishes_the_file(design_json: Path, tmp_path: Path) -> None:
                                        f"udpout:127.0.0.1:{port}", "--duration", "30",
                                        "--record", str(path)),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        time.sleep(4.0)
+        # signalled once the recording holds flight data (the recorder flushes every 1 s),
+        # however long this machine takes to get there
+        deadline = time.monotonic() + 60
+        while not (path.exists() and path.stat().st_size > 20_000):
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "the recording never grew past its header"
+            time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
         _out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130, err  # interrupted, as documented
     info = run("log", "info", str(path))
     assert "closed cleanly" in info.stdout, err
-    assert sys.executable  # the run used this interpreter
+    state = next(line for line in info.stdout.splitlines() if line.startswith("/state "))
+    assert int(state.split()[1]) > 0  # the flight up to the signal is in the file
 
 
 def _gcs_tlog(port: int, tlog: Path, seconds: float, *, arm: bool, interval_us: float) -> None:

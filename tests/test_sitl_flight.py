@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 from sitl_procs import bridge, fly, free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
@@ -135,8 +136,17 @@ def test_watchdog_fails_safe_and_holds_level(design_json: Path) -> None:
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
                                          dialect="common")
         try:
-            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
-            time.sleep(2.5)
+            # until the streamer has armed the vehicle (its HEARTBEAT says so), however long
+            # a busy machine takes to start it
+            deadline = time.monotonic() + 60.0
+            armed = False
+            while not armed:
+                assert time.monotonic() < deadline, "the streamer never armed the vehicle"
+                assert streamer.poll() is None, streamer.stderr.read() if streamer.stderr else ""
+                gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+                hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+                armed = hb is not None and bool(
+                    hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             streamer.kill()  # the streamer dies mid-flight: setpoints stop
             streamer.communicate(timeout=5)
             # kick the vehicle off level so "holds level" means something
