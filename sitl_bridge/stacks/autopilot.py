@@ -15,22 +15,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from mavquad.design import LoadedDesign, design_hash
 
 from .. import __version__
 from ..client import VehicleInfo, identify
-from ..errors import LinkError, LinkTimeout
+from ..errors import LinkError, LinkTimeout, VehicleRefused
 from ..gains import AXIS_NAMES, export_paramfile
 from ..link import Link, open_link
 from ..paramfile import write_params
 from ..params import REAL32, Flavor
 from ..record import Recorder
-from ..upload import upload
+from ..upload import read_param, upload
 from .authority import ardupilot_authority, px4_authority
-from .flight import fly_check, set_params
+from .cascadecheck import check_axes, overall
+from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
 from .stepid import LoopModel
-from .verdict import check_flight_data, overall
 
 __all__ = ["run_autopilot", "EXIT_CODES", "loop_models"]
 
@@ -74,16 +76,44 @@ def _connect(url: str, timeout_s: float, stop: Callable[[], bool]) -> tuple[Link
             time.sleep(1.0)
 
 
+#: Filter parameters each stack's rate loop runs with, read from the vehicle after the
+#: upload: PX4's gyro low-pass, ArduPilot's gyro low-pass and per-axis rate-target filters.
+FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF",),
+                 "ardupilot": ("INS_GYRO_FILTER", "ATC_RAT_RLL_FLTT", "ATC_RAT_PIT_FLTT",
+                               "ATC_RAT_YAW_FLTT")}
+
+
 def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]:
-    """What each axis' real loop adds to the design's, as measured (README, "Real PX4 and
-    ArduPilot in the loop"): on ArduPilot the rate integral I / P; on PX4 nothing beyond the
-    actuator lag (IMU_GYRO_CUTOFF's 40 Hz filter made the prediction worse, not better)."""
-    if stack == "px4":
-        return {}
+    """What each axis' real loop adds to P_angle and rate P, from the parameters it flies.
+
+    ArduPilot: the gyro low-pass INS_GYRO_FILTER (two-pole), the rate-target filter
+    ATC_RAT_*_FLTT (one pole) and the rate integral I / P (ATC_RAT_*_I cannot go below 0.01
+    within its documented range); absent values count as absent filters. PX4 (I = 0 in the
+    export): nothing beyond the lag. Its IMU_GYRO_CUTOFF (40 Hz) is read and recorded but
+    not modelled: with it in the model the PX4 SIH flights fit with loop gains 8 % below
+    the uploaded ones and poles 0.1 rad/s from the prediction; without it the fitted gains
+    are the uploaded ones to 0.1-2 % (README, "Real PX4 and ArduPilot in the loop").
+    """
     out = {}
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
-        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
+        ratio = i / p if p > 0 else 0.0
+        if stack == "px4":
+            out[axis] = LoopModel(i_over_p_1_s=ratio)
+        else:
+            out[axis] = LoopModel(gyro_lp_hz=values.get("INS_GYRO_FILTER", 0.0),
+                                  target_lp_hz=values.get(prefix + "FLTT", 0.0),
+                                  i_over_p_1_s=ratio)
+    return out
+
+
+def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, float]:
+    out = {}
+    for name in FILTER_PARAMS[stack]:
+        try:
+            out[name] = float(read_param(link, info, name)[0])
+        except (LinkTimeout, VehicleRefused):
+            continue  # a build without it: the model leaves that filter out (said)
     return out
 
 
@@ -129,15 +159,27 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         if not rep.ok:
             raise StackError(f"parameter upload failed: {rep.message}")
         summary["upload"] = rep.message
+        filters = _read_filters(link, info, stack)
+        summary["filters"] = filters
+        model_values.update(filters)
+        if stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
+            link.close()
+            link = None
+            say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")
+            sp.restart()  # type: ignore[attr-defined]
+            link, info = _connect(sp.url, 60.0, stop)
         summary["parameters_flown"] = {**extra, **pf.values}
         mcap = out / "flight.mcap"
         rec = Recorder(mcap, design_doc=design.doc,
                        metadata={"stack": stack, "sitl": str(root)})
         try:
-            data = fly_check(link, info, rec, stack=stack, stop=stop, say=say)
+            data = fly_check(link, info, rec, stack=stack, stop=stop, say=say,
+                             doublets=STACK_DOUBLETS[stack])
         finally:
             rec.close()
         summary["mcap"] = str(mcap)
+        save_flight_data(out / "flight.npz", data)
+        summary["flight_data"] = str(out / "flight.npz")
         flown = True
     finally:
         if link is not None:
@@ -153,9 +195,16 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         copied.append(str(dst))
     summary["autopilot_logs"] = copied
     shutil.rmtree(sp.cwd, ignore_errors=True)  # its parameters and logs are copied or in DIR
-    checks = check_flight_data(data, design, loop_models(stack, model_values))
+    checks = check_axes(np.asarray(data.t_s), np.asarray(data.euler_rad),
+                        np.asarray(data.rate_rad_s), np.asarray(data.sp_t_s),
+                        np.asarray(data.sp_euler_rad), data.windows, design,
+                        loop_models(stack, model_values),
+                        flown_models=loop_models(stack, {**model_values, **pf.values}))
     verdict = overall(checks)
     summary["verdict"] = verdict
+    summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
+                                 "angle P -> rate P (+I, filters) -> lag -> airframe, "
+                                 "decided by mavquad.verdict.decide at 3 sigma")
     summary["axes"] = [c.as_dict() for c in checks]
     summary["doublet_windows_vehicle_s"] = [list(w) for w in data.windows]
     summary["radius"] = float(design.doc["radius"])

@@ -13,6 +13,9 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
 
 from ..client import VehicleInfo, command
 from ..errors import LinkTimeout, VehicleRefused
@@ -23,7 +26,8 @@ from ..upload import read_param, set_param
 from .launch import StackError
 
 __all__ = ["Doublet", "FlightData", "DEFAULT_DOUBLETS", "set_params", "fly_check",
-           "PX4_OFFBOARD", "ARDUPILOT_GUIDED"]
+           "PX4_OFFBOARD", "ARDUPILOT_GUIDED", "STACK_DOUBLETS", "save_flight_data",
+           "load_flight_data"]
 
 #: MAV_CMD_DO_SET_MODE custom modes: PX4 main mode 6 (offboard), ArduCopter mode 4 (guided).
 PX4_OFFBOARD = 6
@@ -43,11 +47,20 @@ class Doublet:
     hold_s: float = 2.0
     step_s: float = 2.5
     #: doublets flown back to back (one window: more data, a tighter fit)
-    repeats: int = 3
+    repeats: int = 4
 
 
-#: The prototypes' amplitudes: +-0.15 rad roll and pitch, +-0.2 rad yaw.
-DEFAULT_DOUBLETS = (Doublet(0, 0.15), Doublet(1, 0.15), Doublet(2, 0.2))
+#: +-0.3 rad on every axis, four doublets back to back: twice the prototypes' amplitudes
+#: (0.15 / 0.2 rad), still linear on both stacks (rate targets below the rate limits, angle
+#: errors inside ArduPilot's linear sqrt-controller region), and the fit's sigma shrinks with
+#: the amplitude.
+DEFAULT_DOUBLETS = (Doublet(0, 0.3), Doublet(1, 0.3), Doublet(2, 0.3))
+#: Per stack. ArduPilot's yaw leaves its linear region at +-0.3 rad (its heading error is
+#: limited through a sqrt controller: the fitted yaw gains came out 8 % low), so its yaw
+#: doublets are +-0.2 rad, with more repeats on pitch and yaw for the information.
+STACK_DOUBLETS = {"px4": DEFAULT_DOUBLETS,
+                  "ardupilot": (Doublet(0, 0.3), Doublet(1, 0.3, repeats=6),
+                                Doublet(2, 0.2, repeats=6))}
 
 
 @dataclass
@@ -56,6 +69,8 @@ class FlightData:
 
     t_s: list[float] = field(default_factory=list)
     euler_rad: list[tuple[float, float, float]] = field(default_factory=list)
+    #: body rates p, q, r (rad/s) of the same ATTITUDE samples
+    rate_rad_s: list[tuple[float, float, float]] = field(default_factory=list)
     sp_t_s: list[float] = field(default_factory=list)
     sp_euler_rad: list[tuple[float, float, float]] = field(default_factory=list)
     #: per doublet: (axis, start s, end s) in vehicle time
@@ -86,8 +101,15 @@ class _Pump:
         self.texts: list[str] = []
         self.base_mode = 0
         self.custom_mode = 0
+        self.next_heartbeat = 0.0
 
     def poll(self, timeout_s: float) -> None:
+        if time.monotonic() >= self.next_heartbeat:  # a GCS that stays: PX4 fails safe
+            self.next_heartbeat = time.monotonic() + 1.0  # (RTL) when the GCS goes quiet
+            hb = self.link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self.link.send(hb)
+            self.rec.mavlink(hb, "tx")
         for msg, _ in self.link.recv(timeout_s):
             self.rec.mavlink(msg, "rx")
             kind = msg.get_type()
@@ -100,6 +122,7 @@ class _Pump:
                             msg.yawspeed)
                 self.data.t_s.append(t)
                 self.data.euler_rad.append((msg.roll, msg.pitch, msg.yaw))
+                self.data.rate_rad_s.append((msg.rollspeed, msg.pitchspeed, msg.yawspeed))
                 dphi, dth, dpsi = euler_rates(msg.roll, msg.pitch, msg.rollspeed,
                                               msg.pitchspeed, msg.yawspeed)
                 self.rec.state(t, (msg.roll, dphi, msg.pitch, dth, msg.yaw, dpsi))
@@ -212,6 +235,12 @@ def fly_check(link: Link, info: VehicleInfo, rec: Recorder, *, stack: str,
     hold(1.0)
     if stack == "px4":
         _cmd(link, info, pump, mavlink.MAV_CMD_DO_SET_MODE, [1, PX4_OFFBOARD], "offboard mode")
+        # PX4's custom_mode holds the main mode in bits 16-23
+        deadline = time.monotonic() + 10.0
+        while (pump.custom_mode >> 16) & 0xFF != PX4_OFFBOARD:
+            if time.monotonic() > deadline:
+                raise StackError("PX4 did not report offboard mode within 10 s")
+            hold(0.1)
     hold(1.0)
     for d in doublets:
         hold(d.hold_s)
@@ -237,3 +266,26 @@ def _sleep(pump: _Pump, duration_s: float, stop: Callable[[], bool]) -> None:
             raise KeyboardInterrupt
         pump.poll(min(0.05, max(0.0, end - time.monotonic())))
 
+
+
+def save_flight_data(path: Path, data: FlightData) -> None:
+    """Write ``data`` as ``.npz`` (so a flight can be checked again without flying it)."""
+    np.savez_compressed(
+        path, t_s=np.asarray(data.t_s, dtype=float),
+        euler_rad=np.asarray(data.euler_rad, dtype=float).reshape(-1, 3),
+        rate_rad_s=np.asarray(data.rate_rad_s, dtype=float).reshape(-1, 3),
+        sp_t_s=np.asarray(data.sp_t_s, dtype=float),
+        sp_euler_rad=np.asarray(data.sp_euler_rad, dtype=float).reshape(-1, 3),
+        windows=np.asarray(data.windows, dtype=float).reshape(-1, 3))
+
+
+def load_flight_data(path: Path) -> FlightData:
+    """Read what :func:`save_flight_data` wrote."""
+    with np.load(path) as z:
+        return FlightData(
+            t_s=[float(v) for v in z["t_s"]],
+            euler_rad=[(float(a), float(b), float(c)) for a, b, c in z["euler_rad"]],
+            rate_rad_s=[(float(a), float(b), float(c)) for a, b, c in z["rate_rad_s"]],
+            sp_t_s=[float(v) for v in z["sp_t_s"]],
+            sp_euler_rad=[(float(a), float(b), float(c)) for a, b, c in z["sp_euler_rad"]],
+            windows=[(int(a), float(b), float(c)) for a, b, c in z["windows"]])

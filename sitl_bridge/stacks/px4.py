@@ -21,6 +21,8 @@ READY = r"Ready for takeoff!"
 #: PX4's GCS link sends to this port (+ instance); listen with udpin.
 GCS_PORT = 14550
 BOOT_TIMEOUT_S = 60.0
+#: SDLOG_PROFILE bits: 1 default topics, 16 high rate.
+SDLOG_PROFILE = 17
 
 
 def px4_root(sitl: Path) -> Path:
@@ -41,10 +43,12 @@ def stack_params(af: Airframe) -> dict[str, float]:
 
     SIH_* give the airframe; MPC_THR_HOVER matches the hover thrust; COM_RC_IN_MODE 4 (no
     RC); MC_YAW_TQ_CUTOFF 0 removes the 2 Hz yaw-torque low-pass the design does not model;
-    MC_AT_EN 0 keeps autotune off.
+    MC_AT_EN 0 keeps autotune off; SDLOG_PROFILE adds the high-rate topics (attitude, its
+    setpoint, angular velocity and torque setpoint at their full rate) to the default set, so
+    the ULog itself can be checked (it takes effect at the next boot: :meth:`Px4Sitl.restart`).
     """
     return {**sih_params(af), "MPC_THR_HOVER": HOVER_THRUST, "COM_RC_IN_MODE": 4,
-            "MC_YAW_TQ_CUTOFF": 0.0}
+            "MC_YAW_TQ_CUTOFF": 0.0, "SDLOG_PROFILE": SDLOG_PROFILE}
 
 
 class Px4Sitl:
@@ -70,6 +74,12 @@ class Px4Sitl:
         self.proc = StackProcess("px4", [str(bin_dir / "px4"), "-d", "-i", str(self.instance),
                                          str(self.root / "etc")], self.cwd, env)
         self.proc.wait_for_output(READY, timeout_s)
+
+    def restart(self, timeout_s: float = BOOT_TIMEOUT_S) -> None:
+        """Stop and start again in the same cwd: parameters.bson is reloaded, and the
+        parameters read only at boot (SDLOG_PROFILE) take effect."""
+        self.stop()
+        self.start(timeout_s)
 
     @property
     def url(self) -> str:
