@@ -11,7 +11,9 @@ Each reason says what is missing and what would decide it. The rules, with their
 * a known input (the controller output logged) or a free response (reset events);
 * excitation: the body rates move by at least ``MIN_RATE_SPAN_RAD_S`` peak to peak while
   flying (a vehicle sitting still identifies nothing);
-* what the identification models: :func:`sitl_bridge.logcheck.check_flight` fits free
+* what the identification models: with the attitude setpoint logged and a design to
+  check, the setpoint is the known input of the stack's cascade (:mod:`.setpointcheck`) and
+  its moves are the excitation; otherwise :func:`sitl_bridge.logcheck.check_flight` fits free
   responses, so a log without resets must show the attitude setpoint held (within
   ``MAX_SETPOINT_SPAN_RAD`` peak to peak on every axis) while flying; a setpoint that moves,
   or is not logged, makes the motion a forced response the fit would misread.
@@ -57,7 +59,8 @@ def _state_rate(t_s: np.ndarray) -> float:
 
 
 def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
-             poles_rad_s: np.ndarray, *, resets: int = 0, poles_from: str = "") -> Precheck:
+             poles_rad_s: np.ndarray, *, resets: int = 0, poles_from: str = "",
+             setpoint_input: bool = False) -> Precheck:
     """Decide whether the log can support identifying ``poles_rad_s``.
 
     Parameters
@@ -72,6 +75,10 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
         Free-response starts (reset events) in the log.
     poles_from : str
         Where the poles come from, for the messages (e.g. "the design").
+    setpoint_input : bool
+        The identification takes the logged attitude setpoint as its known input (the
+        cascade fit, :mod:`.setpointcheck`): a moving setpoint is then the excitation, not a
+        reason, and no controller output or reset is needed.
     """
     pc = Precheck(True)
     reasons = pc.reasons
@@ -132,11 +139,14 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
                                "manoeuvres or a known excitation would decide")
     pc.facts.append("input: " + (facts.torque_source or "no controller output logged") +
                     (f"; {resets} reset(s)" if resets else ""))
-    if not facts.input_known and resets == 0:
+    if not facts.input_known and resets == 0 and not setpoint_input:
         reasons.append("neither the controller output (torque setpoint, rate controller "
                        "output) nor a free response (reset events) is in the log: a log with "
                        "either would decide")
-    if resets == 0 and flown:
+    if setpoint_input and flown:
+        pc.facts.append(f"input: the attitude setpoint ({facts.setpoint_source}), spanning "
+                        f"{facts.setpoint_span_rad or 0.0:.3g} rad in flight")
+    elif resets == 0 and flown:
         span = facts.setpoint_span_rad
         if span is None:
             reasons.append("no attitude setpoint logged while flying and no reset events: "

@@ -18,8 +18,17 @@ from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
 from ..logcheck import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
+from ..stacks.cascadecheck import CascadeAxis, overall
 from .convert import LogFacts
 from .precheck import FLYING_KINDS, Precheck, precheck
+from .setpointcheck import (
+    MIN_MOVES,
+    MOVE_RAD,
+    MOVE_S,
+    check_setpoint_log,
+    excited_windows,
+    setpoint_series,
+)
 from .stackparams import closed_loop_poles, log_gains, param_differences
 
 __all__ = ["RealCheck", "UnsupportedVehicle", "check_real_log", "format_real", "INCONCLUSIVE"]
@@ -45,6 +54,8 @@ class RealCheck:
     param_differences: list[str]
     reasons: list[str] = field(default_factory=list)
     check: CheckResult | None = None
+    #: the cascade fit per excited axis, when the setpoint was the known input
+    cascade: list[CascadeAxis] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
@@ -71,6 +82,15 @@ class RealCheck:
             doc[key] = inner.get(key, [])
         if self.check is not None:
             doc["check"] = inner
+        if self.cascade:
+            axes = [a.as_dict() for a in self.cascade]
+            doc["identification"] = ("cascade fit with the logged attitude setpoint as the "
+                                     "input (sitl_bridge.stacks.cascadefit)")
+            doc["axes"] = axes
+            doc["identified_poles"] = [p for a in axes for p in a.get("identified_poles", [])]
+            doc["sigma"] = [s for a in axes for s in a.get("identified_sigma", [])]
+            doc["predicted_poles"] = [p for a in axes for p in a["predicted_poles"]]
+            doc["reasons"] = self.reasons + [r for a in axes for r in a["reasons"]]
         return doc
 
 
@@ -116,8 +136,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     else:
         raise LogError(f"{log.path}: no design and no complete MC_* / ATC_* attitude "
                        "parameters in the log: pass --design design.json")
+    series = None
+    if design is not None and flavor is not None and not log.resets_s:
+        series = setpoint_series(log.path)  # the setpoint as the cascade's known input
     pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s),
-                  poles_from=origin)
+                  poles_from=origin, setpoint_input=series is not None)
     res = RealCheck(INCONCLUSIVE, pc, note, flavor, pk, ppoles, dpoles, diffs,
                     list(pc.reasons))
     if not pc.decidable:
@@ -126,6 +149,19 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
         res.reasons.append("no design given: the poles the log's parameters give are shown; "
                            "pass --design design.json (the design that was uploaded) for a "
                            "PASS or FAIL")
+        return res
+    if series is not None:
+        assert flavor is not None
+        windows = excited_windows(series[0], series[1], pc.flown_s)
+        if not windows:
+            res.reasons.append(
+                f"the attitude setpoint never moves by {MOVE_RAD:g} rad within {MOVE_S:g} s "
+                f"at least {MIN_MOVES} times in flight: the cascade fit needs setpoint steps "
+                "(doublets, PRBS); a flight with them would decide")
+            return res
+        res.cascade = check_setpoint_log(log.t_state_s, log.states, series[0], series[1],
+                                         windows, design, flavor, facts.params)
+        res.verdict = overall(res.cascade)
         return res
     keep = np.zeros(log.t_state_s.size, dtype=bool)
     for a, b in pc.flown_s:
@@ -158,7 +194,22 @@ def format_real(res: RealCheck) -> str:
             rows.append("the log's parameters differ from the design's: " +
                         "; ".join(res.param_differences) if res.param_differences else
                         "the log's parameters are the design's (within 1 %)")
-    if res.check is not None:
+    if res.cascade:
+        rows.append("identified from the logged attitude setpoint (cascade fit; 3 sigma):")
+        for a in res.cascade:
+            d = a.as_dict()
+            if a.fit is None:
+                rows.append(f"  {a.axis:<6} no fit: {a.error}")
+                continue
+            ident = ", ".join(f"{z.real:.3f}{z.imag:+.3f}i ({s:.3f})"
+                              for z, s in zip(a.fit.poles, a.fit.sigma, strict=True))
+            rows.append(f"  {a.axis:<6} {d['window_s'][0]:.1f}-{d['window_s'][1]:.1f} s: "
+                        f"identified {ident}")
+            rows.append(f"  {'':<6} predicted {_poles(a.predicted)}; {a.verdict.verdict}; "
+                        f"design's poles {d['promise']}")
+            rows.extend(f"  {'':<6} - {r}" for r in a.verdict.reasons)
+        rows.append(f"verdict: {res.verdict}")
+    elif res.check is not None:
         rows.append(format_table(res.check))
     else:
         rows.extend(f"reason: {r}" for r in res.reasons)
