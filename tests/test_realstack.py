@@ -119,44 +119,88 @@ def test_ardupilot_upload_verify_rollback(ardupilot: object, design_json: Path,
                             tmp_path, "ATC_RAT_RLL_P", 0.135, 0.9)
 
 
-def _flight(stack: str, design_json: Path, out: Path, *extra: str) -> dict[str, object]:
-    _sitl()
-    run = bridge("autopilot", "--stack", stack, "--design", str(design_json), "--out",
-                 str(out), *extra)
-    summary = json.loads((out / "summary.json").read_text())
-    summary["returncode"] = run.returncode
-    summary["stdout"] = run.stdout + run.stderr
-    return summary
+#: The design the real-stack figures were measured with (`mavquad design --stack px4`);
+#: ArduPilot flies it too (`--stack ardupilot` refuses Table I: no gains within its ranges).
+DESIGN = Path(__file__).resolve().parents[1] / "logs" / "design-px4.json"
+
+
+class _Flights(dict):  # type: ignore[type-arg]
+    """Each (stack, rate-P scale) flown once, on first use: its summary with the exit code."""
+
+    def __init__(self, factory: pytest.TempPathFactory) -> None:
+        super().__init__()
+        self.factory = factory
+
+    def __missing__(self, key: tuple[str, float]) -> dict[str, object]:
+        _sitl()
+        stack, scale = key
+        out = self.factory.mktemp(f"{stack}-{scale:g}")
+        run = bridge("autopilot", "--stack", stack, "--design", str(DESIGN), "--out",
+                     str(out), "--rate-p-scale", str(scale), timeout=1500)
+        path = out / "summary.json"
+        assert path.is_file(), run.stdout + run.stderr
+        summary = json.loads(path.read_text())
+        summary["returncode"] = run.returncode
+        summary["stdout"] = run.stdout + run.stderr
+        self[key] = summary
+        return summary
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory: pytest.TempPathFactory) -> _Flights:
+    """The module's flights (each stack's design and halved-rate-P flight, flown once)."""
+    return _Flights(tmp_path_factory)
+
+
+def _check_own_log(summary: dict[str, object]) -> tuple[int, dict[str, object]]:
+    log = Path(summary["autopilot_logs"][-1])  # type: ignore[index]
+    res = bridge("check-log", str(log), "--design", str(DESIGN), "--json", timeout=900)
+    return res.returncode, json.loads(res.stdout)
 
 
 @pytest.mark.realstack
-def test_px4_flies_the_design_and_the_check_decides(design_json: Path, tmp_path: Path) -> None:
-    s = _flight("px4", design_json, tmp_path / "px4")
+@pytest.mark.parametrize("stack", ["px4", "ardupilot"])
+def test_design_flight_decides_and_passes(flights: _Flights, stack: str) -> None:
+    s = flights[(stack, 1.0)]
     assert s["verdict"] == "PASS", s["stdout"]
     assert s["returncode"] == 0
-    assert any(a["verdict"] == "PASS" for a in s["axes"])  # type: ignore[attr-defined]
+    axes = s["axes"]
+    assert [a["axis"] for a in axes] == ["roll", "pitch", "yaw"]
+    assert all(a["verdict"] == "PASS" for a in axes), [a["reasons"] for a in axes]
+    # the design retains -3 on pitch: placed within the radius at 3 sigma
+    kept = [d for d in axes[1]["decisions"] if d["kind"] == "retained"]
+    assert kept
+    assert all(d["status"] == "inside" and d["bound"][1] <= 0.1 for d in kept)
     assert Path(s["mcap"]).stat().st_size > 10_000  # type: ignore[arg-type]
-    assert [Path(p).suffix for p in s["autopilot_logs"]] == [".ulg"]  # type: ignore[attr-defined]
-    assert s["parameters_flown"]["SIH_KDW"] == 0.0  # type: ignore[index]
+    suffix = ".ulg" if stack == "px4" else ".BIN"
+    assert Path(s["autopilot_logs"][-1]).suffix == suffix  # type: ignore[index]
+    if stack == "px4":
+        assert s["parameters_flown"]["SIH_KDW"] == 0.0  # type: ignore[index]
+    else:  # ATC_RAT_*_I at its documented minimum 0.01: in the model, and the design's
+        yaw = axes[2]  # own yaw pair (no integral) is missed by the real loop
+        assert yaw["stack_model"]["i_over_p_1_s"] > 0.5
+        assert yaw["promise"] == "missed"
 
 
 @pytest.mark.realstack
-def test_px4_mistuned_rate_p_fails(design_json: Path, tmp_path: Path) -> None:
-    s = _flight("px4", design_json, tmp_path / "px4-mistuned", "--rate-p-scale", "0.5")
+@pytest.mark.parametrize("stack", ["px4", "ardupilot"])
+def test_halved_rate_p_fails(flights: _Flights, stack: str) -> None:
+    s = flights[(stack, 0.5)]
     assert s["verdict"] == "FAIL", s["stdout"]
     assert s["returncode"] == 1
+    assert {a["axis"] for a in s["axes"] if a["verdict"] == "FAIL"} >= {"pitch", "yaw"}
 
 
 @pytest.mark.realstack
-def test_ardupilot_flies_the_design_and_its_integral_is_what_moves_yaw(
-        design_json: Path, tmp_path: Path) -> None:
-    s = _flight("ardupilot", design_json, tmp_path / "ardupilot")
-    assert s["verdict"] == "PASS", s["stdout"]  # with the rate integral in the model
-    assert s["returncode"] == 0
-    yaw = next(a for a in s["axes"] if a["axis"] == "yaw")  # type: ignore[attr-defined]
-    assert yaw["verdict"] == "PASS"
-    assert yaw["stack_model"]["i_over_p_1_s"] > 0.5  # ATC_RAT_YAW_I 0.01 over P 0.016
-    # the integral ArduPilot's documented range forces (>= 0.01) moves the yaw pair off the
-    # design's by more than the radius: the promise is missed, and the check says so
-    assert yaw["promise"] == "missed"
-    assert [Path(p).suffix for p in s["autopilot_logs"]] == [".BIN"]  # type: ignore[attr-defined]
+@pytest.mark.parametrize(("stack", "scale", "want", "code"),
+                         [("px4", 1.0, "PASS", 0), ("px4", 0.5, "FAIL", 1),
+                          ("ardupilot", 1.0, "PASS", 0), ("ardupilot", 0.5, "FAIL", 1)])
+def test_check_log_on_the_stacks_own_log(flights: _Flights, stack: str, scale: float,
+                                         want: str, code: int) -> None:
+    rc, doc = _check_own_log(flights[(stack, scale)])
+    assert doc["verdict"] == want, doc["reasons"]
+    assert rc == code
+    assert doc["identification"].startswith("cascade fit with the logged attitude setpoint")
+    assert [a["axis"] for a in doc["axes"]] == ["roll", "pitch", "yaw"]
+    if scale != 1.0:  # the log's own parameters say it was tuned away from the design
+        assert any("RATE_P" in d or "RAT_" in d for d in doc["param_differences"])

@@ -7,7 +7,8 @@ is plus), no battery voltage compensation (MOT_BAT_VOLT_MAX / MIN 0), hover at h
 MOT_SPIN_MIN / MAX, MOT_PWM_MIN / MAX 1000 / 2000). Home is at 0 m altitude: at the default
 584 m the air-density compensation scales every output by about 1.06. LOG_BITMASK 180223
 (ArduCopter's default set plus ATTITUDE_FAST) logs ANG (attitude and its setpoint) and RATE
-at the 400 Hz loop rate, so the DataFlash log itself can be checked.
+at the 400 Hz loop rate, so the DataFlash log itself can be checked; LOG_DISARMED 1 starts
+the log at boot, so that it holds the arming event (a log opened at arming does not).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ AIRFRAME_DEFAULTS = {"FRAME_CLASS": 1, "FRAME_TYPE": 1, "MOT_BAT_VOLT_MAX": 0,
                      "MOT_BAT_VOLT_MIN": 0, "MOT_THST_HOVER": 0.5, "MOT_HOVER_LEARN": 0,
                      "MOT_THST_EXPO": THST_EXPO, "MOT_SPIN_MIN": SPIN_MIN,
                      "MOT_SPIN_MAX": SPIN_MAX, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000,
-                     "LOG_DISARMED": 0, "LOG_BITMASK": 180223}
+                     "LOG_DISARMED": 1, "LOG_BITMASK": 180223}
 #: Loop shaping the design does not model, turned off for the check flight: the rate
 #: feedforward (otherwise ATC_INPUT_TC's 0.15 s input shaping dominates the response) and the
 #: 2.5 Hz yaw error filter.

@@ -84,26 +84,22 @@ FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF",),
 
 
 def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]:
-    """What each axis' real loop adds to P_angle and rate P, from the parameters it flies.
+    """What each axis' real loop adds to the design's (K, the actuator lag): the rate
+    integral I / P where the stack flies one (ArduPilot's ATC_RAT_*_I cannot go below 0.01
+    within its documented range; PX4's export has I = 0).
 
-    ArduPilot: the gyro low-pass INS_GYRO_FILTER (two-pole), the rate-target filter
-    ATC_RAT_*_FLTT (one pole) and the rate integral I / P (ATC_RAT_*_I cannot go below 0.01
-    within its documented range); absent values count as absent filters. PX4 (I = 0 in the
-    export): nothing beyond the lag. Its IMU_GYRO_CUTOFF (40 Hz) is read and recorded but
-    not modelled: with it in the model the PX4 SIH flights fit with loop gains 8 % below
-    the uploaded ones and poles 0.1 rad/s from the prediction; without it the fitted gains
-    are the uploaded ones to 0.1-2 % (README, "Real PX4 and ArduPilot in the loop").
+    The filters the stacks run (:data:`FILTER_PARAMS`) are read and recorded but not
+    modelled, as measured (README, "Real PX4 and ArduPilot in the loop"): on PX4 SIH the
+    40 Hz IMU_GYRO_CUTOFF in the model makes the fitted gains 8 % lower than the uploaded
+    ones and the prediction worse; on ArduPilot, INS_GYRO_FILTER and ATC_RAT_*_FLTT (20 Hz)
+    in the model fit roll and pitch better (residual 2.6x smaller, gains the uploaded ones
+    to 1 %) but move the predicted dominant pitch pole 0.07 and the yaw pair 0.09 from the
+    identified ones, where the model without them predicts both to 0.02.
     """
     out = {}
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
-        ratio = i / p if p > 0 else 0.0
-        if stack == "px4":
-            out[axis] = LoopModel(i_over_p_1_s=ratio)
-        else:
-            out[axis] = LoopModel(gyro_lp_hz=values.get("INS_GYRO_FILTER", 0.0),
-                                  target_lp_hz=values.get(prefix + "FLTT", 0.0),
-                                  i_over_p_1_s=ratio)
+        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
     return out
 
 
@@ -115,6 +111,24 @@ def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, flo
         except (LinkTimeout, VehicleRefused):
             continue  # a build without it: the model leaves that filter out (said)
     return out
+
+
+def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None]
+                   ) -> Any:
+    """``check-log``'s check of the autopilot's own log, or None when it cannot be read."""
+    from ..logcheck import LogError
+    from ..logs.convert import load_flight_log
+    from ..logs.realcheck import check_real_log
+
+    say(f"checking the autopilot's own log {path.name}")
+    try:
+        log, facts = load_flight_log(path)
+        if facts is None:
+            return None
+        return check_real_log(log, facts, design, None)
+    except LogError as exc:
+        say(f"its log could not be checked: {exc}")
+        return None
 
 
 def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
@@ -200,12 +214,24 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                         np.asarray(data.sp_euler_rad), data.windows, design,
                         loop_models(stack, model_values),
                         flown_models=loop_models(stack, {**model_values, **pf.values}))
-    verdict = overall(checks)
-    summary["verdict"] = verdict
     summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
                                  "angle P -> rate P (+I, filters) -> lag -> airframe, "
                                  "decided by mavquad.verdict.decide at 3 sigma")
-    summary["axes"] = [c.as_dict() for c in checks]
+    summary["axes_mavlink"] = [c.as_dict() for c in checks]
+    summary["verdict_mavlink"] = overall(checks)
+    # the verdict: the autopilot's own log (the controller's setpoint and state, at its own
+    # clock and full logging rate); the MAVLink record (ATTITUDE as received) beside it
+    own = _check_own_log(Path(copied[-1]), design, say) if copied else None
+    if own is not None:
+        summary["log_check"] = own.to_json()
+        summary["verdict_source"] = f"the autopilot's own log {Path(copied[-1]).name}"
+        summary["axes"] = summary["log_check"].get("axes", [])
+        verdict = own.verdict
+    else:
+        summary["verdict_source"] = "the MAVLink record (no autopilot log could be read)"
+        summary["axes"] = summary["axes_mavlink"]
+        verdict = summary["verdict_mavlink"]
+    summary["verdict"] = verdict
     summary["doublet_windows_vehicle_s"] = [list(w) for w in data.windows]
     summary["radius"] = float(design.doc["radius"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

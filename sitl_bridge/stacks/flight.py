@@ -55,11 +55,12 @@ class Doublet:
 #: errors inside ArduPilot's linear sqrt-controller region), and the fit's sigma shrinks with
 #: the amplitude.
 DEFAULT_DOUBLETS = (Doublet(0, 0.3), Doublet(1, 0.3), Doublet(2, 0.3))
-#: Per stack. ArduPilot's yaw leaves its linear region at +-0.3 rad (its heading error is
-#: limited through a sqrt controller: the fitted yaw gains came out 8 % low), so its yaw
-#: doublets are +-0.2 rad, with more repeats on pitch and yaw for the information.
-STACK_DOUBLETS = {"px4": DEFAULT_DOUBLETS,
-                  "ardupilot": (Doublet(0, 0.3), Doublet(1, 0.3, repeats=6),
+#: Per stack: pitch retains the design's -3 rad/s, the hardest pole to place within the
+#: radius, so it gets +-0.4 rad and six doublets on both. ArduPilot's yaw leaves its linear
+#: region at +-0.3 rad (its heading error goes through a sqrt controller: the fitted yaw gains
+#: came out 8 % low), so its yaw doublets are +-0.2 rad, six of them.
+STACK_DOUBLETS = {"px4": (Doublet(0, 0.3), Doublet(1, 0.4, repeats=6), Doublet(2, 0.3)),
+                  "ardupilot": (Doublet(0, 0.3), Doublet(1, 0.4, repeats=6),
                                 Doublet(2, 0.2, repeats=6))}
 
 
