@@ -20,7 +20,7 @@ from mavquad.design import LoadedDesign
 from ..logcheck import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
 from ..stacks.cascadecheck import CascadeAxis, overall
 from .convert import LogFacts
-from .precheck import FLYING_KINDS, Precheck, precheck
+from .precheck import FLYING_KINDS, MAX_SETPOINT_SPAN_RAD, Precheck, precheck
 from .setpointcheck import (
     MIN_MOVES,
     MOVE_RAD,
@@ -137,8 +137,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
         raise LogError(f"{log.path}: no design and no complete MC_* / ATC_* attitude "
                        "parameters in the log: pass --design design.json")
     series = None
-    if design is not None and flavor is not None and not log.resets_s:
-        series = setpoint_series(log.path)  # the setpoint as the cascade's known input
+    moving = (facts.setpoint_span_rad or 0.0) > MAX_SETPOINT_SPAN_RAD
+    if design is not None and flavor is not None and not log.resets_s and moving:
+        # a setpoint that moves is the known input of the stack's cascade (a held one
+        # leaves free responses, which check_flight fits)
+        series = setpoint_series(log.path)
     pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s),
                   poles_from=origin, setpoint_input=series is not None)
     res = RealCheck(INCONCLUSIVE, pc, note, flavor, pk, ppoles, dpoles, diffs,
@@ -167,9 +170,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     for a, b in pc.flown_s:
         keep |= (log.t_state_s >= a) & (log.t_state_s <= b)
     flown = dataclasses.replace(log, t_state_s=log.t_state_s[keep], states=log.states[keep])
-    # the logged controller output is not given to the fit as a known input yet: tried on a
-    # synthetic ULog with a known PRBS, the known-input fit missed the poles by 0.5 rad/s (not
-    # understood); the state-feedback fit of the free response is used
+    # the logged controller output is not a known input here: regressing K from it (what the
+    # known-input fit needs) is exact only when the command is -K x; the synthetic ULog's PRBS
+    # is 87-97 % of the command's rms and biased K by up to 1.5x (poles 0.2-0.8 rad/s off),
+    # and a real stack's output also carries its I, D and filters (README, "Real flight
+    # logs"); the state-feedback fit of the free response is used
     res.check = check_flight(flown, design)
     res.verdict = res.check.verdict
     return res
