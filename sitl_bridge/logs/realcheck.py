@@ -172,9 +172,10 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     flown = dataclasses.replace(log, t_state_s=log.t_state_s[keep], states=log.states[keep])
     # the logged controller output is not a known input here: regressing K from it (what the
     # known-input fit needs) is exact only when the command is -K x; the synthetic ULog's PRBS
-    # is 87-97 % of the command's rms and biased K by up to 1.5x (poles 0.2-0.8 rad/s off),
-    # and a real stack's output also carries its I, D and filters (README, "Real flight
-    # logs"); the state-feedback fit of the free response is used
+    # is 87-97 % of the command's rms and biased K by up to 1.5x (poles -3 and -2 +- 2i came
+    # out as -3.21 +- 1.93i and -2.18), and a real stack's output also carries its I, D and
+    # filters (README, "Real flight logs"); the state-feedback fit of the free response is
+    # used
     res.check = check_flight(flown, design)
     res.verdict = res.check.verdict
     return res
