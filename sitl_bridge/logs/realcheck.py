@@ -9,6 +9,7 @@ parameters give are shown, but a verdict needs the design they should retain).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,7 +96,8 @@ class RealCheck:
 
 
 def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
-                   airframe: Airframe | None) -> RealCheck:
+                   airframe: Airframe | None,
+                   design_params: Mapping[str, float] | None = None) -> RealCheck:
     """Precheck a real-stack log and, when it can decide, identify its flown segments.
 
     Raises
@@ -163,7 +165,7 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
                 "(doublets, PRBS); a flight with them would decide")
             return res
         res.cascade = check_setpoint_log(log.t_state_s, log.states, series[0], series[1],
-                                         windows, design, flavor, facts.params)
+                                         windows, design, flavor, facts.params, design_params)
         res.verdict = overall(res.cascade)
         return res
     keep = np.zeros(log.t_state_s.size, dtype=bool)

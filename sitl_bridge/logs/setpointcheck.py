@@ -82,10 +82,13 @@ def excited_windows(t_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
 def check_setpoint_log(t_state_s: NDArray[np.float64], states: NDArray[np.float64],
                        t_sp_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
                        windows: list[tuple[int, float, float]], design: LoadedDesign,
-                       flavor: Flavor, params: Mapping[str, float]) -> list[CascadeAxis]:
-    """Fit and decide each window; ``params`` are the log's (what flew)."""
+                       flavor: Flavor, params: Mapping[str, float],
+                       design_params: Mapping[str, float] | None = None) -> list[CascadeAxis]:
+    """Fit and decide each window; ``params`` are the log's (what flew), ``design_params``
+    what was meant to be uploaded beyond the design's export (e.g. ``--param`` values)."""
     filters = {n: float(params[n]) for n in FILTER_PARAMS[flavor] if n in params}
-    designed = {**k_to_params(design.k, design.airframe, flavor), **filters}
+    designed = {**k_to_params(design.k, design.airframe, flavor), **filters,
+                **(design_params or {})}
     x = np.asarray(states, dtype=float)
     return check_axes(np.asarray(t_state_s, dtype=float), x[:, [0, 2, 4]], x[:, [1, 3, 5]],
                       t_sp_s, sp_rad, windows, design, loop_models(flavor, designed),

@@ -113,8 +113,8 @@ def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, flo
     return out
 
 
-def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None]
-                   ) -> Any:
+def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
+                   overrides: dict[str, float] | None = None) -> Any:
     """``check-log``'s check of the autopilot's own log, or None when it cannot be read."""
     from ..logcheck import LogError
     from ..logs.convert import load_flight_log
@@ -125,7 +125,7 @@ def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None]
         log, facts = load_flight_log(path)
         if facts is None:
             return None
-        return check_real_log(log, facts, design, None)
+        return check_real_log(log, facts, design, None, overrides)
     except LogError as exc:
         say(f"its log could not be checked: {exc}")
         return None
@@ -221,7 +221,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
     summary["verdict_mavlink"] = overall(checks)
     # the verdict: the autopilot's own log (the controller's setpoint and state, at its own
     # clock and full logging rate); the MAVLink record (ATTITUDE as received) beside it
-    own = _check_own_log(Path(copied[-1]), design, say) if copied else None
+    own = _check_own_log(Path(copied[-1]), design, say, overrides) if copied else None
     if own is not None:
         summary["log_check"] = own.to_json()
         summary["verdict_source"] = f"the autopilot's own log {Path(copied[-1]).name}"

@@ -8,8 +8,8 @@ ArduPilot's rate integral). :func:`mavquad.verdict.decide` then rules at 3 sigma
 predicted poles the design retains on this axis, and any slow pole the stack adds (right of
 gamma, e.g. the integral's), must be matched within the retention radius; every other
 identified pole is a residue that must lie left of gamma. A second decision against the
-design's loop without the stack's additions says whether the design's own poles are kept
-(the promise).
+design's loop without the stack's additions says whether the design's own retained poles are kept
+(the promise; a slow pole only the stack's loop has is matched to its prediction there).
 
 The flight FAILs when any axis FAILs, PASSes when every axis PASSes, and is INCONCLUSIVE
 otherwise (each undecided pole named with the sigma that would decide it).
@@ -169,9 +169,13 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
             continue
         verdict = decide(_targets(predicted, retained, gamma), fit.poles, fit.sigma, radius,
                          gamma)
-        # the promise: the design's own poles (its loop without what the stack adds)
-        promise = decide(_targets(lag_only, retained, gamma), fit.poles, fit.sigma, radius,
-                         gamma)
+        # the promise: the design's own retained poles (its loop without what the stack
+        # adds); a slow pole only the stack's loop has (the integral's) is matched to its
+        # prediction, so that the promise is about the design's poles
+        added = [complex(z) for z in predicted
+                 if z.real > gamma and np.min(np.abs(lag_only - z)) > radius]
+        promise = decide(_targets(lag_only, retained, gamma) + added, fit.poles, fit.sigma,
+                         radius, gamma)
         out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, verdict, promise, model,
                                (start, end)))
     return out
