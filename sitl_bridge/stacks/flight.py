@@ -56,11 +56,12 @@ class Doublet:
 #: the amplitude.
 DEFAULT_DOUBLETS = (Doublet(0, 0.3), Doublet(1, 0.3), Doublet(2, 0.3))
 #: Per stack: pitch retains the design's -3 rad/s, the hardest pole to place within the
-#: radius, so it gets +-0.4 rad and six doublets on both. ArduPilot's yaw leaves its linear
-#: region at +-0.3 rad (its heading error goes through a sqrt controller: the fitted yaw gains
-#: came out 8 % low), so its yaw doublets are +-0.2 rad, six of them.
+#: radius, so it gets +-0.4 rad and six doublets (ten on ArduPilot, where its identified pole
+#: sits 0.05 from the prediction: with six, 3 sigma + error came out 0.091 and 0.102).
+#: ArduPilot's yaw at +-0.3 rad fitted with gains 6-8 % low (its heading error goes through
+#: a sqrt controller), so its yaw doublets are +-0.2 rad, six of them.
 STACK_DOUBLETS = {"px4": (Doublet(0, 0.3), Doublet(1, 0.4, repeats=6), Doublet(2, 0.3)),
-                  "ardupilot": (Doublet(0, 0.3), Doublet(1, 0.4, repeats=6),
+                  "ardupilot": (Doublet(0, 0.3), Doublet(1, 0.4, repeats=10),
                                 Doublet(2, 0.2, repeats=6))}
 
 
