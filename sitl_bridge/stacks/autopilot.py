@@ -15,22 +15,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from mavquad.design import LoadedDesign, design_hash
 
 from .. import __version__
 from ..client import VehicleInfo, identify
-from ..errors import LinkError, LinkTimeout
+from ..errors import LinkError, LinkTimeout, VehicleRefused
 from ..gains import AXIS_NAMES, export_paramfile
 from ..link import Link, open_link
 from ..paramfile import write_params
 from ..params import REAL32, Flavor
 from ..record import Recorder
-from ..upload import upload
+from ..upload import read_param, upload
 from .authority import ardupilot_authority, px4_authority
-from .flight import fly_check, set_params
+from .cascadecheck import check_axes, overall
+from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
 from .stepid import LoopModel
-from .verdict import check_flight_data, overall
 
 __all__ = ["run_autopilot", "EXIT_CODES", "loop_models"]
 
@@ -74,17 +76,59 @@ def _connect(url: str, timeout_s: float, stop: Callable[[], bool]) -> tuple[Link
             time.sleep(1.0)
 
 
+#: Filter parameters each stack's rate loop runs with, read from the vehicle after the
+#: upload: PX4's gyro low-pass, ArduPilot's gyro low-pass and per-axis rate-target filters.
+FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF",),
+                 "ardupilot": ("INS_GYRO_FILTER", "ATC_RAT_RLL_FLTT", "ATC_RAT_PIT_FLTT",
+                               "ATC_RAT_YAW_FLTT")}
+
+
 def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]:
-    """What each axis' real loop adds to the design's, as measured (README, "Real PX4 and
-    ArduPilot in the loop"): on ArduPilot the rate integral I / P; on PX4 nothing beyond the
-    actuator lag (IMU_GYRO_CUTOFF's 40 Hz filter made the prediction worse, not better)."""
-    if stack == "px4":
-        return {}
+    """What each axis' real loop adds to the design's (K, the actuator lag): the rate
+    integral I / P where the stack flies one (ArduPilot's ATC_RAT_*_I cannot go below 0.01
+    within its documented range; PX4's export has I = 0).
+
+    The filters the stacks run (:data:`FILTER_PARAMS`) are read and recorded but not
+    modelled, as measured (README, "Real PX4 and ArduPilot in the loop"): on PX4 SIH the
+    40 Hz IMU_GYRO_CUTOFF in the model makes the fitted gains 8 % lower than the uploaded
+    ones and the prediction worse; on ArduPilot, INS_GYRO_FILTER and ATC_RAT_*_FLTT (20 Hz)
+    in the model fit roll and pitch better (residual 2.6x smaller, gains the uploaded ones
+    to 1 %) but move the predicted dominant pitch pole 0.07 and the yaw pair 0.09 from the
+    identified ones, where the model without them predicts both to 0.02.
+    """
     out = {}
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
         out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
     return out
+
+
+def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, float]:
+    out = {}
+    for name in FILTER_PARAMS[stack]:
+        try:
+            out[name] = float(read_param(link, info, name)[0])
+        except (LinkTimeout, VehicleRefused):
+            continue  # a build without it: the model leaves that filter out (said)
+    return out
+
+
+def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
+                   overrides: dict[str, float] | None = None) -> Any:
+    """``check-log``'s check of the autopilot's own log, or None when it cannot be read."""
+    from ..logcheck import LogError
+    from ..logs.convert import load_flight_log
+    from ..logs.realcheck import check_real_log
+
+    say(f"checking the autopilot's own log {path.name}")
+    try:
+        log, facts = load_flight_log(path)
+        if facts is None:
+            return None
+        return check_real_log(log, facts, design, None, overrides)
+    except LogError as exc:
+        say(f"its log could not be checked: {exc}")
+        return None
 
 
 def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
@@ -129,15 +173,27 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         if not rep.ok:
             raise StackError(f"parameter upload failed: {rep.message}")
         summary["upload"] = rep.message
+        filters = _read_filters(link, info, stack)
+        summary["filters"] = filters
+        model_values.update(filters)
+        if stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
+            link.close()
+            link = None
+            say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")
+            sp.restart()  # type: ignore[attr-defined]
+            link, info = _connect(sp.url, 60.0, stop)
         summary["parameters_flown"] = {**extra, **pf.values}
         mcap = out / "flight.mcap"
         rec = Recorder(mcap, design_doc=design.doc,
                        metadata={"stack": stack, "sitl": str(root)})
         try:
-            data = fly_check(link, info, rec, stack=stack, stop=stop, say=say)
+            data = fly_check(link, info, rec, stack=stack, stop=stop, say=say,
+                             doublets=STACK_DOUBLETS[stack])
         finally:
             rec.close()
         summary["mcap"] = str(mcap)
+        save_flight_data(out / "flight.npz", data)
+        summary["flight_data"] = str(out / "flight.npz")
         flown = True
     finally:
         if link is not None:
@@ -153,10 +209,29 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         copied.append(str(dst))
     summary["autopilot_logs"] = copied
     shutil.rmtree(sp.cwd, ignore_errors=True)  # its parameters and logs are copied or in DIR
-    checks = check_flight_data(data, design, loop_models(stack, model_values))
-    verdict = overall(checks)
+    checks = check_axes(np.asarray(data.t_s), np.asarray(data.euler_rad),
+                        np.asarray(data.rate_rad_s), np.asarray(data.sp_t_s),
+                        np.asarray(data.sp_euler_rad), data.windows, design,
+                        loop_models(stack, model_values),
+                        flown_models=loop_models(stack, {**model_values, **pf.values}))
+    summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
+                                 "angle P -> rate P (+I, filters) -> lag -> airframe, "
+                                 "decided by mavquad.verdict.decide at 3 sigma")
+    summary["axes_mavlink"] = [c.as_dict() for c in checks]
+    summary["verdict_mavlink"] = overall(checks)
+    # the verdict: the autopilot's own log (the controller's setpoint and state, at its own
+    # clock and full logging rate); the MAVLink record (ATTITUDE as received) beside it
+    own = _check_own_log(Path(copied[-1]), design, say, overrides) if copied else None
+    if own is not None:
+        summary["log_check"] = own.to_json()
+        summary["verdict_source"] = f"the autopilot's own log {Path(copied[-1]).name}"
+        summary["axes"] = summary["log_check"].get("axes", [])
+        verdict = own.verdict
+    else:
+        summary["verdict_source"] = "the MAVLink record (no autopilot log could be read)"
+        summary["axes"] = summary["axes_mavlink"]
+        verdict = summary["verdict_mavlink"]
     summary["verdict"] = verdict
-    summary["axes"] = [c.as_dict() for c in checks]
     summary["doublet_windows_vehicle_s"] = [list(w) for w in data.windows]
     summary["radius"] = float(design.doc["radius"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
