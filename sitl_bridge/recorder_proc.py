@@ -318,7 +318,7 @@ class _HotRecords:
             return True
         if kind not in (KIND_RX, KIND_TX):
             return False
-        msg = decode_frame(payload)
+        msg: Any = decode_frame(payload)  # ATTITUDE or SET_ACTUATOR_CONTROL_TARGET fields
         if msg is None:
             return False
         direction = "rx" if kind == KIND_RX else "tx"

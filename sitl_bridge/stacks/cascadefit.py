@@ -144,6 +144,12 @@ def cascade_poles(g_angle: float, g_rate: float, tau_s: float, model: LoopModel
                              key=lambda z: (z.real, z.imag)), dtype=complex)
 
 
+def _poles_at(log_gains: NDArray[np.float64], model: LoopModel) -> NDArray[np.complex128]:
+    """:func:`cascade_poles` at the log-parameters ``(ln g_angle, ln g_rate, ln tau_s)``."""
+    g_a, g_r, tau = (float(v) for v in np.exp(log_gains[:3]))
+    return cascade_poles(g_a, g_r, tau, model)
+
+
 def held_average(sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
                  grid_s: NDArray[np.float64], dt_s: float) -> NDArray[np.float64]:
     """The setpoint (held from each sample to the next) averaged over each grid interval
@@ -379,8 +385,8 @@ def fit_cascade(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
         up, dn = nl[:3].copy(), nl[:3].copy()
         up[k] += h
         dn[k] -= h
-        pu = _match(p0, cascade_poles(*(float(v) for v in np.exp(up)), model))
-        pd = _match(p0, cascade_poles(*(float(v) for v in np.exp(dn)), model))
+        pu = _match(p0, _poles_at(up, model))
+        pd = _match(p0, _poles_at(dn, model))
         dp = (pu - pd) / (2 * h)
         jac[:, 0, k], jac[:, 1, k] = dp.real, dp.imag
     if np.all(np.isfinite(cov)):
