@@ -194,8 +194,12 @@ def check_log(path: str | Path, *, design: LoadedDesign | str | Path | None = No
         from .logs.realcheck import check_real_log
 
         real = check_real_log(log, facts, d, _airframe(airframe))
-        return LogCheck(Path(path), real.verdict, list(real.to_json()["reasons"]),
-                        _poles(real.check), [], real)
+        poles = _poles(real.check) + [  # the cascade fit's decisions (setpoint as input)
+            PoleCheck(d.designed, d.identified, d.error if d.kind == "retained" else None,
+                      d.sigma, (d.bound_lo, d.bound_hi), d.status)
+            for ax in real.cascade for d in ax.verdict.poles]
+        return LogCheck(Path(path), real.verdict, list(real.to_json()["reasons"]), poles, [],
+                        real)
     res = check_flight(log, d)
     warnings = [res.notes[0]] if res.recovered and res.notes else []
     return LogCheck(Path(path), res.verdict, list(res.reasons), _poles(res), warnings, res)

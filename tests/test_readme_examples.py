@@ -50,11 +50,14 @@ def test_upload_fleet_rolls_every_vehicle_back(design_json: Path) -> None:
 
 
 def test_check_logs_prints_the_verdict_table() -> None:
-    res = _run("check_logs.py", "logs")
+    res = _run("check_logs.py", "logs", "logs/design-px4.json")
     assert res.returncode == 0, res.stderr
     assert res.stdout == _readme()["examples/check_logs.py"][1]
     rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[1:]}
-    assert rows == {"flight_correct.mcap": "PASS", "flight_mistuned.mcap": "FAIL"}
+    assert rows == {"flight_correct.mcap": "PASS", "flight_mistuned.mcap": "FAIL",
+                    "px4-sih-design.ulg": "PASS", "ardupilot-json-design.bin": "PASS"}
+    # every row that decided shows the pole error it decided on
+    assert all("rad/s" in line for line in res.stdout.splitlines()[1:])
 
 
 @pytest.mark.slow
