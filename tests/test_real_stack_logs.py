@@ -2,8 +2,9 @@
 `check-log`: armed and airborne found from the log's events, the attitude at the
 controller's rate, the verdict only what the log can support.
 
-The binary is found through ``ARDUPILOT_SITL`` (default ``../shared/sitl/ardupilot/
-arducopter`` beside the repository) and the test skips with the reason when it is absent.
+The binary is ``ardupilot/arducopter`` in the SITL folder the real-stack tests use
+(``MAVQUAD_SITL_DIR``, default ``../shared/sitl`` beside the repository; ``ARDUPILOT_SITL``
+names the binary itself) and the test skips with the reason when it is absent.
 The flight (ArduPilot's own quad physics, STABILIZE, arming checks off, fast attitude
 logging) is flown by RC override: take off, hover, sink, cut, disarm (about 30 s).
 """
@@ -24,13 +25,13 @@ from pymavlink import mavutil
 from sitl_procs import bridge
 
 ROOT = Path(__file__).resolve().parents[1]
-ARDUCOPTER = Path(os.environ.get("ARDUPILOT_SITL",
-                                 ROOT / ".." / "shared" / "sitl" / "ardupilot" / "arducopter"))
+SITL_DIR = Path(os.environ.get("MAVQUAD_SITL_DIR") or ROOT / ".." / "shared" / "sitl")
+ARDUCOPTER = Path(os.environ.get("ARDUPILOT_SITL", SITL_DIR / "ardupilot" / "arducopter"))
 DEFAULTS = ARDUCOPTER.parent / "copter.parm"
 pytestmark = [pytest.mark.slow, pytest.mark.realstack_quick,
               pytest.mark.skipif(not ARDUCOPTER.exists(),
                                  reason=f"ArduPilot SITL not found at {ARDUCOPTER} "
-                                        "(set ARDUPILOT_SITL)")]
+                                        "(set MAVQUAD_SITL_DIR or ARDUPILOT_SITL)")]
 
 #: LOG_BITMASK: ArduCopter's default set plus bit 0 ATTITUDE_FAST.
 LOG_BITMASK_FAST = 180223
