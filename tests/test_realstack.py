@@ -204,3 +204,20 @@ def test_check_log_on_the_stacks_own_log(flights: _Flights, stack: str, scale: f
     assert [a["axis"] for a in doc["axes"]] == ["roll", "pitch", "yaw"]
     if scale != 1.0:  # the log's own parameters say it was tuned away from the design
         assert any("RATE_P" in d or "RAT_" in d for d in doc["param_differences"])
+
+
+@pytest.mark.realstack_quick
+def test_readme_fleet_example_rolls_a_real_px4_back(px4: object, design_json: Path) -> None:
+    """The README's fleet upload with a real PX4 as vehicle a: it takes the out-of-range
+    value (real stacks take any), the strict simulated vehicle c refuses it, and the real
+    PX4 is rolled back to the values it had (a fresh PX4's defaults, as our sim's)."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "upload_fleet.py"
+    run = subprocess.run([sys.executable, str(example), str(design_json),
+                          px4.url],  # type: ignore[attr-defined]
+                         capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    lines = run.stdout.splitlines()
+    assert lines[0].startswith("a: 19 parameters set and verified"), lines
+    assert lines[2].startswith("c: upload failed and the old values were restored"), lines
+    assert lines[3:5] == ["a: rolled back", "b: rolled back"]
+    assert lines[-3:] == [f"{v}: MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_P = 0.15" for v in "abc"]
