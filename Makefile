@@ -41,7 +41,7 @@ unit: $(STAMP)
 	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	rm -rf $$shared; exit $$rc
 
-# the real PX4 / ArduPilot SITL flights (#13): about 15 min, one stack at a time
+# the real PX4 / ArduPilot SITL flights (#13): 14-25 min, one stack at a time
 realstack: $(STAMP)
 	$(BIN)/python -m pytest -m realstack
 
