@@ -15,7 +15,6 @@ public is re-exported by :mod:`sitl_bridge`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -169,17 +168,11 @@ def load_design(path: str | Path) -> LoadedDesign:
     InputError
         The file cannot be read, is not JSON, or is not a valid design (the message says which).
     """
-    from mavquad.design import design_from_dict
+    from mavquad.api import load_design as read_design
     from mavquad.errors import MavquadError
 
-    p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-        return design_from_dict(doc, source=str(p))
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read design: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{p}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    try:  # mavquad reads and checks it; the bridge's callers catch its own error type
+        return read_design(path)
     except MavquadError as exc:
         raise InputError(str(exc)) from None
 
