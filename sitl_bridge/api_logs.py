@@ -152,13 +152,30 @@ class LogCheck:
         InputError
             Nothing was identified (a real-stack log the precheck stopped).
         """
-        from .logcheck import plot_check
+        from .logcheck import CheckResult, plot_check
+        from .logreport import plot_cascade
 
         check = self.identified
-        if check is None:
+        real = None if isinstance(self.result, CheckResult) else self.result
+        if check is not None:
+            plot_check(check, path)
+        elif (real is not None and real.radius is not None and real.gamma is not None
+              and any(a.fit is not None for a in real.cascade)):
+            plot_cascade(real.cascade, real.radius, real.gamma, self.verdict, path)
+        else:
             raise InputError(f"{self.path}: no plot: {self.verdict}, nothing identified")
-        plot_check(check, path)
         return Path(path)
+
+    @property
+    def plottable(self) -> bool:
+        """Something was identified, so :meth:`plot` has poles to draw."""
+        from .logcheck import CheckResult
+
+        if self.identified is not None:
+            return True
+        real = self.result
+        return (not isinstance(real, CheckResult) and real.radius is not None
+                and any(a.fit is not None for a in real.cascade))
 
 
 def check_log(path: str | Path, *, design: LoadedDesign | str | Path | None = None,

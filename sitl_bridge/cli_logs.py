@@ -22,7 +22,7 @@ def _cmd_check_log(args: argparse.Namespace) -> int:
     design = api.load_design(args.design) if args.design else None
     lc = check_log(args.file, design=design, airframe=args.airframe)
     if not isinstance(lc.result, CheckResult):  # a real stack's log
-        if args.plot and lc.identified is not None:
+        if args.plot and lc.plottable:
             lc.plot(args.plot)
         elif args.plot:
             print(f"sitl-bridge check-log: no plot written: {lc.verdict}, nothing identified",

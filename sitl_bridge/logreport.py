@@ -1,4 +1,5 @@
-"""The pole check's report: the terminal table and the pole-plane picture of a CheckResult."""
+"""The pole check's report: the terminal table and the pole-plane picture of a CheckResult
+(or of a real stack's cascade check)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .logcheck import CheckResult
+    from matplotlib.figure import Figure
 
-__all__ = ["format_table", "plot_check"]
+    from .logcheck import CheckResult
+    from .stacks.cascadecheck import CascadeAxis
+
+__all__ = ["format_table", "plot_cascade", "plot_check"]
 
 
 def format_table(res: CheckResult) -> str:
@@ -72,3 +76,42 @@ def plot_check(res: CheckResult, path: str | Path) -> None:
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+
+
+def plot_cascade(axes: list[CascadeAxis], radius: float, gamma: float, verdict: str,
+                 path: str | Path) -> Figure:
+    """The pole plane of a real stack's cascade check (PNG): per axis, the poles the design
+    predicts on that stack with the retention radius around those that must be matched,
+    the identified poles with their ``z``-sigma bars, and the gamma line; returns the
+    figure drawn."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.8))
+    ax = fig.add_subplot()
+    t = np.linspace(0, 2 * np.pi, 200)
+    colors = {"roll": "tab:red", "pitch": "tab:orange", "yaw": "tab:purple"}
+    circled = False
+    for a in axes:
+        color = colors.get(a.axis, "black")
+        for d in a.verdict.poles:
+            if d.kind == "retained" and d.designed is not None:
+                ax.plot(d.designed.real + radius * np.cos(t),
+                        d.designed.imag + radius * np.sin(t), color="blue", lw=1,
+                        label=None if circled else f"radius {radius:g}")
+                circled = True
+        ax.scatter(a.predicted.real, a.predicted.imag, marker="o", facecolors="none",
+                   edgecolors=color, label=f"{a.axis}: predicted")
+        if a.fit is not None:
+            ax.errorbar(a.fit.poles.real, a.fit.poles.imag, xerr=a.verdict.z * a.fit.sigma,
+                        fmt="x", color=color,
+                        label=f"{a.axis}: identified ({a.verdict.z:g} sigma), "
+                              f"{a.verdict.verdict}")
+    ax.axvline(gamma, color="green", label=f"gamma {gamma:g}")
+    ax.set_xlabel("real part (rad/s)")
+    ax.set_ylabel("imaginary part (rad/s)")
+    ax.set_title(f"pole check (cascade fit on the logged setpoint): {verdict}", fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return fig

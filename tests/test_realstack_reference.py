@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
@@ -62,3 +63,31 @@ def test_reference_log_fails_against_a_mistuned_design(log: Path, mistuned: Path
     assert rc == 1
     assert any("RATE" in d or "RAT_" in d for d in doc["param_differences"])
     assert any("> radius 0.1 at 3 sigma" in r for r in doc["reasons"])
+
+
+def test_reference_log_plot_draws_the_identified_poles(tmp_path: Path) -> None:
+    """`check-log --plot` on a cascade check draws it (before: "no plot written: PASS,
+    nothing identified"): the PNG decodes, and the figure holds each identified pole."""
+    from matplotlib.image import imread
+
+    from sitl_bridge import check_log
+    from sitl_bridge.logreport import plot_cascade
+
+    png = tmp_path / "check.png"
+    res = subprocess.run([sys.executable, "-m", "sitl_bridge.cli", "check-log",
+                          str(REFERENCE[0]), "--design", str(DESIGN), "--plot", str(png)],
+                         capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr
+    assert "no plot" not in res.stderr
+    assert imread(png).shape[:2] == (576, 768)  # 6.4 x 4.8 in at 120 dpi
+    lc = check_log(REFERENCE[0], design=DESIGN)
+    real = lc.result
+    fig = plot_cascade(real.cascade, real.radius, real.gamma, lc.verdict,
+                       tmp_path / "again.png")
+    drawn = np.concatenate([line.get_xydata() for line in fig.axes[0].lines
+                            if line.get_marker() == "x"])
+    fit = real.cascade[0].fit
+    assert fit is not None
+    assert fit.poles.size >= 3
+    for z in fit.poles:  # every identified pole is a marker at its place
+        assert np.min(np.hypot(drawn[:, 0] - z.real, drawn[:, 1] - z.imag)) < 1e-9

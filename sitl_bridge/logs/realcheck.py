@@ -57,6 +57,9 @@ class RealCheck:
     check: CheckResult | None = None
     #: the cascade fit per excited axis, when the setpoint was the known input
     cascade: list[CascadeAxis] = field(default_factory=list)
+    #: the design's retention radius and gamma, rad/s (None without a design)
+    radius: float | None = None
+    gamma: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
@@ -147,7 +150,8 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     pc = precheck(facts, log.t_state_s, log.states, to_check, resets=len(log.resets_s),
                   poles_from=origin, setpoint_input=series is not None)
     res = RealCheck(INCONCLUSIVE, pc, note, flavor, pk, ppoles, dpoles, diffs,
-                    list(pc.reasons))
+                    list(pc.reasons), radius=None if design is None else design.radius,
+                    gamma=None if design is None else design.gamma)
     if not pc.decidable:
         return res
     if design is None:
