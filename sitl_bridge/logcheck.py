@@ -336,9 +336,10 @@ def _prechecks(log: FlightLog, x: np.ndarray, dt: float, predicted: np.ndarray
     said_armed = any(text.lower().startswith("armed") for _t, _p, _n, text in log.events)
     if log.heartbeats or said_armed:
         armed = log.heartbeats_armed > 0 or said_armed
+        seen = f"{log.heartbeats_armed} of {log.heartbeats} vehicle heartbeats armed"
         out.append({"check": "armed", "ok": armed, "message": (
-            f"armed ({log.heartbeats_armed} of {log.heartbeats} vehicle heartbeats armed"
-            f"{', the vehicle said armed' if said_armed else ''})" if armed else
+            (f"armed (the vehicle said so; {seen})" if said_armed else f"armed ({seen})")
+            if armed else
             f"the vehicle never armed ({log.heartbeats} heartbeats, none armed): nothing flew; "
             "a flight would decide")})
     fastest = float(np.max(np.abs(predicted[np.isfinite(predicted)])))

@@ -160,9 +160,11 @@ def precheck(facts: LogFacts, t_state_s: np.ndarray, states: np.ndarray,
                             f"({facts.setpoint_source}{axis})")
             if sp_span > MAX_SETPOINT_SPAN_RAD:
                 reasons.append(f"the attitude setpoint moves by {sp_span:.3g} rad in flight{axis} "
-                               f"(> {MAX_SETPOINT_SPAN_RAD:g}): the identification fits free "
-                               "responses and does not yet take the setpoint as an input; a "
-                               "flight that holds the setpoint (hover, position hold without "
-                               "wind) or one with reset events would decide")
+                               f"(> {MAX_SETPOINT_SPAN_RAD:g}), and the fit of free responses "
+                               "cannot use a moving setpoint; the cascade fit takes it as its "
+                               "input when given the design (--design) and the log holds the "
+                               "stack's attitude parameters (MC_* / ATC_*); a flight that holds "
+                               "the setpoint (hover, position hold without wind) would decide "
+                               "too")
     pc.decidable = not reasons
     return pc
