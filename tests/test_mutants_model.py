@@ -230,3 +230,18 @@ def test_nonlinear_response_with_q_tends_to_the_linear_member() -> None:
             np.testing.assert_array_equal(
                 nonlinear_response(k_c, ODD, t, x0, convention=conv, **only).x, plain.x)
     np.testing.assert_array_equal(linear_response(k, Airframe.paper().b(), t, x0).t_s, t)
+
+
+def test_default_grid_step_is_a_hundredth() -> None:
+    g = UncertaintySet().grid()  # (25): [-0.6, 0.6] in steps of 0.01, ends included
+    assert g.shape == (121 * 121, 2)
+    np.testing.assert_allclose(np.unique(g[:, 0]), np.arange(-60, 61) / 100, atol=1e-15)
+
+
+def test_a_mapping_missing_a_key_names_it_and_the_default_source() -> None:
+    from mavquad.airframe import airframe_from_mapping
+    from mavquad.errors import AirframeError
+
+    partial = {k: v for k, v in FIELDS.items() if k != "arm_m"}
+    with pytest.raises(AirframeError, match=r"^airframe: missing airframe key 'arm_m'$"):
+        airframe_from_mapping(partial)
