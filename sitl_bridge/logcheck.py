@@ -5,7 +5,9 @@ chunk) is read as far as it goes and reported as recovered. Free-response segmen
 each ``reset`` event on ``/events`` and end at the next reset or the end of the log (a
 torque setpoint is feedback, not a setpoint change); within a segment a few lost ``/state``
 samples are interpolated on the uniform grid and longer gaps split it. The identification is
-:func:`mavquad.identify.identify_poles` per decoupled axis of the design.
+the structured fit of the flown plant per axis (:func:`mavquad.flownid.identify_flown`, with
+the logged torque setpoint as the known input where the log has it), after the prechecks of
+:mod:`mavquad.identify`; :func:`mavquad.verdict.decide` rules at 3 sigma.
 """
 
 from __future__ import annotations
