@@ -348,6 +348,20 @@ def test_pole_spread_sorts_by_default() -> None:
                 assert x.imag <= y.imag
 
 
+def test_pole_spread_unsorted_keeps_the_axes_in_block_order() -> None:
+    """``sort=False``: the poles as the diagonal blocks give them; for the decoupled (9)
+    those are roll, pitch and yaw's quadratics s^2 + b k_rate s + b k_angle, in that order."""
+    af, st = Airframe.paper(), GainStructure.paper()
+    g = np.array([[0.9 / 3838.4, 60 / 3838.4, 40 / 3838.4, 4 / 3838.4, 1 / 2894.6, 5 / 2894.6]])
+    raw = spread.pole_spread(st, input_matrix(af.b()), g, sort=False)[0]
+    for i, b in enumerate(af.b()):
+        c1, c0 = b * g[0, 2 * i + 1], b * g[0, 2 * i]
+        sq = np.sqrt(complex(c1 * c1 / 4 - c0))
+        np.testing.assert_allclose(np.sort_complex(raw[2 * i:2 * i + 2]),
+                                   np.sort_complex([-c1 / 2 - sq, -c1 / 2 + sq]), rtol=1e-9)
+    assert not np.array_equal(raw, spread.sort_poles(raw))  # this input is not sorted already
+
+
 def test_pole_spread_refuses_with_one_line_messages() -> None:
     st, b = GainStructure.paper(), input_matrix(Airframe.paper().b())
     unc = UncertaintySet("gyro")
@@ -431,6 +445,13 @@ def test_box_vertices_refuses_bounds_of_different_lengths() -> None:
 
 
 def test_box_grid_values_and_a_degenerate_integer_box() -> None:
+    with pytest.raises(ValueError, match="shorter|longer"):
+        spread.box_grid([0, 1], [1], 3)
+    # the first axis varies slowest (itertools.product's order), so a caller can reshape
+    # the grid to (n, n, ...) per free axis
+    two = spread.box_grid([0, 10, 5], [1, 12, 5], 3)
+    want = list(itertools.product([0, 0.5, 1], [10, 11, 12], [5]))
+    assert [tuple(r) for r in two.tolist()] == want
     g = spread.box_grid([0, 0], [1, 0], 5)
     assert g.tolist() == [[0, 0], [0.25, 0], [0.5, 0], [0.75, 0], [1, 0]]
     d = spread.box_grid([1, 2], [1, 2], 3)
