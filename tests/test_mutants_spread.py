@@ -424,6 +424,9 @@ def test_sort_poles_tolerance_is_relative_to_each_row() -> None:
     assert out[2].tolist() == [-3e-3, -2e-3, -1e-3 - 1e-10 + 1e-3j, -1e-3 - 1e-3j]
     alone = spread.sort_poles(rows[1:2, :2])  # without the big poles in its row: no tie
     assert alone[0].tolist() == [-1 - 1e-7 + 1j, -1 - 1j]
+    # exactly 1e-9 of the largest magnitude apart (1e-9 * 1e9 == 1.0 in doubles): a tie
+    edge = spread.sort_poles(np.array([-1e9, -3 + 1j, -2 - 1j]))
+    assert edge.tolist() == [-1e9, -2 - 1j, -3 + 1j]
 
 
 def test_sort_poles_orders_a_run_of_ties_that_needs_every_pass() -> None:
@@ -470,3 +473,12 @@ def test_box_samples_fill_the_box_uniformly() -> None:
     assert np.all(np.abs(s.mean(axis=0) - (lo + hi) / 2) <= 5 * width / np.sqrt(12 * 20000))
     assert np.all(s.min(axis=0) <= lo + 1e-3 * width)
     assert np.all(s.max(axis=0) >= hi - 1e-3 * width)
+
+
+def test_quartic_whose_resolvent_root_is_exactly_one_half() -> None:
+    """s^4 + s = s (s + 1)(s^2 - s + 1): p = r = 0, q = 1, the resolvent m^3 - 1/8 has the
+    root m = 1/2 exactly, so Ferrari's s = sqrt(2 m) is exactly 1 (and t = q / 2s = 1/2)."""
+    z, ok = spread._quartic_roots(np.array([[1.0, 0.0, 0.0, 1.0, 0.0]]))
+    assert ok.all()
+    want = np.array([0.0, -1.0, 0.5 + 0.5j * np.sqrt(3), 0.5 - 0.5j * np.sqrt(3)])
+    assert max(min(abs(g - w) for g in z[0]) for w in want) < 1e-15
