@@ -240,10 +240,12 @@ def box_search(poly: ClosedLoopPolynomial, centre: ArrayLike, *, start: float = 
         hi_w = w_fail if w_fail is not None else None
         if hi_w is None:  # passed at the start: double until it fails
             hi_w = w_pass * 2.0
-            while passes(hi_w) and len(history) < max_iter:
-                history.append((hi_w, True))
+            while len(history) < max_iter:  # at the limit, hi_w stays untested (not recorded)
+                ok = passes(hi_w)
+                history.append((hi_w, ok))
+                if not ok:
+                    break
                 w_pass, hi_w = hi_w, hi_w * 2.0
-            history.append((hi_w, False))
         while hi_w - w_pass > tol * hi_w and len(history) < max_iter:
             mid = 0.5 * (w_pass + hi_w)
             ok = passes(mid)

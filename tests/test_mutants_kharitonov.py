@@ -55,3 +55,47 @@ def test_box_search_that_never_passes_tries_max_iter_widths_then_the_centre() ->
     full = box_search(POLY, c)  # the default max_iter is 60
     assert len(full.history) == 61
     assert full.history[-2][0] == 0.5 / 2**59
+
+
+def test_box_search_that_passes_at_its_start_doubles_then_bisects() -> None:
+    c = CENTRES["mixed"]
+    res = box_search(POLY, c, start=1e-4)
+    h = res.history
+    assert all(type(w) is float and type(ok) is bool for w, ok in h)
+    first_fail = next(i for i, (_, ok) in enumerate(h) if not ok)
+    assert first_fail >= 2  # it passes at 1e-4 and at least once more
+    assert [w for w, _ in h[: first_fail + 1]] == [1e-4 * 2**i for i in range(first_fail + 1)]
+    assert all(ok for _, ok in h[:first_fail])
+    assert len({w for w, _ in h}) == len(h)
+    lo, hi = h[first_fail - 1][0], h[first_fail][0]
+    for w, ok in h[first_fail + 1:]:
+        assert w == 0.5 * (lo + hi)
+        lo, hi = (w, hi) if ok else (lo, w)
+    assert res.half_width == lo
+    _verdicts_are_kharitonovs(c, h)
+
+
+def test_box_search_stops_at_max_iter_and_records_only_what_it_tested() -> None:
+    """The doubling used to stop at ``max_iter`` on a width that had passed and record it as
+    failing (found through the mutant ``len(history) <= max_iter``; fixed in kharitonov.py)."""
+    c = CENTRES["mixed"]
+    res = box_search(POLY, c, start=1e-4, max_iter=3)
+    assert [w for w, _ in res.history] == [1e-4, 2e-4, 4e-4]
+    assert len(res.history) == 3
+    _verdicts_are_kharitonovs(c, res.history)
+    assert res.half_width == 4e-4  # the largest width it saw pass
+    full = box_search(POLY, CENTRES["eq16"])  # shrinks, then bisects: cut that short
+    n = len(full.history) - 3
+    short = box_search(POLY, CENTRES["eq16"], max_iter=n)
+    assert short.history == full.history[:n]
+    assert short.half_width == max(w for w, ok in short.history if ok)
+
+
+def test_box_search_with_a_coarse_tolerance_stops_after_halving() -> None:
+    """tol = 0.5: after the halving, pass and fail are exactly a factor 2 apart, which is the
+    tolerance itself: no bisection (the loop runs while the gap is larger than tol)."""
+    c = CENTRES["eq16"]
+    res = box_search(POLY, c, tol=0.5)
+    assert [ok for _, ok in res.history][-1] is True
+    widths = [w for w, _ in res.history]
+    assert widths == [0.5 / 2**i for i in range(len(widths))]
