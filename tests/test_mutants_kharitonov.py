@@ -12,11 +12,27 @@ against Kharitonov's four polynomials judged by Routh, both written out in
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
-from test_mutants import CENTRES, POLY, _gains_of_poles, _kharitonov_stable
+from test_mutants import (
+    CENTRES,
+    POLY,
+    _axis_product,
+    _gains_of_poles,
+    _kharitonov_stable,
+    _shift,
+)
 
-from mavquad.kharitonov import box_search
+from mavquad.errors import DesignInputError
+from mavquad.kharitonov import (
+    IntervalPolynomial,
+    box_search,
+    is_hurwitz,
+    kharitonov_polynomials,
+    kharitonov_test,
+)
 
 
 def _verdicts_are_kharitonovs(centre: np.ndarray, history: tuple[tuple[float, bool], ...]
@@ -99,3 +115,58 @@ def test_box_search_with_a_coarse_tolerance_stops_after_halving() -> None:
     assert [ok for _, ok in res.history][-1] is True
     widths = [w for w, _ in res.history]
     assert widths == [0.5 / 2**i for i in range(len(widths))]
+
+
+@pytest.mark.parametrize(("coeffs", "expected"), [
+    ([5.0], True),  # a non-zero constant has no roots at all
+    ([-3.0], True),
+    ([0.0, 0.0, -2.0], True),  # leading zeros dropped: the constant -2
+    ([-1.0, -4.0, -8.0], True),  # -(s^2 + 4 s + 8): the sign of p does not move its roots
+    ([-1.0, -6.0, -11.0, -6.0], True),  # -(s + 1)(s + 2)(s + 3)
+    ([0.5, 1.0, 1.0], True),  # a leading coefficient below 1: roots -1 +- 1i
+    ([0.5, -1.0, 1.0], False),
+    ([-0.5, 1.0, 1.0], False),
+])
+def test_is_hurwitz_constants_and_negative_leading_coefficients(coeffs: list[float],
+                                                                expected: bool) -> None:
+    assert is_hurwitz(coeffs) is expected
+    if len(coeffs) > 1 and coeffs[0] != 0:  # LAPACK agrees: every root strictly left
+        assert bool(np.all(np.roots(coeffs).real < 0)) is expected
+
+
+def test_is_hurwitz_zero_polynomial_message() -> None:
+    with pytest.raises(DesignInputError, match=r"^the zero polynomial has no Hurwitz verdict$"):
+        is_hurwitz([0.0])
+
+
+def test_kharitonov_polynomials_by_name() -> None:
+    """K1..K4 by the sign patterns on ascending powers (period 4, "-" the lower bound); K1 is
+    the paper's P^- of (15) and K2 its P^++."""
+    lo = np.array([1.0, 10, 20, 30, 40, 50, 60])  # descending: s^6 .. s^0
+    hi = lo + np.array([0.0, 1, 2, 3, 4, 5, 6])
+    polys = kharitonov_polynomials(IntervalPolynomial(lo, hi))
+    lo_a, hi_a = lo[::-1], hi[::-1]  # ascending: s^0 .. s^6
+    pick = {"K1": "LLHH", "K2": "HHLL", "K3": "HLLH", "K4": "LHHL"}
+    for name, pat in pick.items():
+        asc = [lo_a[i] if pat[i % 4] == "L" else hi_a[i] for i in range(7)]
+        assert polys[name].tolist() == asc[::-1], name
+    # P^-: alpha0 = 60 and alpha1 = 50 low, alpha2 = 44 and alpha3 = 33 high, then low again
+    assert polys["K1"].tolist() == [1, 10, 20, 33, 44, 50, 60]
+
+
+def test_kharitonov_test_result_holds_what_it_judged() -> None:
+    c = CENTRES["paper poles"]
+    lo, hi = c * 0.9, c * 1.1
+    res = kharitonov_test(POLY, lo, hi, sigma=-0.3)
+    assert res.sigma == -0.3
+    assert res.stable == _kharitonov_stable(lo, hi, -0.3)
+    assert set(res.polynomials) == set(res.hurwitz) == {"K1", "K2", "K3", "K4"}
+    want = kharitonov_polynomials(res.interval)
+    for name, poly in res.polynomials.items():
+        assert poly.tolist() == want[name].tolist()
+        assert res.hurwitz[name] == is_hurwitz(poly)
+    # the interval: coefficient ranges of p(s - 0.3) over the 64 vertices, from here
+    verts = np.array([_shift(_axis_product(np.where(bits, hi, lo)), -0.3)
+                      for bits in itertools.product([False, True], repeat=6)])
+    np.testing.assert_allclose(res.interval.lo, verts.min(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(res.interval.hi, verts.max(axis=0), rtol=1e-12)
