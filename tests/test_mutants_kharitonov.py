@@ -119,6 +119,8 @@ def test_box_search_with_a_coarse_tolerance_stops_after_halving() -> None:
 
 @pytest.mark.parametrize(("coeffs", "expected"), [
     ([5.0], True),  # a non-zero constant has no roots at all
+    ([1.0, -2.0], False),  # degree 1: the root +2
+    ([2.0, 3.0], True),
     ([-3.0], True),
     ([0.0, 0.0, -2.0], True),  # leading zeros dropped: the constant -2
     ([-1.0, -4.0, -8.0], True),  # -(s^2 + 4 s + 8): the sign of p does not move its roots
