@@ -25,10 +25,12 @@ from test_mutants import (
     _shift,
 )
 
-from mavquad.errors import DesignInputError
+from mavquad.charpoly import ClosedLoopPolynomial
+from mavquad.errors import DesignInputError, StructureError
 from mavquad.kharitonov import (
     IntervalPolynomial,
     box_search,
+    family_interval,
     is_hurwitz,
     kharitonov_polynomials,
     kharitonov_test,
@@ -121,6 +123,8 @@ def test_box_search_with_a_coarse_tolerance_stops_after_halving() -> None:
     ([5.0], True),  # a non-zero constant has no roots at all
     ([1.0, -2.0], False),  # degree 1: the root +2
     ([2.0, 3.0], True),
+    ([1.0, 1.0, 1.0], True),  # a Routh row whose first entry is exactly 1
+    ([1.0, 1.0, 2.0, 2.0, 3.0], False),  # positive, but a zero in Routh's first column
     ([-3.0], True),
     ([0.0, 0.0, -2.0], True),  # leading zeros dropped: the constant -2
     ([-1.0, -4.0, -8.0], True),  # -(s^2 + 4 s + 8): the sign of p does not move its roots
@@ -172,3 +176,14 @@ def test_kharitonov_test_result_holds_what_it_judged() -> None:
                       for bits in itertools.product([False, True], repeat=6)])
     np.testing.assert_allclose(res.interval.lo, verts.min(axis=0), rtol=1e-12)
     np.testing.assert_allclose(res.interval.hi, verts.max(axis=0), rtol=1e-12)
+
+
+def test_family_interval_refuses_a_family_that_is_not_multiaffine() -> None:
+    import sympy as sp
+
+    k1, k2 = sp.symbols("k1 k2", real=True)
+    square = ClosedLoopPolynomial((sp.Integer(1), k1 + k2, k1**2), (k1, k2), (),
+                                  lambda *a: [np.ones_like(a[0]), a[0] + a[1], a[0] ** 2])
+    with pytest.raises(StructureError, match=r"^coefficients are not multiaffine; vertex "
+                                             r"ranges would not be exact$"):
+        family_interval(square, [-1.0, 0.0], [1.0, 1.0])  # k1^2 on [-1, 1]: 0 is inside
