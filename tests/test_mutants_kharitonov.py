@@ -25,6 +25,7 @@ from test_mutants import (
     _shift,
 )
 
+from mavquad.airframe import Airframe
 from mavquad.charpoly import ClosedLoopPolynomial
 from mavquad.errors import DesignInputError, StructureError
 from mavquad.kharitonov import (
@@ -187,3 +188,20 @@ def test_family_interval_refuses_a_family_that_is_not_multiaffine() -> None:
     with pytest.raises(StructureError, match=r"^coefficients are not multiaffine; vertex "
                                              r"ranges would not be exact$"):
         family_interval(square, [-1.0, 0.0], [1.0, 1.0])  # k1^2 on [-1, 1]: 0 is inside
+
+
+def test_family_interval_refusals_name_what_is_wrong() -> None:
+    from mavquad.charpoly import closed_loop_polynomial
+
+    g = np.full(6, 0.002)
+    with pytest.raises(DesignInputError, match=r"^gain box must have 6 entries per bound$"):
+        family_interval(POLY, g[:5], g)
+    with pytest.raises(DesignInputError, match=r"^gain box must have 6 entries per bound$"):
+        family_interval(POLY, g, g[:5])  # lo is right, hi is not
+    lo = g.copy()  # k1 is a point (lo == hi), k3 has lo > hi: the message names k3
+    lo[2] = 0.003
+    with pytest.raises(DesignInputError, match=r"^gain box has lo > hi for k3$"):
+        family_interval(POLY, lo, g)
+    gyro = closed_loop_polynomial(b=Airframe.paper().b(), uncertainty="gyro")
+    with pytest.raises(DesignInputError, match=r"^this polynomial depends on q; pass q_bounds$"):
+        family_interval(gyro, g, g)
