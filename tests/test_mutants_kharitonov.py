@@ -205,3 +205,16 @@ def test_family_interval_refusals_name_what_is_wrong() -> None:
     gyro = closed_loop_polynomial(b=Airframe.paper().b(), uncertainty="gyro")
     with pytest.raises(DesignInputError, match=r"^this polynomial depends on q; pass q_bounds$"):
         family_interval(gyro, g, g)
+
+
+def test_interval_polynomial_refuses_bad_bounds() -> None:
+    msg = r"^interval polynomial bounds must be 1-D and of equal length$"
+    with pytest.raises(DesignInputError, match=msg):
+        IntervalPolynomial(np.zeros(3), np.zeros(4))  # both 1-D, lengths differ
+    with pytest.raises(DesignInputError, match=msg):
+        IntervalPolynomial(np.zeros((2, 2)), np.zeros((2, 2)))  # equal shapes, not 1-D
+    with pytest.raises(DesignInputError,
+                       match=r"^interval polynomial has lo > hi in some coefficient$"):
+        IntervalPolynomial(np.array([1.0, 2.0]), np.array([1.0, 1.5]))
+    ok = IntervalPolynomial(np.array([1.0, 2.0]), np.array([1.0, 2.0]))  # points are fine
+    assert ok.lo.tolist() == ok.hi.tolist() == [1.0, 2.0]
