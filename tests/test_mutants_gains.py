@@ -154,3 +154,10 @@ def test_export_paramfile_without_a_tool_version_and_without_issues() -> None:
     assert pf.comments[-1] == "range issues: 0"
     assert pf.values["MC_YAW_P"] == pytest.approx(2.0, rel=1e-12)
     assert np.isclose(pf.values["MC_ROLLRATE_P"], ARM * 0.02 / TMAX[0], rtol=1e-12)
+
+
+def test_export_paramfile_lists_every_issue_in_its_header() -> None:
+    design = _design([(20 * 0.02, 0.02), (15 * 0.03, 0.03), (2 * 0.04, 0.04)])
+    pf, issues = export_paramfile(design, "px4", "0.1")
+    assert [i.name for i in issues] == ["MC_ROLL_P", "MC_PITCH_P"]  # 20 and 15 > 12
+    assert pf.comments[-1] == "range issues: 2; MC_ROLL_P; MC_PITCH_P"
