@@ -161,19 +161,20 @@ def test_kharitonov_polynomials_by_name() -> None:
     assert polys["K1"].tolist() == [1, 10, 20, 33, 44, 50, 60]
 
 
-def test_kharitonov_test_result_holds_what_it_judged() -> None:
+@pytest.mark.parametrize("sigma", [-0.3, 1.0])
+def test_kharitonov_test_result_holds_what_it_judged(sigma: float) -> None:
     c = CENTRES["paper poles"]
     lo, hi = c * 0.9, c * 1.1
-    res = kharitonov_test(POLY, lo, hi, sigma=-0.3)
-    assert res.sigma == -0.3
-    assert res.stable == _kharitonov_stable(lo, hi, -0.3)
+    res = kharitonov_test(POLY, lo, hi, sigma=sigma)
+    assert res.sigma == sigma
+    assert res.stable == _kharitonov_stable(lo, hi, sigma)
     assert set(res.polynomials) == set(res.hurwitz) == {"K1", "K2", "K3", "K4"}
     want = kharitonov_polynomials(res.interval)
     for name, poly in res.polynomials.items():
         assert poly.tolist() == want[name].tolist()
         assert res.hurwitz[name] == is_hurwitz(poly)
-    # the interval: coefficient ranges of p(s - 0.3) over the 64 vertices, from here
-    verts = np.array([_shift(_axis_product(np.where(bits, hi, lo)), -0.3)
+    # the interval: coefficient ranges of p(s + sigma) over the 64 vertices, from here
+    verts = np.array([_shift(_axis_product(np.where(bits, hi, lo)), sigma)
                       for bits in itertools.product([False, True], repeat=6)])
     np.testing.assert_allclose(res.interval.lo, verts.min(axis=0), rtol=1e-12)
     np.testing.assert_allclose(res.interval.hi, verts.max(axis=0), rtol=1e-12)
