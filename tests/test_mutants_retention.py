@@ -2,21 +2,38 @@
 ``make mutate MODULE=mavquad/retention.py``). References computed here: the one-line
 messages a user sees (each rule of the spec at and just past its boundary), the axis
 quadratics ``s^2 + b k_rate s + b k_angle`` solved by the quadratic formula, and the
-per-axis pole positions written out by hand.
+per-axis pole positions written out by hand; for the design search, the flown plant and the
+stack ranges: LAPACK's eigenvalues of closed-loop state matrices written out here, the sampled
+loop discretised by python-control, corners, gains and parameter values derived by hand.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import re
 
+import control
 import numpy as np
 import pytest
 
 from mavquad.airframe import Airframe
 from mavquad.errors import DesignInputError, InfeasibleDesign
+from mavquad.flown import ZOH_MARGIN_FLOOR, PhysicalSet
 from mavquad.model import UncertaintySet, input_matrix
-from mavquad.retention import DesignSpec, plan_axes, retention_margins, vertex_box_ok
+from mavquad.plant import FlownPlant
+from mavquad.retention import (
+    AXES,
+    DesignSpec,
+    _assignments,
+    design_retention,
+    nominal_poles,
+    physical_corners,
+    plan_axes,
+    retention_margins,
+    vertex_box_ok,
+)
+from mavquad.stacks import STACK_LIMITS, CascadeLimits
 
 AF = Airframe.paper()
 B = AF.b()
@@ -221,3 +238,352 @@ def test_plans_with_fixed_gains_keep_them_and_put_free_residues_on_the_band_grid
                        for r, s in roll)
         else:
             assert any(r == (complex(-3.5),) and abs(s[0] - (-6.5)) < 1e-9 for r, s in roll)
+
+
+# --- design_retention, _score, nominal_poles, physical_corners and the flown-plant branches,
+# --- each on a spec small enough to design in about a second (#17, the 195 mutants that no
+# --- fast test reached). References: LAPACK's eigenvalues of the closed-loop state matrix
+# --- written out here (the 6-state plant, or the 9-state one with a first-order lag), the
+# --- sampled loop discretised by python-control, and gains and corners derived by hand.
+
+def _k_matrix(gains: dict[str, float]) -> np.ndarray:
+    k = np.zeros((3, 6))
+    for i in range(3):
+        k[i, 2 * i] = gains.get(f"k{2 * i + 1}", 0.0)
+        k[i, 2 * i + 1] = gains.get(f"k{2 * i + 2}", 0.0)
+    return k
+
+
+def _closed_loop(unc: UncertaintySet, q: np.ndarray, k: np.ndarray, b: np.ndarray,
+                 lam: np.ndarray | None) -> np.ndarray:
+    """A(q) - B K (6 states), or with a first-order lag a' = lam (u - a) on each axis's
+    torque (9 states: x, then a_roll, a_pitch, a_yaw) when ``lam`` is given."""
+    a = unc.a_of_q(q)
+    if lam is None:
+        bm = np.zeros((6, 3))
+        for i in range(3):
+            bm[2 * i + 1, i] = b[i]
+        return a - bm @ k
+    out = np.zeros((9, 9))
+    out[:6, :6] = a
+    for i in range(3):
+        out[2 * i + 1, 6 + i] = b[i]
+        out[6 + i, :6] = -lam[i] * k[i]
+        out[6 + i, 6 + i] = -lam[i]
+    return out
+
+
+def _judge(poles: np.ndarray, desired: tuple[complex, ...], radius: float, gamma: float
+           ) -> bool:
+    """Nearest-pole matching written here: each desired pole within the radius of a pole not
+    yet taken, every other pole left of gamma."""
+    left = list(poles)
+    for d in desired:
+        j = min(range(len(left)), key=lambda i: abs(left[i] - d))
+        if abs(left[j] - d) >= radius:
+            return False
+        left.pop(j)
+    return all(p.real < gamma for p in left)
+
+
+def _box_ok_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], w: float,
+                           corners: list[tuple[np.ndarray, np.ndarray | None]],
+                           margin: float = 0.0) -> bool:
+    """Every vertex of the relative box (free gains only) x q vertices and centre x corners
+    (b, lambda), judged on LAPACK's eigenvalues of the closed-loop matrix."""
+    free = [n for n in sorted(gains) if n not in spec.fixed]
+    qb = np.array(spec.uncertainty.q_bounds)
+    q_points = [np.array(q) for q in itertools.product(*qb)] + [qb.mean(axis=1)]
+    for bits in itertools.product([-1.0, 1.0], repeat=len(free)):
+        g = dict(gains)
+        for n, s in zip(free, bits, strict=True):
+            g[n] = gains[n] * (1 + s * w)
+        k = _k_matrix(g)
+        for q in q_points:
+            for b, lam in corners:
+                poles = np.linalg.eigvals(_closed_loop(spec.uncertainty, q, k, b, lam))
+                if not _judge(poles, spec.desired, spec.radius - margin, spec.gamma - margin):
+                    return False
+    return True
+
+
+def _width_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], tol: float = 1e-5
+                          ) -> float:
+    """Largest relative half-width the eigenvalue judge accepts, by bisection on [0, 0.5]."""
+    corners: list[tuple[np.ndarray, np.ndarray | None]] = [(B, None)]
+    if not _box_ok_by_eigenvalues(spec, gains, 0.0, corners):
+        return 0.0
+    lo, hi = 0.0, 0.5
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _box_ok_by_eigenvalues(spec, gains, mid, corners) else (lo, mid)
+    return lo
+
+
+def _sorted_poles(p: np.ndarray) -> np.ndarray:
+    return np.array(sorted(np.asarray(p, dtype=complex), key=lambda z: (round(z.real, 6),
+                                                                        round(z.imag, 6))))
+
+
+PAIR_B = (complex(-4, 1), complex(-4, -1))
+
+
+def _small_spec(**kw: object) -> DesignSpec:
+    """Roll held on -2 +- 2i by fixed gains ((s + 2)^2 + 4 = s^2 + 4 s + 8), so only two
+    assignments are feasible: -4 +- i on pitch and -3 on yaw, or the other way round."""
+    args: dict[str, object] = dict(
+        desired=(*PAIR, *PAIR_B, -3.0), gamma=-4.0, radius=0.6,
+        fixed={"k1": 8.0 / B[0], "k2": 4.0 / B[0]},
+        uncertainty=UncertaintySet("paper", ((-0.3, 0.3), (-0.3, 0.3))))
+    args.update(kw)
+    return DesignSpec(AF, **args)  # type: ignore[arg-type]
+
+
+def test_design_retention_picks_the_widest_box_then_the_capped_residue_margin() -> None:
+    spec = _small_spec()
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    # the candidates of the yaw axis retaining -3 (assignment 1): residue r on the 7-point
+    # band grid from gamma - 0.5 outwards; (s + 3)(s - r) gives k5 = -3 r / b3, k6 = (3 - r) / b3
+    grid = [-4.5 - i * 9.5 / 6 for i in range(7)]
+    pitch = {"k3": 17.0 / B[1], "k4": 8.0 / B[1]}  # (s + 4)^2 + 1 = s^2 + 8 s + 17
+    widths = []
+    for r in grid:
+        gains = {**spec.fixed, **pitch, "k5": -3 * r / B[2], "k6": (3 - r) / B[2]}
+        widths.append(_width_by_eigenvalues(spec, gains))
+    assert widths[0] < widths[1] - 3e-3  # the residue 0.5 from gamma binds the box
+    assert max(widths[1:]) - min(widths[1:]) < 1e-4  # the others: the pairs bind
+    # widest box to 0.1 %, then the margin from gamma capped at half the band (5), first wins
+    keys = [(round(w, 3), min(-4.0 - r, 5.0)) for w, r in zip(widths, grid, strict=True)]
+    best = keys.index(max(keys))
+    assert grid[best] == -9.25  # the first residue at least 5 from gamma
+    yaw = ret.plans[2]
+    assert ret.plans[0].retained == (PAIR[1], PAIR[0])
+    assert ret.plans[1].retained == (PAIR_B[1], PAIR_B[0])  # ties: the first assignment kept
+    assert yaw.retained == (complex(-3.0),)
+    assert yaw.residues[0] == pytest.approx(-9.25, abs=1e-12)
+    want = {**spec.fixed, **pitch, "k5": -3 * -9.25 / B[2], "k6": (3 + 9.25) / B[2]}
+    assert set(ret.gains) == set(want)
+    for n, v in want.items():
+        assert ret.gains[n] == pytest.approx(v, rel=1e-12), n
+    assert ret.gains["k1"] == spec.fixed["k1"]  # fixed gains exactly as given
+    assert ret.gains["k2"] == spec.fixed["k2"]
+    # the poles: LAPACK on A - B K at the q centre
+    ref = np.linalg.eigvals(_closed_loop(spec.uncertainty, np.zeros(2), _k_matrix(want), B,
+                                         None))
+    np.testing.assert_allclose(_sorted_poles(ret.poles), _sorted_poles(ref), atol=1e-9)
+    np.testing.assert_allclose(ret.residues, [-9.25], atol=1e-9)
+    assert 0.0 <= ret.retention_error < 1e-9
+    assert ret.uniform_half_width == pytest.approx(widths[best], rel=2e-3)
+    assert ret.uniform_half_width <= widths[best] + 1e-5  # bisection keeps a passing width
+    assert messages == [f"assignment {n}/2: uniform half-width {round(widths[best], 3):.4%}"
+                        for n in (1, 2)]
+    assert ret.objective == ("widest uniform relative half-width of the free gains, judged on "
+                             "the vertices of box x q-set; residues chosen on 7 points of "
+                             "[-14, -4.5] rad/s")
+    # no progress callback: the same design
+    again = design_retention(spec)
+    assert again.gains == ret.gains
+
+
+FLOWN = FlownPlant()  # 20 ms lag, 250 Hz hold, no delay: tau_eq = 0.02 + 0.004 / 2 = 0.022 s
+
+
+def _flown_spec(**kw: object) -> DesignSpec:
+    args: dict[str, object] = dict(
+        desired=(*PAIR, *PAIR_B, -3.0), gamma=-4.0, radius=0.6, plant=FLOWN,
+        physical=PhysicalSet(inertia_rel=0.01, lag_s=(0.018, 0.022)),
+        uncertainty=UncertaintySet("gyro", ((-0.3, 0.3), (-0.3, 0.3))))
+    args.update(kw)
+    return DesignSpec(AF, **args)  # type: ignore[arg-type]
+
+
+def test_physical_corners_are_the_nominal_vehicle_then_the_four_joint_corners() -> None:
+    spec = _flown_spec(physical=PhysicalSet(inertia_rel=0.01, arm_rel=0.02,
+                                            lag_s=(0.018, 0.024)))
+    corners = physical_corners(spec)
+    # by hand: b = l / I, low end l (1 - 0.02) / (I (1 + 0.01)), high end l (1.02) / (I 0.99);
+    # lambda = 1 / (tau + T / 2) with T = 4 ms: 1 / 0.022 nominal, 1 / 0.026 and 1 / 0.020
+    b_lo, b_hi = B * 0.98 / 1.01, B * 1.02 / 0.99
+    lam_lo, lam_hi = np.full(3, 1 / 0.026), np.full(3, 1 / 0.020)
+    want = [(B, np.full(3, 1 / 0.022)), (b_lo, lam_lo), (b_lo, lam_hi), (b_hi, lam_lo),
+            (b_hi, lam_hi)]
+    assert len(corners) == 5
+    for (b, lam), (wb, wl) in zip(corners, want, strict=True):
+        np.testing.assert_allclose(b, wb, rtol=1e-12)
+        np.testing.assert_allclose(lam, wl, rtol=1e-12)
+    # a point set (no inertia, arm or lag range): the nominal vehicle alone
+    for point in (PhysicalSet(), PhysicalSet(lag_s=(0.03, 0.03))):
+        only = physical_corners(_flown_spec(physical=point))
+        assert len(only) == 1
+        np.testing.assert_allclose(only[0][0], B, rtol=1e-12)
+        np.testing.assert_allclose(only[0][1], np.full(3, 1 / 0.022), rtol=1e-12)
+    delayed = physical_corners(_flown_spec(plant=FlownPlant(0.02, 250.0, 1),
+                                           physical=PhysicalSet()))
+    np.testing.assert_allclose(delayed[0][1], np.full(3, 1 / 0.026), rtol=1e-12)  # + d T
+
+
+def _control_poles(k: np.ndarray, b: np.ndarray, lag_s: float, period_s: float) -> np.ndarray:
+    """Each axis (x, x', a) with a' = (u - a) / tau discretised by python-control, loop
+    closed there, z mapped back by s = log(z) / T."""
+    out = []
+    for i in range(3):
+        a = np.array([[0, 1, 0], [0, 0, b[i]], [0, 0, -1 / lag_s]])
+        bm = np.array([[0], [0], [1 / lag_s]])
+        c = np.array([[k[i, 2 * i], k[i, 2 * i + 1], 0.0]])
+        cl = control.feedback(control.c2d(control.ss(a, bm, c, 0), period_s, "zoh"), 1)
+        out.extend(np.log(np.asarray(control.poles(cl), dtype=complex)) / period_s)
+    return np.array(out)
+
+
+def test_nominal_poles_on_the_paper_plant_and_on_the_flown_plant() -> None:
+    gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
+    k = _k_matrix(gains)
+    ideal = nominal_poles(DesignSpec(AF), gains)
+    ref = np.linalg.eigvals(_closed_loop(UncertaintySet(), np.zeros(2), k, B, None))
+    np.testing.assert_allclose(_sorted_poles(ideal), _sorted_poles(ref), atol=1e-9)
+    np.testing.assert_allclose(_sorted_poles(ideal),
+                               _sorted_poles(np.array([-2 - 2j, -2 + 2j, -3, -6, -4.5, -8])),
+                               atol=1e-9)
+    flown = nominal_poles(_flown_spec(), gains)
+    assert flown.shape == (9,)
+    np.testing.assert_allclose(_sorted_poles(flown),
+                               _sorted_poles(_control_poles(k, B, 0.02, 0.004)), atol=1e-6)
+
+
+def test_vertex_box_ok_on_the_flown_plant_agrees_with_eigenvalues_over_the_corners() -> None:
+    spec = _flown_spec()
+    plans = plan_axes(spec)[0]
+    gains: dict[str, float] = {}
+    for i, axis_plans in enumerate(plans):
+        p = axis_plans[min(3, len(axis_plans) - 1)]
+        gains[f"k{2 * i + 1}"], gains[f"k{2 * i + 2}"] = p.k_angle, p.k_rate
+    b_lo, b_hi = B / 1.01, B / 0.99
+    lam_lo, lam_hi = np.full(3, 1 / 0.024), np.full(3, 1 / 0.020)
+    corners: list[tuple[np.ndarray, np.ndarray | None]] = [
+        (B, np.full(3, 1 / 0.022)), (b_lo, lam_lo), (b_lo, lam_hi), (b_hi, lam_lo),
+        (b_hi, lam_hi)]
+    verdicts = []
+    for w in (0.0, 0.0004, 0.0008, 0.0012, 0.003):
+        want = _box_ok_by_eigenvalues(spec, gains, w, corners, margin=ZOH_MARGIN_FLOOR)
+        assert vertex_box_ok(spec, gains, dict.fromkeys(gains, w)) is want, w
+        verdicts.append(want)
+    assert True in verdicts
+    assert False in verdicts
+    # the nominal vehicle alone (a point physical set) accepts a wider box
+    point = _flown_spec(physical=PhysicalSet())
+    nominal = [(B, np.full(3, 1 / 0.022))]
+    wide = [w for w in (0.0012, 0.003, 0.006, 0.012, 0.05)
+            if _box_ok_by_eigenvalues(point, gains, w, nominal, margin=ZOH_MARGIN_FLOOR)]
+    assert wide
+    for w in (0.0012, 0.003, 0.006, 0.012, 0.05):
+        assert vertex_box_ok(point, gains, dict.fromkeys(gains, w)) is (w in wide), w
+    assert len(wide) < 5
+
+
+def test_flown_plans_retain_the_poles_exactly_on_the_sampled_plant() -> None:
+    spec = _flown_spec()
+    seen: set[tuple[int, float, float]] = set()
+    for assignment in plan_axes(spec):
+        assert len(assignment) == 3
+        for i, axis_plans in enumerate(assignment):
+            for p in axis_plans:
+                if (i, p.k_angle, p.k_rate) in seen:
+                    continue
+                seen.add((i, p.k_angle, p.k_rate))
+                assert p.axis == AXES[i]
+                k = np.zeros((3, 6))
+                k[i, 2 * i], k[i, 2 * i + 1] = p.k_angle, p.k_rate
+                ref = list(_control_poles(k, B, 0.02, 0.004)[3 * i:3 * i + 3])
+                for z in (*p.retained, *p.residues):  # the axis's 3 poles, each once
+                    j = min(range(len(ref)), key=lambda m: abs(ref[m] - z))
+                    assert abs(ref[j] - z) < 1e-6, (i, p, ref)
+                    ref.pop(j)
+                assert not ref
+                assert len(p.residues) == 3 - len(p.retained)
+                assert all(z.real < spec.gamma for z in p.residues)
+    # pairs take one option per axis, -3 one per grid point: 3 axes x (2 + 7)
+    assert len(seen) == 27
+
+
+def test_flown_plan_with_fixed_gains_that_cannot_retain_says_so_per_axis() -> None:
+    spec = _flown_spec(fixed={"k1": 0.005, "k2": 0.003})
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(spec)
+    text = str(err.value)
+    assert text.startswith("no gains retain the desired poles with every residue pole left "
+                           "of gamma -4: ")
+    for held in ("-2-2i, -2+2i", "-4-1i, -4+1i", "-3+0i"):
+        assert f"roll axis: fixed gains cannot retain {held} on the flown plant" in text
+
+
+def _hand_violation(limits: CascadeLimits, i: int, k_angle: float, k_rate: float) -> bool:
+    """The stack's angle P = k_angle / k_rate and rate P = arm k_rate / torque_max, by hand."""
+    p_angle = k_angle / k_rate
+    p_rate = AF.arm_m * k_rate / AF.max_torque_nm[i]
+    return not (limits.angle_p[i][1] <= p_angle <= limits.angle_p[i][2]
+                and limits.rate_p[i][1] <= p_rate <= limits.rate_p[i][2])
+
+
+def test_plans_within_a_stacks_ranges_are_exactly_those_the_ranges_admit() -> None:
+    px4 = STACK_LIMITS["px4"]
+    free = plan_axes(DesignSpec(AF))
+    held = plan_axes(DesignSpec(AF, limits=px4))
+    want, trimmed = [], 0
+    for assignment in free:  # filter each axis by hand; an assignment needs all three axes
+        axes = [[p for p in o if not _hand_violation(px4, i, p.k_angle, p.k_rate)]
+                for i, o in enumerate(assignment)]
+        if all(axes):
+            want.append(axes)
+            trimmed += sum(len(o) - len(x) for o, x in zip(assignment, axes, strict=True))
+    assert held == want
+    assert 0 < len(held) < len(free)  # whole assignments go
+    assert trimmed > 0  # and some plans of the assignments that stay
+
+
+def test_plans_outside_every_range_name_the_parameter_and_the_poles_held() -> None:
+    tight = CascadeLimits("Tight", (("ANG_R", 0.0, 1.0), ("ANG_P", 0.0, 1.0), ("ANG_Y", 0.0, 1.0)),
+                          (("RAT_R", 0.0, 1.0), ("RAT_P", 0.0, 1.0), ("RAT_Y", 0.0, 1.0)))
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(DesignSpec(AF, limits=tight))
+    text = str(err.value)
+    # roll holding -2 +- 2i: s^2 + 4 s + 8, so angle P = k_angle / k_rate = 8 / 4 = 2 1/s
+    assert ("roll axis retaining -2-2i, -2+2i: needs ANG_R = 2 1/s, outside Tight's "
+            "documented [0, 1]") in text
+    # an axis holding no desired pole: residues r1, r2 of the band grid, P = c0 / c1 =
+    # r1 r2 / -(r1 + r2); the message names one of them
+    grid = [-3.5 - i * 9.5 / 6 for i in range(7)]
+    values = {f"{r1 * r2 / -(r1 + r2):.4g}" for r1, r2 in itertools.combinations(grid, 2)}
+    found = re.search(r"roll axis retaining no desired pole: needs ANG_R = (\S+) 1/s, outside "
+                      r"Tight's documented \[0, 1\]", text)
+    assert found is not None
+    assert found.group(1) in values
+
+
+def test_assignments_in_order_each_pair_kept_together_and_sorted() -> None:
+    pair = (complex(-2, -2), complex(-2, 2))  # each axis's poles sorted by (real, imag)
+    real = (complex(-3),)
+    want = [((), real, pair), ((), pair, real), (real, (), pair), (real, pair, ()),
+            (pair, (), real), (pair, real, ())]
+    for desired in ((complex(-2, 2), complex(-2, -2), -3.0), (-3.0, complex(-2, -2),
+                                                             complex(-2, 2))):
+        got = _assignments(tuple(complex(d) for d in desired))
+        assert got == want
+        assert all(type(a) is tuple and all(type(p) is tuple for p in a) for a in got)
+    # two real poles: 9 ways; per axis [] < [-5] < [-5, -3] < [-3] (lists compare entrywise,
+    # a prefix first)
+    m5, m3 = complex(-5), complex(-3)
+    assert _assignments((m3, m5)) == [
+        ((), (), (m5, m3)), ((), (m5,), (m3,)), ((), (m5, m3), ()), ((), (m3,), (m5,)),
+        ((m5,), (), (m3,)), ((m5,), (m3,), ()), ((m5, m3), (), ()),
+        ((m3,), (), (m5,)), ((m3,), (m5,), ())]
+    # three pairs: one per axis, 3! ways; four real poles: at most two per axis
+    pairs = (complex(-2, 2), complex(-2, -2), complex(-4, 1), complex(-4, -1), complex(-6, 3),
+             complex(-6, -3))
+    assert len(_assignments(pairs)) == 6
+    assert all(all(len(p) == 2 for p in a) for a in _assignments(pairs))
+    four = _assignments(tuple(complex(v) for v in (-3, -5, -7, -9)))
+    # 4 labelled poles on 3 axes, at most 2 each: (2, 2, 0) 3 x C(4, 2) = 18 and (2, 1, 1)
+    # 3 x C(4, 2) x 2 = 36
+    assert len(four) == 54
+    assert len(set(four)) == 54
