@@ -1,0 +1,447 @@
+"""Tests written against the mutants of ``mavquad/flown.py`` (#17, ``make mutate
+MODULE=mavquad/flown.py``), each fast (the tests of ``tests/test_flown.py`` need a full design).
+
+References computed here: the one-line messages a user sees; the boxes on b = l / I and on
+lambda = 1 / (tau + T / 2 + d T) by hand; an axis's continuous characteristic polynomial
+(s^2 (s + lambda) + lambda b (k_rate s + k_angle)) expanded by hand; the sampled loop (with its
+delay) discretised and closed by python-control; the continuous equivalent's poles as LAPACK's
+eigenvalues of a 9-state closed-loop matrix written out here (rigid body, q at the model's
+positions, a first-order lag per axis); members of a certified box judged by those eigenvalues.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import control
+import numpy as np
+import pytest
+
+from mavquad.airframe import Airframe
+from mavquad.errors import DesignInputError
+from mavquad.flown import (
+    PhysicalSet,
+    axis_options,
+    certified_statement,
+    certify_flown_box,
+    member_poles,
+)
+from mavquad.model import UncertaintySet
+from mavquad.plant import FlownPlant
+
+AF = Airframe.paper()
+B = AF.b()
+T = 0.004  # 250 Hz
+NAMES = ("k1", "k2", "k3", "k4", "k5", "k6")
+LAYOUT = (("k1", "k2", None, None, None, None), (None, None, "k3", "k4", None, None),
+          (None, None, None, None, "k5", "k6"))
+GRID = np.linspace(-4.5, -14.0, 7)  # the band grid of gamma -4, from the gamma line outwards
+PAIR = (complex(-2, -2), complex(-2, 2))
+PAIR_B = (complex(-4, -1), complex(-4, 1))
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"inertia_rel": 0.5}, "inertia uncertainty must be a fraction in [0, 0.5), got 0.5"),
+    ({"inertia_rel": -0.01}, "inertia uncertainty must be a fraction in [0, 0.5), got -0.01"),
+    ({"inertia_rel": math.inf}, "inertia uncertainty must be a fraction in [0, 0.5), got inf"),
+    ({"arm_rel": math.nan}, "arm uncertainty must be a fraction in [0, 0.5), got nan"),
+    ({"arm_rel": 0.5}, "arm uncertainty must be a fraction in [0, 0.5), got 0.5"),
+    ({"lag_s": (0.0, 0.02)}, "lag range must satisfy 0 < lo <= hi (s), got (0.0, 0.02)"),
+    ({"lag_s": (0.03, 0.02)}, "lag range must satisfy 0 < lo <= hi (s), got (0.03, 0.02)"),
+    ({"lag_s": (0.01, math.inf)}, "lag range must satisfy 0 < lo <= hi (s), got (0.01, inf)"),
+    ({"lag_s": (math.nan, 0.02)}, "lag range must satisfy 0 < lo <= hi (s), got (nan, 0.02)"),
+])
+def test_physical_set_refuses_in_exactly_one_line(kwargs: dict[str, object], message: str
+                                                  ) -> None:
+    with pytest.raises(DesignInputError) as err:
+        PhysicalSet(**kwargs)  # type: ignore[arg-type]
+    assert str(err.value) == message
+
+
+def test_physical_set_boxes_by_hand() -> None:
+    edge = PhysicalSet(inertia_rel=0.0, arm_rel=0.4999, lag_s=(0.02, 0.02))  # accepted
+    assert edge.is_point is False  # the arm range alone is uncertainty
+    ps = PhysicalSet(inertia_rel=0.1, arm_rel=0.05, lag_s=(0.01, 0.03))
+    plant = FlownPlant(0.02, 250.0, 0)
+    assert ps.lag_range(plant) == (0.01, 0.03)
+    assert PhysicalSet().lag_range(plant) == (0.02, 0.02)  # the plant's own lag
+    for conv in ("arm_over_inertia", "unit_arm"):
+        b = AF.b(conv)
+        # low end: shortest arm over largest inertia; high end: longest arm over smallest
+        want = np.column_stack([b * 0.95 / 1.1, b * 1.05 / 0.9])
+        np.testing.assert_allclose(ps.b_bounds(AF, conv), want, rtol=1e-12)
+    # lambda = 1 / (tau + T / 2 + d T): the longest lag gives the low end
+    np.testing.assert_allclose(ps.lam_bounds(plant), np.tile([1 / 0.032, 1 / 0.012], (3, 1)),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ps.lam_bounds(FlownPlant(0.02, 250.0, 2)),
+                               np.tile([1 / 0.040, 1 / 0.020], (3, 1)), rtol=1e-12)
+    np.testing.assert_allclose(PhysicalSet().lam_bounds(FlownPlant(0.02, 0.0, 0)),
+                               np.full((3, 2), 1 / 0.02), rtol=1e-12)  # continuous: tau
+    assert PhysicalSet().is_point
+    assert PhysicalSet(lag_s=(0.03, 0.03)).is_point
+    assert not PhysicalSet(inertia_rel=0.01).is_point
+    assert not PhysicalSet(arm_rel=0.01).is_point
+    assert not PhysicalSet(lag_s=(0.02, 0.021)).is_point
+    assert ps.to_dict() == {"inertia_rel": 0.1, "arm_rel": 0.05, "lag_s": [0.01, 0.03]}
+    assert PhysicalSet().to_dict() == {"inertia_rel": 0.0, "arm_rel": 0.0, "lag_s": None}
+
+
+def _axis_poles(b: float, k_angle: float, k_rate: float, plant: FlownPlant) -> np.ndarray:
+    """One axis (x, x', a), a' = (u - a) / tau, sampled by python-control with the plant's
+    delay as z^-d, loop closed there, z mapped back by s = log(z) / T."""
+    lag = plant.lag_s
+    a = np.array([[0, 1, 0], [0, 0, b], [0, 0, -1 / lag]])
+    bm = np.array([[0], [0], [1 / lag]])
+    c = np.array([[k_angle, k_rate, 0.0]])
+    sysd = control.c2d(control.ss(a, bm, c, 0), plant.period_s, "zoh")
+    for _ in range(plant.delay_periods):
+        sysd = sysd * control.tf([1], [1, 0], plant.period_s)
+    cl = control.feedback(sysd, 1)
+    return np.log(np.asarray(control.poles(cl), dtype=complex)) / plant.period_s
+
+
+def _matches(poles: np.ndarray, want: tuple[complex, ...], atol: float) -> list[complex]:
+    """Take each of ``want`` from ``poles`` (nearest, within atol); return what is left."""
+    left = list(poles)
+    for z in want:
+        j = min(range(len(left)), key=lambda m: abs(left[m] - z))
+        assert abs(left[j] - z) < atol, (z, left)
+        left.pop(j)
+    return left
+
+
+@pytest.mark.parametrize("plant", [FlownPlant(), FlownPlant(0.02, 250.0, 1)],
+                         ids=["lockstep", "one period late"])
+def test_axis_options_retain_exactly_on_the_sampled_plant(plant: FlownPlant) -> None:
+    n_poles = 3 + plant.delay_periods
+    b = B[0]
+    # a pair: both gains, one option, the other poles are the residues
+    opts, why = axis_options(b, plant, None, None, PAIR, GRID)
+    assert why == ""
+    assert len(opts) == 1
+    ka, kr, res = opts[0]
+    left = _matches(_axis_poles(b, ka, kr, plant), (*PAIR, *res), 1e-6)
+    assert not left
+    assert len(res) == n_poles - 2
+    # a real pole: one option per grid point, placed there; the rest are residues
+    opts, why = axis_options(b, plant, None, None, (complex(-3),), GRID)
+    assert why == ""
+    assert len(opts) == 7
+    for (ka, kr, res), r in zip(opts, GRID, strict=True):
+        assert any(abs(z - r) < 1e-6 for z in res)
+        assert not _matches(_axis_poles(b, ka, kr, plant), (complex(-3), *res), 1e-6)
+        assert len(res) == n_poles - 1
+    # nothing retained: two grid points per option, 21 of them
+    opts, why = axis_options(b, plant, None, None, (), GRID)
+    assert len(opts) == 21
+    for (ka, kr, res), (r1, r2) in zip(opts, itertools.combinations(GRID, 2), strict=True):
+        assert not _matches(_axis_poles(b, ka, kr, plant), res, 1e-6)
+        assert sum(abs(z - r1) < 1e-6 for z in res) == 1
+        assert sum(abs(z - r2) < 1e-6 for z in res) == 1
+        assert len(res) == n_poles
+
+
+def test_axis_options_keep_fixed_gains_and_refuse_what_they_cannot_retain() -> None:
+    plant = FlownPlant()
+    b = B[1]
+    ((ka, kr, _),), _ = axis_options(b, plant, None, None, (complex(-3),), GRID[:1])
+    # the angle gain fixed at that value: the rate gain follows, one option, -3 retained
+    opts, why = axis_options(b, plant, ka, None, (complex(-3),), GRID)
+    assert why == ""
+    assert len(opts) == 1
+    assert opts[0][0] == ka
+    assert opts[0][1] == pytest.approx(kr, rel=1e-9)
+    # the rate gain fixed: likewise
+    opts, _ = axis_options(b, plant, None, kr, (complex(-3),), GRID)
+    assert len(opts) == 1
+    assert opts[0][1] == kr
+    assert opts[0][0] == pytest.approx(ka, rel=1e-9)
+    # both fixed and consistent with -3: kept as they are
+    opts, _ = axis_options(b, plant, ka, kr, (complex(-3),), GRID)
+    assert [(o[0], o[1]) for o in opts] == [(ka, kr)]
+    assert not _matches(_axis_poles(b, ka, kr, plant), (complex(-3), *opts[0][2]), 1e-6)
+    # both fixed, nothing to retain: the poles they place are the residues
+    opts, _ = axis_options(b, plant, 0.005, 0.003, (), GRID)
+    assert [(o[0], o[1]) for o in opts] == [(0.005, 0.003)]
+    assert not _matches(_axis_poles(b, 0.005, 0.003, plant), opts[0][2], 1e-6)
+    # one gain fixed, nothing retained: the other places one grid point, 7 options
+    opts, _ = axis_options(b, plant, 0.005, None, (), GRID)
+    assert len(opts) == 7
+    assert all(o[0] == 0.005 for o in opts)
+    for (_, k_rate, res), r in zip(opts, GRID, strict=True):
+        assert any(abs(z - r) < 1e-6 for z in res)
+        assert not _matches(_axis_poles(b, 0.005, k_rate, plant), res, 1e-6)
+    # what they cannot retain: named in one line
+    assert axis_options(b, plant, 0.005, 0.003, (complex(-3),), GRID) == (
+        [], "fixed gains cannot retain -3+0i on the flown plant")
+    assert axis_options(b, plant, 0.005, None, PAIR, GRID) == (
+        [], "fixed gains cannot retain -2-2i, -2+2i on the flown plant")
+    assert axis_options(b, plant, None, 0.003, PAIR_B[::-1], GRID) == (
+        [], "fixed gains cannot retain -4+1i, -4-1i on the flown plant")
+
+
+def test_axis_options_on_continuous_control_with_lag_by_hand() -> None:
+    # s^2 (s + lam) + lam b (k_rate s + k_angle) with lam = 1 / 0.02 = 50; retaining -2 +- 2i:
+    # (s^2 + 4 s + 8)(s - r) = s^3 + (4 - r) s^2 + (8 - 4 r) s - 8 r, so r = 4 - 50 = -46,
+    # k_angle = -8 r / (50 b), k_rate = (8 - 4 r) / (50 b)
+    plant = FlownPlant(0.02, 0.0, 0)
+    b = B[2]
+    opts, why = axis_options(b, plant, None, None, PAIR, GRID)
+    assert why == ""
+    assert len(opts) == 1
+    ka, kr, res = opts[0]
+    assert ka == pytest.approx(368 / (50 * b), rel=1e-9)
+    assert kr == pytest.approx(192 / (50 * b), rel=1e-9)
+    assert len(res) == 1
+    assert res[0] == pytest.approx(-46.0, abs=1e-9)
+    # a real pole -3 and a grid point r: the roots sum to -lam, so the third is x = -47 - r;
+    # lam b k_angle = -(-3) r x and lam b k_rate = -3 r - 3 x + r x
+    opts, _ = axis_options(b, plant, None, None, (complex(-3),), GRID)
+    assert len(opts) == 7
+    for (ka, kr, res), r in zip(opts, GRID, strict=True):
+        x = -47.0 - r
+        assert sorted(z.real for z in res) == pytest.approx(sorted([r, x]), abs=1e-7)
+        assert ka == pytest.approx(3 * r * x / (50 * b), rel=1e-9)
+        assert kr == pytest.approx((-3 * r - 3 * x + r * x) / (50 * b), rel=1e-9)
+
+
+def _equivalent_matrix(unc_model: str, q: np.ndarray, k: np.ndarray, b: np.ndarray,
+                       lam: np.ndarray) -> np.ndarray:
+    """Closed loop of the rigid body (q at the model's positions) with a' = lam (u - a) on
+    each axis and u = -K x: 9 states, x then a_roll, a_pitch, a_yaw."""
+    out = np.zeros((9, 9))
+    out[:6, :6] = UncertaintySet(unc_model).a_of_q(q)  # type: ignore[arg-type]
+    for i in range(3):
+        out[2 * i + 1, 6 + i] = b[i]
+        out[6 + i, :6] = -lam[i] * k[i]
+        out[6 + i, 6 + i] = -lam[i]
+    return out
+
+
+def _k(g: np.ndarray) -> np.ndarray:
+    k = np.zeros((3, 6))
+    for i in range(3):
+        k[i, 2 * i], k[i, 2 * i + 1] = g[2 * i], g[2 * i + 1]
+    return k
+
+
+def _sorted(p: np.ndarray) -> np.ndarray:
+    return np.array(sorted(p, key=lambda z: (round(z.real, 5), round(z.imag, 5))))
+
+
+@pytest.mark.parametrize("model", ["gyro", "paper"])
+def test_member_poles_of_the_continuous_equivalent_are_the_9_state_eigenvalues(model: str
+                                                                              ) -> None:
+    rng = np.random.default_rng(7)
+    n = 6
+    g = np.array([0.0019, 0.001, 0.0037, 0.0018, 0.005, 0.0025]) * (1 + 0.3 * rng.random((n, 6)))
+    q = rng.uniform(-0.6, 0.6, (n, 2))
+    b = B * (1 + 0.2 * rng.random((n, 3)))
+    lam = rng.uniform(30, 60, (n, 3))
+    poles = member_poles(LAYOUT, NAMES, g, q, b, lam, model)
+    assert poles.shape == (n, 9)
+    for m in range(n):
+        ref = np.linalg.eigvals(_equivalent_matrix(model, q[m], _k(g[m]), b[m], lam[m]))
+        np.testing.assert_allclose(_sorted(poles[m]), _sorted(ref), rtol=1e-7, atol=1e-7)
+    # names in another order and a structural zero (no yaw angle gain): the layout decides
+    names = ("k6", "k5", "k4", "k3", "k2", "k1")
+    layout = (("k1", "k2", None, None, None, None), (None, None, "k3", "k4", None, None),
+              (None, None, None, None, None, "k6"))
+    g2 = g[:, ::-1].copy()
+    poles2 = member_poles(layout, names, g2, q, b, lam, model)
+    for m in range(n):
+        k = _k(g[m])
+        k[2, 4] = 0.0
+        ref = np.linalg.eigvals(_equivalent_matrix(model, q[m], k, b[m], lam[m]))
+        np.testing.assert_allclose(_sorted(poles2[m]), _sorted(ref), rtol=1e-7, atol=1e-7)
+
+
+def test_member_poles_exact_are_python_controls_sampled_loop() -> None:
+    plant = FlownPlant()
+    g = np.array([[0.0019, 0.001, 0.0037, 0.0018, 0.005, 0.0025],
+                  [0.0025, 0.0013, 0.003, 0.0015, 0.004, 0.002]])
+    b = np.vstack([B, B * 1.05])
+    lag = np.array([[0.02, 0.02, 0.02], [0.018, 0.022, 0.025]])
+    poles = member_poles(LAYOUT, NAMES, g, np.zeros((2, 2)), b, None, "gyro", plant=plant,
+                         lag_s=lag, exact=True)
+    assert poles.shape == (2, 9)
+    for m in range(2):
+        ref = []
+        for i in range(3):
+            axis = FlownPlant(float(lag[m, i]), 250.0, 0)
+            ref.extend(_axis_poles(b[m, i], g[m, 2 * i], g[m, 2 * i + 1], axis))
+        np.testing.assert_allclose(_sorted(poles[m]), _sorted(np.array(ref)), atol=1e-6)
+    with pytest.raises(DesignInputError) as err:
+        member_poles(LAYOUT, NAMES, g, np.zeros((2, 2)), b, None, "gyro", exact=True)
+    assert str(err.value) == "exact poles need the plant and the lags"
+    with pytest.raises(DesignInputError) as err:
+        member_poles(LAYOUT, NAMES, g, np.zeros((2, 2)), b, None, "gyro", plant=plant,
+                     exact=True)
+    assert str(err.value) == "exact poles need the plant and the lags"
+    with pytest.raises(DesignInputError) as err:
+        member_poles(LAYOUT, NAMES, g, np.zeros((2, 2)), b, None, "gyro")
+    assert str(err.value) == "the continuous equivalent needs lambda"
+
+
+def test_certified_statement_in_physical_units() -> None:
+    ps = PhysicalSet(inertia_rel=0.01, arm_rel=0.02, lag_s=(0.018, 0.022))
+    # |Omega_r| <= q I_min / J_r with I_min = min(Ixx, Iyy) (1 - 0.01)
+    omega = 0.6 * min(AF.ixx_kg_m2, AF.iyy_kg_m2) * 0.99 / AF.jr_kg_m2
+    assert certified_statement(0.1, -3.0, ps, FlownPlant(), 0.6, AF) == (
+        "retained poles within 0.1 and residues left of -3 rad/s for every gain in the box "
+        "and every vehicle with inertia within +-1.0%, arm within +-2.0%, actuator lag in "
+        f"[18, 22] ms, |q| <= 0.6 1/s (|Omega_r| <= {omega:.3g} rad/s), 250 Hz zero-order hold")
+    one = certified_statement(0.25, -2.5, PhysicalSet(), FlownPlant(0.02, 400.0, 2), 0.3, AF)
+    assert one.endswith("actuator lag in 20 ms, |q| <= 0.3 1/s (|Omega_r| <= "
+                        f"{0.3 * min(AF.ixx_kg_m2, AF.iyy_kg_m2) / AF.jr_kg_m2:.3g} rad/s), "
+                        "400 Hz zero-order hold + 2 period delay")
+    assert "inertia within +-0.0%, arm within +-0.0%" in one
+    no_rotor = dataclasses.replace(AF, jr_kg_m2=0.0)  # no rotor inertia: any Omega_r
+    cont = certified_statement(0.1, -3.0, PhysicalSet(), FlownPlant(0.02, 0.0, 0), 0.6,
+                               no_rotor)
+    assert cont.endswith("(|Omega_r| <= inf rad/s), continuous control")
+
+
+DESIRED = (*PAIR, *PAIR_B, complex(-3))
+RADIUS, GAMMA = 0.6, -4.0
+Q_BOUNDS = np.array([[-0.1, 0.1], [-0.1, 0.1]])
+LAM_NOM = np.full(3, 1 / 0.022)
+
+
+def _retaining_gains() -> dict[str, float]:
+    """Roll on -2 +- 2i, pitch on -4 +- i, yaw on -3 with a residue at -9.25, on the flown
+    plant (checked against python-control in the tests above)."""
+    plant = FlownPlant()
+    (r,), _ = axis_options(B[0], plant, None, None, PAIR, GRID)
+    (p,), _ = axis_options(B[1], plant, None, None, PAIR_B, GRID)
+    y = axis_options(B[2], plant, None, None, (complex(-3),), GRID)[0][3]
+    return {"k1": r[0], "k2": r[1], "k3": p[0], "k4": p[1], "k5": y[0], "k6": y[1]}
+
+
+def _meets(poles: np.ndarray) -> bool:
+    left = list(poles)
+    for d in DESIRED:
+        j = min(range(len(left)), key=lambda m: abs(left[m] - d))
+        if abs(left[j] - d) >= RADIUS:
+            return False
+        left.pop(j)
+    return all(z.real < GAMMA for z in left)
+
+
+def _members(box: dict[str, tuple[float, float]], b_bounds: np.ndarray, lam_bounds: np.ndarray,
+             q_bounds: np.ndarray, n_random: int, seed: int = 3) -> list[tuple[np.ndarray, ...]]:
+    """Every vertex of gains x b x lambda x q (the 2^17 are too many: the gains' and
+    q's vertices with b and lambda at their joint low and high ends) and random members."""
+    glo = np.array([box[n][0] for n in NAMES])
+    ghi = np.array([box[n][1] for n in NAMES])
+    out = []
+    for bits in itertools.product((0, 1), repeat=8):
+        g = np.where(np.array(bits[:6]) == 1, ghi, glo)
+        q = np.array([q_bounds[0, bits[6]], q_bounds[1, bits[7]]])
+        for e in (0, 1):
+            out.append((g, q, b_bounds[:, e], lam_bounds[:, 1 - e]))
+    rng = np.random.default_rng(seed)
+    for _ in range(n_random):
+        out.append((glo + (ghi - glo) * rng.random(6),
+                    q_bounds[:, 0] + np.ptp(q_bounds, axis=1) * rng.random(2),
+                    b_bounds[:, 0] + np.ptp(b_bounds, axis=1) * rng.random(3),
+                    lam_bounds[:, 0] + np.ptp(lam_bounds, axis=1) * rng.random(3)))
+    return out
+
+
+def _certify(box: dict[str, tuple[float, float]], b_bounds: np.ndarray, lam_bounds: np.ndarray,
+             q_bounds: np.ndarray = Q_BOUNDS, model: str = "gyro",
+             b_nominal: np.ndarray = B, lam_nominal: np.ndarray = LAM_NOM,
+             gains: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
+    return certify_flown_box(LAYOUT, NAMES, box, gains or _retaining_gains(), b_bounds,
+                             lam_bounds, q_bounds, model, DESIRED, RADIUS, GAMMA, b_nominal,
+                             lam_nominal)
+
+
+def test_certified_flown_box_holds_on_every_member_tried() -> None:
+    g = _retaining_gains()
+    box = {n: (v * 0.997, v * 1.003) for n, v in g.items()}
+    ps = PhysicalSet(inertia_rel=0.001, lag_s=(0.0195, 0.0205))
+    bb, lb = ps.b_bounds(AF, "arm_over_inertia"), ps.lam_bounds(FlownPlant())
+    res = _certify(box, bb, lb)
+    assert res.passed, res.reason
+    assert res.reason == ""
+    assert res.vertices == 2 ** 9 + 2 ** 4  # the roll-pitch factor's and the yaw factor's
+    assert res.segments > 0
+    assert res.min_margin > 1.0
+    worst = 0.0
+    for g_m, q_m, b_m, lam_m in _members(box, bb, lb, Q_BOUNDS, 100):
+        poles = np.linalg.eigvals(_equivalent_matrix("gyro", q_m, _k(g_m), b_m, lam_m))
+        assert _meets(poles)
+        worst = max(worst, float(np.abs(poles).max()))
+    assert res.root_bound >= worst  # Fujiwara's bound holds every root's modulus
+    # the paper's positions: q does not enter the roll-pitch factor, its axis collapses
+    paper = _certify(box, bb, lb, model="paper")
+    assert paper.vertices in (2 ** 8 + 2 ** 4, 2 ** 8)
+
+
+def _point_box(g: dict[str, float]) -> dict[str, tuple[float, float]]:
+    return {n: (v, v) for n, v in g.items()}
+
+
+@pytest.mark.parametrize("which", ["k1", "k2", "k3", "k4", "k5", "k6", "b1", "b2", "b3",
+                                   "lam1", "lam2", "lam3", "q"])
+def test_certificate_refuses_when_one_range_alone_breaks_a_member(which: str) -> None:
+    """Every other range a point; this one widened until a vertex member fails by the
+    eigenvalues: the certificate must refuse (a mutant that drops or misplaces the range
+    certifies it)."""
+    g = _retaining_gains()
+    for scale in (0.05, 0.1, 0.2, 0.4, 0.8):
+        box = _point_box(g)
+        bb = np.column_stack([B, B])
+        lb = np.column_stack([LAM_NOM, LAM_NOM])
+        qb = np.zeros((2, 2))
+        if which.startswith("k"):
+            box[which] = (g[which] * (1 - scale), g[which] * (1 + scale))
+        elif which.startswith("b"):
+            i = int(which[1]) - 1
+            bb[i] = B[i] * (1 - scale), B[i] * (1 + scale)
+        elif which.startswith("lam"):
+            i = int(which[3]) - 1
+            lb[i] = LAM_NOM[i] * (1 - scale), LAM_NOM[i] * (1 + scale)
+        else:
+            qb = np.array([[-1.0, 1.0], [-1.0, 1.0]]) * 40 * scale
+        members = _members(box, bb, lb, qb, 0)
+        mats = np.array([_equivalent_matrix("gyro", m[1], _k(m[0]), m[2], m[3])
+                         for m in members])
+        broken = [p for p in np.linalg.eigvals(mats) if not _meets(p)]
+        if broken:
+            break
+    assert broken, which
+    res = _certify(box, bb, lb, q_bounds=qb)
+    assert not res.passed
+    assert res.reason
+
+
+@pytest.mark.parametrize(("axis", "what"), [(0, "b"), (2, "b"), (1, "lam"), (2, "lam")])
+def test_certificate_checks_the_counts_on_the_nominal_member(axis: int, what: str) -> None:
+    """A nominal vehicle whose b or lambda on one axis misses the retained poles (its gains
+    were placed for the other value): refused on the counts, whatever the box."""
+    g = _retaining_gains()
+    b_nom, lam_nom = B.copy(), LAM_NOM.copy()
+    if what == "b":
+        b_nom[axis] *= 3.0
+    else:
+        lam_nom[axis] *= 0.2
+    k = _k(np.array([g[n] for n in NAMES]))
+    assert not _meets(np.linalg.eigvals(_equivalent_matrix("gyro", np.zeros(2), k, b_nom,
+                                                           lam_nom)))
+    res = _certify(_point_box(g), np.column_stack([B, B]), np.column_stack([LAM_NOM, LAM_NOM]),
+                   q_bounds=np.zeros((2, 2)), b_nominal=b_nom, lam_nominal=lam_nom)
+    assert not res.passed
+    assert res.reason.startswith("nominal ")
+
+
+def test_certificate_passes_the_point_box_of_the_true_nominal_vehicle() -> None:
+    g = _retaining_gains()
+    res = _certify(_point_box(g), np.column_stack([B, B]), np.column_stack([LAM_NOM, LAM_NOM]),
+                   q_bounds=np.zeros((2, 2)))
+    assert res.passed, res.reason
+    assert res.vertices == 2  # every range a point: one vertex per factor
