@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 from mavquad.airframe import Airframe
+from mavquad.charpoly import GainStructure
 from mavquad.errors import DesignInputError, InfeasibleDesign
-from mavquad.flown import ZOH_MARGIN_FLOOR, PhysicalSet
+from mavquad.flown import ZOH_MARGIN_FLOOR, PhysicalSet, axis_options
 from mavquad.model import UncertaintySet, input_matrix
 from mavquad.plant import FlownPlant
 from mavquad.retention import (
@@ -32,6 +33,7 @@ from mavquad.retention import (
     plan_axes,
     retention_margins,
     vertex_box_ok,
+    vertex_half_width,
 )
 from mavquad.stacks import STACK_LIMITS, CascadeLimits
 
@@ -307,16 +309,17 @@ def _box_ok_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], w: float,
     return True
 
 
-def _width_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], tol: float = 1e-5
-                          ) -> float:
+def _width_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], tol: float = 1e-5,
+                          corners: list[tuple[np.ndarray, np.ndarray | None]] | None = None,
+                          margin: float = 0.0) -> float:
     """Largest relative half-width the eigenvalue judge accepts, by bisection on [0, 0.5]."""
-    corners: list[tuple[np.ndarray, np.ndarray | None]] = [(B, None)]
-    if not _box_ok_by_eigenvalues(spec, gains, 0.0, corners):
+    at = corners or [(B, None)]
+    if not _box_ok_by_eigenvalues(spec, gains, 0.0, at, margin):
         return 0.0
     lo, hi = 0.0, 0.5
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _box_ok_by_eigenvalues(spec, gains, mid, corners) else (lo, mid)
+        lo, hi = (mid, hi) if _box_ok_by_eigenvalues(spec, gains, mid, at, margin) else (lo, mid)
     return lo
 
 
@@ -587,3 +590,256 @@ def test_assignments_in_order_each_pair_kept_together_and_sorted() -> None:
     # 3 x C(4, 2) x 2 = 36
     assert len(four) == 54
     assert len(set(four)) == 54
+
+
+def test_spec_checks_conjugates_of_poles_near_the_real_axis_and_of_close_pairs() -> None:
+    with pytest.raises(DesignInputError) as err:
+        DesignSpec(AF, desired=(complex(-2, 0.5),))
+    assert str(err.value) == ("desired pole -2+0.5i has no conjugate -2-0.5i; complex poles "
+                              "come in pairs")
+    # two pairs 0.71 apart (more than 2 x radius): each pole's conjugate is found exactly
+    close = (complex(-2, 2), complex(-2, -2), complex(-2.5, 2.5), complex(-2.5, -2.5))
+    assert DesignSpec(AF, desired=close, gamma=-2.5).desired == close
+
+
+def _infeasible_text(**kw: object) -> str:
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(DesignSpec(AF, **kw))  # type: ignore[arg-type]
+    text = str(err.value)
+    head, _, reasons = text.partition(": ")
+    assert head.startswith("no gains retain the desired poles with every residue pole left of "
+                           "gamma ")
+    for reason in reasons.split("; "):  # one reason per axis, "; " between them
+        assert reason.split(" ")[0] in AXES, reason
+    return text
+
+
+def test_an_axis_without_angle_feedback_has_a_pole_at_zero() -> None:
+    # yaw with no angle gain: s (s + b k6) has a root at 0, never left of gamma
+    layout = GainStructure.paper().layout[:2] + ((None, None, None, None, None, "k6"),)
+    text = _infeasible_text(structure=GainStructure(layout))
+    assert re.search(r"yaw axis: residue pole -?0 is not left of the gamma line -3 \(set by "
+                     r"fixed gains\)", text), text
+
+
+def test_fixed_gains_retain_two_real_poles_within_the_stated_tolerance() -> None:
+    desired = (complex(-2, 2), complex(-2, -2), -3.0, -5.0)
+    exact = {"k1": 15.0 / B[0], "k2": 8.0 / B[0]}  # (s + 3)(s + 5) = s^2 + 8 s + 15
+    for rel in (0.0, 5e-10):  # within 1e-9 of each coefficient: kept
+        fixed = {n: v * (1 + rel) for n, v in exact.items()}
+        roll = [p for a in plan_axes(DesignSpec(AF, desired=desired, gamma=-5.0, fixed=fixed))
+                for p in a[0]]
+        assert {p.retained for p in roll} == {(complex(-5), complex(-3))}
+        assert all(p.residues == () for p in roll)
+        assert all(p.k_angle == pytest.approx(fixed["k1"], rel=1e-9) for p in roll)
+    # 2e-9 off: no longer the value retention needs
+    fixed = {n: v * (1 + 2e-9) for n, v in exact.items()}
+    text = _infeasible_text(desired=desired, gamma=-5.0, fixed=fixed)
+    assert "roll axis: fixed gains cannot retain -5 and -3" in text
+
+
+@pytest.mark.parametrize("which", ["k1", "k2"])
+def test_fixed_gains_of_a_slow_pair_are_matched_absolutely_below_one(which: str) -> None:
+    # -0.5 +- i: s^2 + s + 1.25, both coefficients below 2; 1.5e-9 off one of them is beyond
+    # the tolerance of 1e-9 x max(|c|, 1)
+    fixed = {"k1": 1.25 / B[0], "k2": 1.0 / B[0]}
+    fixed[which] += 1.5e-9 / B[0]
+    text = _infeasible_text(desired=(complex(-0.5, 1), complex(-0.5, -1)), gamma=-0.5,
+                            fixed=fixed)
+    assert "roll axis: fixed gains cannot retain -0.5-1i and -0.5+1i" in text
+
+
+def test_fixed_gains_that_place_the_real_pole_are_not_reported_as_missing_it() -> None:
+    # roll fixed on (s + 6)(s + 3), or 6 (1 + 3e-10): within 1e-9 x 6 of -6, so it holds -6 and
+    # the residue -3 is what fails
+    for slow in (6.0, 6.0 * (1 + 3e-10)):
+        fixed = {"k1": 3 * slow / B[0], "k2": (3 + slow) / B[0]}
+        text = _infeasible_text(desired=(complex(-2, 2), complex(-2, -2), -6.0), gamma=-6.0,
+                                fixed=fixed)
+        assert "roll axis: residue pole -3 is not left of the gamma line -6 (set by fixed " \
+               "gains)" in text
+        assert "place poles at" not in text
+
+
+def test_fixed_gains_that_miss_the_real_pole_name_where_they_put_them() -> None:
+    # roots -1.5 - 1.7e-9 (beyond 1e-9 x max(1, 1.5) of -1.5) and -0.123456, to 4 decimals
+    r1, r2 = 1.5 + 1.7e-9, 0.123456
+    fixed = {"k1": r1 * r2 / B[0], "k2": (r1 + r2) / B[0]}
+    text = _infeasible_text(desired=(-1.5,), gamma=-1.5, fixed=fixed)
+    assert ("roll axis: fixed gains place poles at -1.5, -0.1235, not at desired -1.5" in text
+            or "roll axis: fixed gains place poles at -0.1235, -1.5, not at desired -1.5"
+            in text), text
+
+
+def test_fixed_rate_gain_alone_sets_the_second_residue() -> None:
+    # roll's k2 fixed at 10 / b: two residues r, -10 - r; only r = -4.5 (then -5.5) puts both
+    # left of gamma -4 among the grid -4.5 .. -14
+    spec = DesignSpec(AF, desired=(complex(-2, 2), complex(-2, -2), -3.5), gamma=-4.0,
+                      fixed={"k2": 10.0 / B[0]})
+    free_roll = {p.residues for a in plan_axes(spec) for p in a[0] if p.retained == ()}
+    assert len(free_roll) == 1
+    (res,) = free_roll
+    np.testing.assert_allclose(sorted(z.real for z in res), [-5.5, -4.5], atol=1e-12)
+
+
+def test_a_residue_exactly_on_the_gamma_line_is_refused_and_the_others_kept() -> None:
+    # band margin 0: the grid starts on gamma -3 itself; of its 21 pairs, 6 contain it
+    spec = DesignSpec(AF, desired=PAIR, gamma=-3.0, band_margin=0.0)
+    plans = plan_axes(spec)
+    assert plans
+    for assignment in plans:
+        for axis_plans in assignment:
+            if axis_plans[0].retained == ():
+                assert len(axis_plans) == 15
+                assert all(z.real < -3.0 for p in axis_plans for z in p.residues)
+
+
+def test_a_residue_on_a_retention_circle_is_refused_and_the_others_kept() -> None:
+    # -6.5 retained with radius 0.5: the grid's first point -7.0 lies on its circle
+    spec = DesignSpec(AF, desired=(*PAIR, -6.5), gamma=-6.5, radius=0.5)
+    holding = [p for a in plan_axes(spec) for o in a for p in o
+               if p.retained == (complex(-6.5),)]
+    assert holding
+    assert {round(p.residues[0].real, 9) for p in holding} == {
+        round(-7.0 - i * 9.5 / 6, 9) for i in range(1, 7)}
+    # fixed gains on (s + 6.5)(s + 7): the residue -7 falls in -6.5's disk
+    fixed = {"k1": 6.5 * 7 / B[0], "k2": 13.5 / B[0]}
+    text = _infeasible_text(desired=(*PAIR, -6.5), gamma=-6.5, radius=0.6, fixed=fixed)
+    assert "roll axis: a residue pole falls inside a retention disk" in text
+
+
+def test_a_candidate_list_all_right_of_gamma_is_not_said_to_be_set_by_fixed_gains() -> None:
+    # roll's angle gain fixed with b k1 = 5: with no desired pole its residues are r and 5 / r,
+    # all right of gamma -3 for r on the grid (5 / r in [-1.43, -0.38])
+    text = _infeasible_text(fixed={"k1": 5.0 / B[0]})
+    grid = [-3.5 - i * 9.5 / 6 for i in range(7)]
+    values = {f"{round(5.0 / r, 4):g}" for r in grid}
+    found = re.findall(r"roll axis: residue pole (\S+) is not left of the gamma line -3(;|$)",
+                       text)
+    assert found, text
+    assert all(v in values for v, _ in found)
+    # the one candidate of roll holding -3 (5 / -3) is set by the fixed gain
+    assert "roll axis: residue pole -1.6667 is not left of the gamma line -3 (set by fixed " \
+           "gains)" in text
+
+
+def test_assignments_pair_each_pole_with_its_own_conjugate() -> None:
+    apart = (complex(-2, 2), complex(-3), complex(-2, -2))  # conjugate not next to it
+    pair = (complex(-2, -2), complex(-2, 2))
+    real = (complex(-3),)
+    assert _assignments(apart) == [((), real, pair), ((), pair, real), (real, (), pair),
+                                   (real, pair, ()), (pair, (), real), (pair, real, ())]
+    # two pairs closer than 1: each axis holds nothing or one conjugate pair
+    near = (complex(-2, 0.3), complex(-2.2, 0.3), complex(-2, -0.3), complex(-2.2, -0.3))
+    got = _assignments(near)
+    assert len(got) == 6  # two pairs on three axes
+    for a in got:
+        for p in a:
+            assert p == () or (len(p) == 2 and abs(p[0] - p[1].conjugate()) < 1e-12), a
+
+
+def test_vertex_box_ok_gives_no_width_to_gains_left_out_of_half_widths() -> None:
+    unc = UncertaintySet("gyro", ((0.1, 0.3), (0.1, 0.3)))
+    spec = DesignSpec(AF, uncertainty=unc)
+    gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
+    q_points = np.vstack([unc.vertices(), [[0.2, 0.2]]])
+    for w in (0.002, 0.05):  # only k6 widened
+        want = _brute_force_box_ok(spec, gains, {"k6": w}, q_points)
+        assert vertex_box_ok(spec, gains, {"k6": w}) is want
+    assert vertex_box_ok(spec, gains, {}) is True
+
+
+def test_vertex_half_width_stops_at_its_upper_end_and_at_a_failing_centre() -> None:
+    # roll fixed on (s + 3)(s + 20); pitch and yaw on (s + 20)(s + 40): even 50 % of every
+    # free gain keeps them left of gamma -3 (slowest root about -4.7)
+    spec = DesignSpec(AF, desired=(-3.0,), gamma=-3.0, fixed={"k1": 60 / B[0], "k2": 23 / B[0]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    gains = {**spec.fixed, "k3": 800 / B[1], "k4": 60 / B[1], "k5": 800 / B[2], "k6": 60 / B[2]}
+    nominal: list[tuple[np.ndarray, np.ndarray | None]] = [(B, None)]
+    assert _box_ok_by_eigenvalues(spec, gains, 0.5, nominal)
+    assert vertex_half_width(spec, gains) == 0.5
+    # pitch on (s + 2)(s + 40): a pole right of gamma at the centre already
+    bad = dict(gains, k3=80 / B[1], k4=42 / B[1])
+    assert not _box_ok_by_eigenvalues(spec, bad, 0.0, nominal)
+    assert vertex_half_width(spec, bad) == 0.0
+
+
+P3 = (complex(-6, -3), complex(-6, 3))
+
+
+def _plan_gains(spec: DesignSpec, assignment: list[list[object]]) -> dict[str, float]:
+    gains = dict(spec.fixed)
+    for i, axis_plans in enumerate(assignment):
+        p = axis_plans[0]
+        gains.setdefault(f"k{2 * i + 1}", p.k_angle)  # type: ignore[attr-defined]
+        gains.setdefault(f"k{2 * i + 2}", p.k_rate)  # type: ignore[attr-defined]
+    return gains
+
+
+def test_design_with_six_desired_poles_has_no_residue_and_keeps_the_wider_assignment() -> None:
+    spec = DesignSpec(AF, desired=(*PAIR, *PAIR_B, *P3), gamma=-6.0, radius=0.6,
+                      fixed={"k1": 8.0 / B[0], "k2": 4.0 / B[0]},
+                      uncertainty=UncertaintySet("gyro", ((-0.3, 0.3), (-0.3, 0.3))))
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    # by hand: (s + 6)^2 + 9 = s^2 + 12 s + 45 and (s + 4)^2 + 1 = s^2 + 8 s + 17
+    orders = [(P3, PAIR_B), (PAIR_B, P3)]  # pitch, yaw of the two assignments, in order
+    widths, all_gains = [], []
+    for pitch, yaw in orders:
+        g = dict(spec.fixed)
+        for i, pair in ((1, pitch), (2, yaw)):
+            c1, c0 = -2 * pair[0].real, abs(pair[0]) ** 2
+            g[f"k{2 * i + 1}"], g[f"k{2 * i + 2}"] = c0 / B[i], c1 / B[i]
+        all_gains.append(g)
+        widths.append(_width_by_eigenvalues(spec, g))
+    assert messages == [f"assignment {n}/2: uniform half-width {round(w, 3):.4%}"
+                        for n, w in enumerate(widths, start=1)]
+    best = 0 if round(widths[0], 3) >= round(widths[1], 3) else 1
+    assert ret.plans[1].retained == orders[best][0]
+    assert all(p.residues == () for p in ret.plans)
+    assert ret.residues.size == 0
+    for n, v in all_gains[best].items():
+        assert ret.gains[n] == pytest.approx(v, rel=1e-12)
+    assert ret.uniform_half_width == pytest.approx(widths[best], rel=2e-3)
+
+
+def test_flown_design_searches_on_the_nominal_vehicle_and_reports_the_physical_width() -> None:
+    plant = FLOWN
+    grid = np.linspace(-6.5, -16.0, 7)
+    # the roll gains that hold -2 +- 2i on the sampled plant (checked below)
+    (roll,), _ = axis_options(B[0], plant, None, None, PAIR, grid)
+    spec = _flown_spec(desired=(*PAIR, *PAIR_B, *P3), gamma=-6.0,
+                       fixed={"k1": roll[0], "k2": roll[1]})
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    nominal: list[tuple[np.ndarray, np.ndarray | None]] = [(B, np.full(3, 1 / 0.022))]
+    corners = nominal + [(b, np.full(3, lam)) for b in (B / 1.01, B / 0.99)
+                         for lam in (1 / 0.024, 1 / 0.020)]
+    feasible = plan_axes(spec)
+    assert len(feasible) == 2
+    widths = []
+    for assignment in feasible:
+        g = _plan_gains(spec, assignment)  # type: ignore[arg-type]
+        k = _k_matrix(g)
+        for i, axis_plans in enumerate(assignment):  # each axis's pair on the sampled loop
+            ref = list(_control_poles(k, B, 0.02, 0.004)[3 * i:3 * i + 3])
+            for z in axis_plans[0].retained:
+                assert min(abs(r - z) for r in ref) < 1e-6
+        widths.append(_width_by_eigenvalues(spec, g, corners=nominal, margin=ZOH_MARGIN_FLOOR))
+    # the search judges on the nominal vehicle only
+    assert messages == [f"assignment {n}/2: uniform half-width {round(w, 3):.4%}"
+                        for n, w in enumerate(widths, start=1)]
+    assert round(widths[0], 3) != round(widths[1], 3)
+    best = int(np.argmax(widths))
+    chosen = _plan_gains(spec, feasible[best])  # type: ignore[arg-type]
+    assert ret.gains == pytest.approx(chosen, rel=1e-12)
+    # the reported width covers the physical set's corners too, so it is narrower
+    full = _width_by_eigenvalues(spec, chosen, corners=corners, margin=ZOH_MARGIN_FLOOR)
+    assert full < widths[best]
+    assert ret.uniform_half_width == pytest.approx(full, rel=2e-3)
+    # the poles: python-control's sampled loop; the residues the three lag poles
+    ref = _control_poles(_k_matrix(chosen), B, 0.02, 0.004)
+    np.testing.assert_allclose(_sorted_poles(ret.poles), _sorted_poles(ref), atol=1e-6)
+    assert ret.residues.shape == (3,)
+    assert all(z.real < -30 for z in ret.residues)
+    assert ret.retention_error < 1e-6
