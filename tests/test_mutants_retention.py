@@ -9,6 +9,7 @@ loop discretised by python-control, corners, gains and parameter values derived 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import re
@@ -843,3 +844,22 @@ def test_flown_design_searches_on_the_nominal_vehicle_and_reports_the_physical_w
     assert ret.residues.shape == (3,)
     assert all(z.real < -30 for z in ret.residues)
     assert ret.retention_error < 1e-6
+
+
+def test_vertex_box_ok_is_strict_on_the_circle_and_on_the_gamma_line() -> None:
+    # b = l / I = 1 exactly, so gains are the coefficients: roll (s + 3.5)(s + 12) =
+    # s^2 + 15.5 s + 42 (disc 72.25 = 8.5^2: roots exactly -3.5 and -12), pitch and yaw (s + 8)^2
+    one = dataclasses.replace(AF, ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25, arm_m=0.25)
+    np.testing.assert_array_equal(one.b(), [1.0, 1.0, 1.0])
+    point = UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0)))
+    gains = {"k1": 42.0, "k2": 15.5, "k3": 64.0, "k4": 16.0, "k5": 64.0, "k6": 16.0}
+    # -3.5 is exactly 0.5 from -3: on the circle is not within it
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.0,), gamma=-3.0, radius=0.5,
+                                    uncertainty=point), gains, {}) is False
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.0,), gamma=-3.0, radius=0.5000001,
+                                    uncertainty=point), gains, {}) is True
+    # -3.5 retained, residues -12 and four at -8: on the gamma line -8 is not left of it
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.5,), gamma=-8.0, radius=0.5,
+                                    uncertainty=point), gains, {}) is False
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.5,), gamma=-7.9999999, radius=0.5,
+                                    uncertainty=point), gains, {}) is True
