@@ -778,8 +778,9 @@ def _plan_gains(spec: DesignSpec, assignment: list[list[object]]) -> dict[str, f
 
 
 def test_design_with_six_desired_poles_has_no_residue_and_keeps_the_wider_assignment() -> None:
+    # roll's gains fixed 5e-10 off (s + 2)^2 + 4 (within the match tolerance): kept as given
     spec = DesignSpec(AF, desired=(*PAIR, *PAIR_B, *P3), gamma=-6.0, radius=0.6,
-                      fixed={"k1": 8.0 / B[0], "k2": 4.0 / B[0]},
+                      fixed={"k1": 8.0 / B[0] * (1 + 5e-10), "k2": 4.0 / B[0] * (1 - 5e-10)},
                       uncertainty=UncertaintySet("gyro", ((-0.3, 0.3), (-0.3, 0.3))))
     messages: list[str] = []
     ret = design_retention(spec, progress=messages.append)
@@ -801,6 +802,8 @@ def test_design_with_six_desired_poles_has_no_residue_and_keeps_the_wider_assign
     assert ret.residues.size == 0
     for n, v in all_gains[best].items():
         assert ret.gains[n] == pytest.approx(v, rel=1e-12)
+    assert ret.gains["k1"] == spec.fixed["k1"]
+    assert ret.gains["k2"] == spec.fixed["k2"]
     assert ret.uniform_half_width == pytest.approx(widths[best], rel=2e-3)
 
 
