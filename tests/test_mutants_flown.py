@@ -445,3 +445,116 @@ def test_certificate_passes_the_point_box_of_the_true_nominal_vehicle() -> None:
                    q_bounds=np.zeros((2, 2)))
     assert res.passed, res.reason
     assert res.vertices == 2  # every range a point: one vertex per factor
+
+
+def _sampled_reference(model: str, q: np.ndarray, k: np.ndarray, b: np.ndarray,
+                       lag: np.ndarray) -> np.ndarray:
+    """The whole 9-state plant (rigid body with q at the model's positions, a first-order lag
+    per axis) discretised by python-control with a zero-order hold, u = -K x closed there."""
+    a = np.zeros((9, 9))
+    a[:6, :6] = UncertaintySet(model).a_of_q(q)  # type: ignore[arg-type]
+    bm = np.zeros((9, 3))
+    for i in range(3):
+        a[2 * i + 1, 6 + i] = b[i]
+        a[6 + i, 6 + i] = -1 / lag[i]
+        bm[6 + i, i] = 1 / lag[i]
+    sysd = control.c2d(control.ss(a, bm, np.eye(9), 0), T, "zoh")
+    kk = np.zeros((3, 9))
+    kk[:, :6] = k
+    z = np.linalg.eigvals(sysd.A - sysd.B @ kk)
+    return np.log(z.astype(complex)) / T
+
+
+@pytest.mark.parametrize("model", ["gyro", "paper"])
+def test_member_poles_exact_with_gyroscopic_coupling(model: str) -> None:
+    g = np.array([[0.0019, 0.001, 0.0037, 0.0018, 0.005, 0.0025],
+                  [0.0025, 0.0013, 0.003, 0.0015, 0.004, 0.002],
+                  [0.002, 0.0011, 0.0033, 0.0016, 0.0045, 0.0022]])
+    q = np.array([[0.6, -0.6], [0.3, 0.5], [-0.5, 0.2]])
+    b = np.vstack([B, B * 1.05, B * 0.97])
+    lag = np.array([[0.02] * 3, [0.018, 0.022, 0.025], [0.021] * 3])
+    poles = member_poles(LAYOUT, NAMES, g, q, b, None, model, plant=FlownPlant(), lag_s=lag,
+                         exact=True)
+    assert poles.shape == (3, 9)
+    for m in range(3):
+        ref = _sampled_reference(model, q[m], _k(g[m]), b[m], lag[m])
+        np.testing.assert_allclose(_sorted(poles[m]), _sorted(ref), atol=1e-6)
+
+
+@pytest.mark.parametrize("n", [1, 5])
+def test_member_poles_of_any_batch_size(n: int) -> None:
+    rng = np.random.default_rng(n)
+    g = np.array([0.0019, 0.001, 0.0037, 0.0018, 0.005, 0.0025]) * (1 + 0.3 * rng.random((n, 6)))
+    q = rng.uniform(-0.6, 0.6, (n, 2))
+    b = B * (1 + 0.2 * rng.random((n, 3)))
+    lam = rng.uniform(30, 60, (n, 3))
+    poles = member_poles(LAYOUT, NAMES, g, q, b, lam, "gyro")
+    assert poles.shape == (n, 9)
+    for m in range(n):
+        ref = np.linalg.eigvals(_equivalent_matrix("gyro", q[m], _k(g[m]), b[m], lam[m]))
+        np.testing.assert_allclose(_sorted(poles[m]), _sorted(ref), rtol=1e-7, atol=1e-7)
+
+
+def test_the_roll_pitch_factor_sees_q_only_through_its_product() -> None:
+    """With q1 at (phi'', theta') and q2 at (theta'', phi'), the roll-pitch block's polynomial
+    depends on q1 q2 alone (checked here on the eigenvalues): two q boxes with the same range
+    of products give the same certificate, whatever their corners."""
+    g = _retaining_gains()
+    k = _k(np.array([g[n] for n in NAMES]))
+    e1 = np.linalg.eigvals(_equivalent_matrix("gyro", np.array([0.3, 0.5]), k, B, LAM_NOM))
+    e2 = np.linalg.eigvals(_equivalent_matrix("gyro", np.array([0.15, 1.0]), k, B, LAM_NOM))
+    np.testing.assert_allclose(_sorted(e1), _sorted(e2), atol=1e-8)
+    box = {n: (v * 0.998, v * 1.002) for n, v in g.items()}
+    bb = np.column_stack([B, B])
+    lb = np.column_stack([LAM_NOM, LAM_NOM])
+    # q1 in [0.1, 0.3], q2 in [-0.2, 0.5]: products -0.02, 0.05, -0.06, 0.15 -> [-0.06, 0.15]
+    first = _certify(box, bb, lb, q_bounds=np.array([[0.1, 0.3], [-0.2, 0.5]]))
+    same = _certify(box, bb, lb, q_bounds=np.array([[-0.06, 0.15], [1.0, 1.0]]))
+    assert first.passed, first.reason
+    assert (first.passed, first.segments, first.vertices) == (same.passed, same.segments,
+                                                              same.vertices)
+    assert first.min_margin == pytest.approx(same.min_margin, rel=1e-12)
+    # a product range that excludes those members: not the same certificate
+    other = _certify(box, bb, lb, q_bounds=np.array([[0.1, 0.3], [0.2, 0.5]]))
+    assert (other.segments, other.min_margin) != (first.segments, first.min_margin)
+
+
+@pytest.mark.parametrize(("which", "side"), [
+    ("b1", "low"), ("b1", "high"), ("b2", "low"), ("b2", "high"), ("b3", "low"),
+    ("lam1", "low"), ("lam2", "low"), ("lam3", "low")])
+def test_certificate_refuses_when_one_end_of_one_range_breaks_a_member(which: str, side: str
+                                                                      ) -> None:
+    """As above, one end at a time: the range widened on one side only (the other end at
+    the nominal value), until a member at that end fails by the eigenvalues. (A faster
+    actuator, lambda's high end, or a larger yaw b up to 80 % breaks nothing here.)"""
+    g = _retaining_gains()
+    sign = -1.0 if side == "low" else 1.0
+    box = _point_box(g)
+    broken: list[np.ndarray] = []
+    for scale in (0.05, 0.1, 0.2, 0.4, 0.8):
+        bb = np.column_stack([B, B])
+        lb = np.column_stack([LAM_NOM, LAM_NOM])
+        i = int(which[-1]) - 1
+        col = 0 if side == "low" else 1
+        if which.startswith("b"):
+            bb[i, col] = B[i] * (1 + sign * scale)
+        else:
+            lb[i, col] = LAM_NOM[i] * (1 + sign * scale)
+        mats = np.array([_equivalent_matrix("gyro", m[1], _k(m[0]), m[2], m[3])
+                         for m in _members(box, bb, lb, np.zeros((2, 2)), 0)])
+        # _members pairs low b with high lambda; judge the one-sided corner itself too
+        corner_b, corner_l = B.copy(), LAM_NOM.copy()
+        if which.startswith("b"):
+            corner_b[i] = bb[i, col]
+        else:
+            corner_l[i] = lb[i, col]
+        k = _k(np.array([g[n] for n in NAMES]))
+        mats = np.vstack([mats, _equivalent_matrix("gyro", np.zeros(2), k, corner_b,
+                                                   corner_l)[None]])
+        broken = [p for p in np.linalg.eigvals(mats) if not _meets(p)]
+        if broken:
+            break
+    assert broken, (which, side)
+    res = _certify(box, bb, lb, q_bounds=np.zeros((2, 2)))
+    assert not res.passed
+    assert res.reason
