@@ -521,17 +521,17 @@ def test_the_roll_pitch_factor_sees_q_only_through_its_product() -> None:
 
 @pytest.mark.parametrize(("which", "side"), [
     ("b1", "low"), ("b1", "high"), ("b2", "low"), ("b2", "high"), ("b3", "low"),
-    ("lam1", "low"), ("lam2", "low"), ("lam3", "low")])
+    ("b3", "high"), ("lam1", "low"), ("lam2", "low"), ("lam3", "low")])
 def test_certificate_refuses_when_one_end_of_one_range_breaks_a_member(which: str, side: str
                                                                       ) -> None:
     """As above, one end at a time: the range widened on one side only (the other end at
     the nominal value), until a member at that end fails by the eigenvalues. (A faster
-    actuator, lambda's high end, or a larger yaw b up to 80 % breaks nothing here.)"""
+    actuator, lambda's high end, breaks nothing here even at 11 x.)"""
     g = _retaining_gains()
     sign = -1.0 if side == "low" else 1.0
     box = _point_box(g)
     broken: list[np.ndarray] = []
-    for scale in (0.05, 0.1, 0.2, 0.4, 0.8):
+    for scale in (0.05, 0.1, 0.2, 0.4, 0.8, 1.5):
         bb = np.column_stack([B, B])
         lb = np.column_stack([LAM_NOM, LAM_NOM])
         i = int(which[-1]) - 1
@@ -558,3 +558,22 @@ def test_certificate_refuses_when_one_end_of_one_range_breaks_a_member(which: st
     res = _certify(box, bb, lb, q_bounds=np.zeros((2, 2)))
     assert not res.passed
     assert res.reason
+
+
+def test_the_root_counts_are_taken_at_the_centre_of_the_q_box() -> None:
+    """The nominal member sits at the q box's centre: at q = (1.5, 1.5) the retained poles
+    leave their disks (eigenvalues), so a point q box there is refused on the counts; at
+    q = (0, 3) the product is 0, the same member as q = 0, and the box is certified."""
+    g = _retaining_gains()
+    k = _k(np.array([g[n] for n in NAMES]))
+    bb = np.column_stack([B, B])
+    lb = np.column_stack([LAM_NOM, LAM_NOM])
+    far = np.array([1.5, 1.5])
+    assert not _meets(np.linalg.eigvals(_equivalent_matrix("gyro", far, k, B, LAM_NOM)))
+    res = _certify(_point_box(g), bb, lb, q_bounds=np.column_stack([far, far]))
+    assert not res.passed
+    assert res.reason.startswith("nominal ")
+    assert _meets(np.linalg.eigvals(_equivalent_matrix("gyro", np.array([0.0, 3.0]), k, B,
+                                                       LAM_NOM)))
+    zero_product = _certify(_point_box(g), bb, lb, q_bounds=np.array([[0.0, 0.0], [3.0, 3.0]]))
+    assert zero_product.passed, zero_product.reason
