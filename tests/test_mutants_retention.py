@@ -2,21 +2,41 @@
 ``make mutate MODULE=mavquad/retention.py``). References computed here: the one-line
 messages a user sees (each rule of the spec at and just past its boundary), the axis
 quadratics ``s^2 + b k_rate s + b k_angle`` solved by the quadratic formula, and the
-per-axis pole positions written out by hand.
+per-axis pole positions written out by hand; for the design search, the flown plant and the
+stack ranges: LAPACK's eigenvalues of closed-loop state matrices written out here, the sampled
+loop discretised by python-control, corners, gains and parameter values derived by hand.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
+import re
 
+import control
 import numpy as np
 import pytest
 
 from mavquad.airframe import Airframe
+from mavquad.charpoly import GainStructure
 from mavquad.errors import DesignInputError, InfeasibleDesign
+from mavquad.flown import ZOH_MARGIN_FLOOR, PhysicalSet, axis_options
 from mavquad.model import UncertaintySet, input_matrix
-from mavquad.retention import DesignSpec, plan_axes, retention_margins, vertex_box_ok
+from mavquad.plant import FlownPlant
+from mavquad.retention import (
+    AXES,
+    DesignSpec,
+    _assignments,
+    design_retention,
+    nominal_poles,
+    physical_corners,
+    plan_axes,
+    retention_margins,
+    vertex_box_ok,
+    vertex_half_width,
+)
+from mavquad.stacks import STACK_LIMITS, CascadeLimits
 
 AF = Airframe.paper()
 B = AF.b()
@@ -221,3 +241,628 @@ def test_plans_with_fixed_gains_keep_them_and_put_free_residues_on_the_band_grid
                        for r, s in roll)
         else:
             assert any(r == (complex(-3.5),) and abs(s[0] - (-6.5)) < 1e-9 for r, s in roll)
+
+
+# --- design_retention, _score, nominal_poles, physical_corners and the flown-plant branches,
+# --- each on a spec small enough to design in about a second (#17, the 195 mutants that no
+# --- fast test reached). References: LAPACK's eigenvalues of the closed-loop state matrix
+# --- written out here (the 6-state plant, or the 9-state one with a first-order lag), the
+# --- sampled loop discretised by python-control, and gains and corners derived by hand.
+
+def _k_matrix(gains: dict[str, float]) -> np.ndarray:
+    k = np.zeros((3, 6))
+    for i in range(3):
+        k[i, 2 * i] = gains.get(f"k{2 * i + 1}", 0.0)
+        k[i, 2 * i + 1] = gains.get(f"k{2 * i + 2}", 0.0)
+    return k
+
+
+def _closed_loop(unc: UncertaintySet, q: np.ndarray, k: np.ndarray, b: np.ndarray,
+                 lam: np.ndarray | None) -> np.ndarray:
+    """A(q) - B K (6 states), or with a first-order lag a' = lam (u - a) on each axis's
+    torque (9 states: x, then a_roll, a_pitch, a_yaw) when ``lam`` is given."""
+    a = unc.a_of_q(q)
+    if lam is None:
+        bm = np.zeros((6, 3))
+        for i in range(3):
+            bm[2 * i + 1, i] = b[i]
+        return a - bm @ k
+    out = np.zeros((9, 9))
+    out[:6, :6] = a
+    for i in range(3):
+        out[2 * i + 1, 6 + i] = b[i]
+        out[6 + i, :6] = -lam[i] * k[i]
+        out[6 + i, 6 + i] = -lam[i]
+    return out
+
+
+def _judge(poles: np.ndarray, desired: tuple[complex, ...], radius: float, gamma: float
+           ) -> bool:
+    """Nearest-pole matching written here: each desired pole within the radius of a pole not
+    yet taken, every other pole left of gamma."""
+    left = list(poles)
+    for d in desired:
+        j = min(range(len(left)), key=lambda i: abs(left[i] - d))
+        if abs(left[j] - d) >= radius:
+            return False
+        left.pop(j)
+    return all(p.real < gamma for p in left)
+
+
+def _box_ok_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], w: float,
+                           corners: list[tuple[np.ndarray, np.ndarray | None]],
+                           margin: float = 0.0) -> bool:
+    """Every vertex of the relative box (free gains only) x q vertices and centre x corners
+    (b, lambda), judged on LAPACK's eigenvalues of the closed-loop matrix."""
+    free = [n for n in sorted(gains) if n not in spec.fixed]
+    qb = np.array(spec.uncertainty.q_bounds)
+    q_points = [np.array(q) for q in itertools.product(*qb)] + [qb.mean(axis=1)]
+    for bits in itertools.product([-1.0, 1.0], repeat=len(free)):
+        g = dict(gains)
+        for n, s in zip(free, bits, strict=True):
+            g[n] = gains[n] * (1 + s * w)
+        k = _k_matrix(g)
+        for q in q_points:
+            for b, lam in corners:
+                poles = np.linalg.eigvals(_closed_loop(spec.uncertainty, q, k, b, lam))
+                if not _judge(poles, spec.desired, spec.radius - margin, spec.gamma - margin):
+                    return False
+    return True
+
+
+def _width_by_eigenvalues(spec: DesignSpec, gains: dict[str, float], tol: float = 1e-5,
+                          corners: list[tuple[np.ndarray, np.ndarray | None]] | None = None,
+                          margin: float = 0.0) -> float:
+    """Largest relative half-width the eigenvalue judge accepts, by bisection on [0, 0.5]."""
+    at = corners or [(B, None)]
+    if not _box_ok_by_eigenvalues(spec, gains, 0.0, at, margin):
+        return 0.0
+    lo, hi = 0.0, 0.5
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _box_ok_by_eigenvalues(spec, gains, mid, at, margin) else (lo, mid)
+    return lo
+
+
+def _sorted_poles(p: np.ndarray) -> np.ndarray:
+    return np.array(sorted(np.asarray(p, dtype=complex), key=lambda z: (round(z.real, 6),
+                                                                        round(z.imag, 6))))
+
+
+PAIR_B = (complex(-4, 1), complex(-4, -1))
+
+
+def _small_spec(**kw: object) -> DesignSpec:
+    """Roll held on -2 +- 2i by fixed gains ((s + 2)^2 + 4 = s^2 + 4 s + 8), so only two
+    assignments are feasible: -4 +- i on pitch and -3 on yaw, or the other way round."""
+    args: dict[str, object] = dict(
+        desired=(*PAIR, *PAIR_B, -3.0), gamma=-4.0, radius=0.6,
+        fixed={"k1": 8.0 / B[0], "k2": 4.0 / B[0]},
+        uncertainty=UncertaintySet("paper", ((-0.3, 0.3), (-0.3, 0.3))))
+    args.update(kw)
+    return DesignSpec(AF, **args)  # type: ignore[arg-type]
+
+
+def test_design_retention_picks_the_widest_box_then_the_capped_residue_margin() -> None:
+    spec = _small_spec()
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    # the candidates of the yaw axis retaining -3 (assignment 1): residue r on the 7-point
+    # band grid from gamma - 0.5 outwards; (s + 3)(s - r) gives k5 = -3 r / b3, k6 = (3 - r) / b3
+    grid = [-4.5 - i * 9.5 / 6 for i in range(7)]
+    pitch = {"k3": 17.0 / B[1], "k4": 8.0 / B[1]}  # (s + 4)^2 + 1 = s^2 + 8 s + 17
+    widths = []
+    for r in grid:
+        gains = {**spec.fixed, **pitch, "k5": -3 * r / B[2], "k6": (3 - r) / B[2]}
+        widths.append(_width_by_eigenvalues(spec, gains))
+    assert widths[0] < widths[1] - 3e-3  # the residue 0.5 from gamma binds the box
+    assert max(widths[1:]) - min(widths[1:]) < 1e-4  # the others: the pairs bind
+    # widest box to 0.1 %, then the margin from gamma capped at half the band (5), first wins
+    keys = [(round(w, 3), min(-4.0 - r, 5.0)) for w, r in zip(widths, grid, strict=True)]
+    best = keys.index(max(keys))
+    assert grid[best] == -9.25  # the first residue at least 5 from gamma
+    yaw = ret.plans[2]
+    assert ret.plans[0].retained == (PAIR[1], PAIR[0])
+    assert ret.plans[1].retained == (PAIR_B[1], PAIR_B[0])  # ties: the first assignment kept
+    assert yaw.retained == (complex(-3.0),)
+    assert yaw.residues[0] == pytest.approx(-9.25, abs=1e-12)
+    want = {**spec.fixed, **pitch, "k5": -3 * -9.25 / B[2], "k6": (3 + 9.25) / B[2]}
+    assert set(ret.gains) == set(want)
+    for n, v in want.items():
+        assert ret.gains[n] == pytest.approx(v, rel=1e-12), n
+    assert ret.gains["k1"] == spec.fixed["k1"]  # fixed gains exactly as given
+    assert ret.gains["k2"] == spec.fixed["k2"]
+    # the poles: LAPACK on A - B K at the q centre
+    ref = np.linalg.eigvals(_closed_loop(spec.uncertainty, np.zeros(2), _k_matrix(want), B,
+                                         None))
+    np.testing.assert_allclose(_sorted_poles(ret.poles), _sorted_poles(ref), atol=1e-9)
+    np.testing.assert_allclose(ret.residues, [-9.25], atol=1e-9)
+    assert 0.0 <= ret.retention_error < 1e-9
+    assert ret.uniform_half_width == pytest.approx(widths[best], rel=2e-3)
+    assert ret.uniform_half_width <= widths[best] + 1e-5  # bisection keeps a passing width
+    assert messages == [f"assignment {n}/2: uniform half-width {round(widths[best], 3):.4%}"
+                        for n in (1, 2)]
+    assert ret.objective == ("widest uniform relative half-width of the free gains, judged on "
+                             "the vertices of box x q-set; residues chosen on 7 points of "
+                             "[-14, -4.5] rad/s")
+    # no progress callback: the same design
+    again = design_retention(spec)
+    assert again.gains == ret.gains
+
+
+FLOWN = FlownPlant()  # 20 ms lag, 250 Hz hold, no delay: tau_eq = 0.02 + 0.004 / 2 = 0.022 s
+
+
+def _flown_spec(**kw: object) -> DesignSpec:
+    args: dict[str, object] = dict(
+        desired=(*PAIR, *PAIR_B, -3.0), gamma=-4.0, radius=0.6, plant=FLOWN,
+        physical=PhysicalSet(inertia_rel=0.01, lag_s=(0.018, 0.022)),
+        uncertainty=UncertaintySet("gyro", ((-0.3, 0.3), (-0.3, 0.3))))
+    args.update(kw)
+    return DesignSpec(AF, **args)  # type: ignore[arg-type]
+
+
+def test_physical_corners_are_the_nominal_vehicle_then_the_four_joint_corners() -> None:
+    spec = _flown_spec(physical=PhysicalSet(inertia_rel=0.01, arm_rel=0.02,
+                                            lag_s=(0.018, 0.024)))
+    corners = physical_corners(spec)
+    # by hand: b = l / I, low end l (1 - 0.02) / (I (1 + 0.01)), high end l (1.02) / (I 0.99);
+    # lambda = 1 / (tau + T / 2) with T = 4 ms: 1 / 0.022 nominal, 1 / 0.026 and 1 / 0.020
+    b_lo, b_hi = B * 0.98 / 1.01, B * 1.02 / 0.99
+    lam_lo, lam_hi = np.full(3, 1 / 0.026), np.full(3, 1 / 0.020)
+    want = [(B, np.full(3, 1 / 0.022)), (b_lo, lam_lo), (b_lo, lam_hi), (b_hi, lam_lo),
+            (b_hi, lam_hi)]
+    assert len(corners) == 5
+    for (b, lam), (wb, wl) in zip(corners, want, strict=True):
+        np.testing.assert_allclose(b, wb, rtol=1e-12)
+        np.testing.assert_allclose(lam, wl, rtol=1e-12)
+    # a point set (no inertia, arm or lag range): the nominal vehicle alone
+    for point in (PhysicalSet(), PhysicalSet(lag_s=(0.03, 0.03))):
+        only = physical_corners(_flown_spec(physical=point))
+        assert len(only) == 1
+        np.testing.assert_allclose(only[0][0], B, rtol=1e-12)
+        np.testing.assert_allclose(only[0][1], np.full(3, 1 / 0.022), rtol=1e-12)
+    delayed = physical_corners(_flown_spec(plant=FlownPlant(0.02, 250.0, 1),
+                                           physical=PhysicalSet()))
+    np.testing.assert_allclose(delayed[0][1], np.full(3, 1 / 0.026), rtol=1e-12)  # + d T
+
+
+def _control_poles(k: np.ndarray, b: np.ndarray, lag_s: float, period_s: float) -> np.ndarray:
+    """Each axis (x, x', a) with a' = (u - a) / tau discretised by python-control, loop
+    closed there, z mapped back by s = log(z) / T."""
+    out = []
+    for i in range(3):
+        a = np.array([[0, 1, 0], [0, 0, b[i]], [0, 0, -1 / lag_s]])
+        bm = np.array([[0], [0], [1 / lag_s]])
+        c = np.array([[k[i, 2 * i], k[i, 2 * i + 1], 0.0]])
+        cl = control.feedback(control.c2d(control.ss(a, bm, c, 0), period_s, "zoh"), 1)
+        out.extend(np.log(np.asarray(control.poles(cl), dtype=complex)) / period_s)
+    return np.array(out)
+
+
+def test_nominal_poles_on_the_paper_plant_and_on_the_flown_plant() -> None:
+    gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
+    k = _k_matrix(gains)
+    ideal = nominal_poles(DesignSpec(AF), gains)
+    ref = np.linalg.eigvals(_closed_loop(UncertaintySet(), np.zeros(2), k, B, None))
+    np.testing.assert_allclose(_sorted_poles(ideal), _sorted_poles(ref), atol=1e-9)
+    np.testing.assert_allclose(_sorted_poles(ideal),
+                               _sorted_poles(np.array([-2 - 2j, -2 + 2j, -3, -6, -4.5, -8])),
+                               atol=1e-9)
+    flown = nominal_poles(_flown_spec(), gains)
+    assert flown.shape == (9,)
+    np.testing.assert_allclose(_sorted_poles(flown),
+                               _sorted_poles(_control_poles(k, B, 0.02, 0.004)), atol=1e-6)
+
+
+def test_vertex_box_ok_on_the_flown_plant_agrees_with_eigenvalues_over_the_corners() -> None:
+    spec = _flown_spec()
+    plans = plan_axes(spec)[0]
+    gains: dict[str, float] = {}
+    for i, axis_plans in enumerate(plans):
+        p = axis_plans[min(3, len(axis_plans) - 1)]
+        gains[f"k{2 * i + 1}"], gains[f"k{2 * i + 2}"] = p.k_angle, p.k_rate
+    b_lo, b_hi = B / 1.01, B / 0.99
+    lam_lo, lam_hi = np.full(3, 1 / 0.024), np.full(3, 1 / 0.020)
+    corners: list[tuple[np.ndarray, np.ndarray | None]] = [
+        (B, np.full(3, 1 / 0.022)), (b_lo, lam_lo), (b_lo, lam_hi), (b_hi, lam_lo),
+        (b_hi, lam_hi)]
+    verdicts = []
+    for w in (0.0, 0.0004, 0.0008, 0.0012, 0.003):
+        want = _box_ok_by_eigenvalues(spec, gains, w, corners, margin=ZOH_MARGIN_FLOOR)
+        assert vertex_box_ok(spec, gains, dict.fromkeys(gains, w)) is want, w
+        verdicts.append(want)
+    assert True in verdicts
+    assert False in verdicts
+    # the nominal vehicle alone (a point physical set) accepts a wider box
+    point = _flown_spec(physical=PhysicalSet())
+    nominal = [(B, np.full(3, 1 / 0.022))]
+    wide = [w for w in (0.0012, 0.003, 0.006, 0.012, 0.05)
+            if _box_ok_by_eigenvalues(point, gains, w, nominal, margin=ZOH_MARGIN_FLOOR)]
+    assert wide
+    for w in (0.0012, 0.003, 0.006, 0.012, 0.05):
+        assert vertex_box_ok(point, gains, dict.fromkeys(gains, w)) is (w in wide), w
+    assert len(wide) < 5
+
+
+def test_flown_plans_retain_the_poles_exactly_on_the_sampled_plant() -> None:
+    spec = _flown_spec()
+    seen: set[tuple[int, float, float]] = set()
+    for assignment in plan_axes(spec):
+        assert len(assignment) == 3
+        for i, axis_plans in enumerate(assignment):
+            for p in axis_plans:
+                if (i, p.k_angle, p.k_rate) in seen:
+                    continue
+                seen.add((i, p.k_angle, p.k_rate))
+                assert p.axis == AXES[i]
+                k = np.zeros((3, 6))
+                k[i, 2 * i], k[i, 2 * i + 1] = p.k_angle, p.k_rate
+                ref = list(_control_poles(k, B, 0.02, 0.004)[3 * i:3 * i + 3])
+                for z in (*p.retained, *p.residues):  # the axis's 3 poles, each once
+                    j = min(range(len(ref)), key=lambda m: abs(ref[m] - z))
+                    assert abs(ref[j] - z) < 1e-6, (i, p, ref)
+                    ref.pop(j)
+                assert not ref
+                assert len(p.residues) == 3 - len(p.retained)
+                assert all(z.real < spec.gamma for z in p.residues)
+    # pairs take one option per axis, -3 one per grid point: 3 axes x (2 + 7)
+    assert len(seen) == 27
+
+
+def test_flown_plan_with_fixed_gains_that_cannot_retain_says_so_per_axis() -> None:
+    spec = _flown_spec(fixed={"k1": 0.005, "k2": 0.003})
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(spec)
+    text = str(err.value)
+    assert text.startswith("no gains retain the desired poles with every residue pole left "
+                           "of gamma -4: ")
+    for held in ("-2-2i, -2+2i", "-4-1i, -4+1i", "-3+0i"):
+        assert f"roll axis: fixed gains cannot retain {held} on the flown plant" in text
+
+
+def _hand_violation(limits: CascadeLimits, i: int, k_angle: float, k_rate: float) -> bool:
+    """The stack's angle P = k_angle / k_rate and rate P = arm k_rate / torque_max, by hand."""
+    p_angle = k_angle / k_rate
+    p_rate = AF.arm_m * k_rate / AF.max_torque_nm[i]
+    return not (limits.angle_p[i][1] <= p_angle <= limits.angle_p[i][2]
+                and limits.rate_p[i][1] <= p_rate <= limits.rate_p[i][2])
+
+
+def test_plans_within_a_stacks_ranges_are_exactly_those_the_ranges_admit() -> None:
+    px4 = STACK_LIMITS["px4"]
+    free = plan_axes(DesignSpec(AF))
+    held = plan_axes(DesignSpec(AF, limits=px4))
+    want, trimmed = [], 0
+    for assignment in free:  # filter each axis by hand; an assignment needs all three axes
+        axes = [[p for p in o if not _hand_violation(px4, i, p.k_angle, p.k_rate)]
+                for i, o in enumerate(assignment)]
+        if all(axes):
+            want.append(axes)
+            trimmed += sum(len(o) - len(x) for o, x in zip(assignment, axes, strict=True))
+    assert held == want
+    assert 0 < len(held) < len(free)  # whole assignments go
+    assert trimmed > 0  # and some plans of the assignments that stay
+
+
+def test_plans_outside_every_range_name_the_parameter_and_the_poles_held() -> None:
+    tight = CascadeLimits("Tight", (("ANG_R", 0.0, 1.0), ("ANG_P", 0.0, 1.0), ("ANG_Y", 0.0, 1.0)),
+                          (("RAT_R", 0.0, 1.0), ("RAT_P", 0.0, 1.0), ("RAT_Y", 0.0, 1.0)))
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(DesignSpec(AF, limits=tight))
+    text = str(err.value)
+    # roll holding -2 +- 2i: s^2 + 4 s + 8, so angle P = k_angle / k_rate = 8 / 4 = 2 1/s
+    assert ("roll axis retaining -2-2i, -2+2i: needs ANG_R = 2 1/s, outside Tight's "
+            "documented [0, 1]") in text
+    # an axis holding no desired pole: residues r1, r2 of the band grid, P = c0 / c1 =
+    # r1 r2 / -(r1 + r2); the message names one of them
+    grid = [-3.5 - i * 9.5 / 6 for i in range(7)]
+    values = {f"{r1 * r2 / -(r1 + r2):.4g}" for r1, r2 in itertools.combinations(grid, 2)}
+    found = re.search(r"roll axis retaining no desired pole: needs ANG_R = (\S+) 1/s, outside "
+                      r"Tight's documented \[0, 1\]", text)
+    assert found is not None
+    assert found.group(1) in values
+
+
+def test_assignments_in_order_each_pair_kept_together_and_sorted() -> None:
+    pair = (complex(-2, -2), complex(-2, 2))  # each axis's poles sorted by (real, imag)
+    real = (complex(-3),)
+    want = [((), real, pair), ((), pair, real), (real, (), pair), (real, pair, ()),
+            (pair, (), real), (pair, real, ())]
+    for desired in ((complex(-2, 2), complex(-2, -2), -3.0), (-3.0, complex(-2, -2),
+                                                             complex(-2, 2))):
+        got = _assignments(tuple(complex(d) for d in desired))
+        assert got == want
+        assert all(type(a) is tuple and all(type(p) is tuple for p in a) for a in got)
+    # two real poles: 9 ways; per axis [] < [-5] < [-5, -3] < [-3] (lists compare entrywise,
+    # a prefix first)
+    m5, m3 = complex(-5), complex(-3)
+    assert _assignments((m3, m5)) == [
+        ((), (), (m5, m3)), ((), (m5,), (m3,)), ((), (m5, m3), ()), ((), (m3,), (m5,)),
+        ((m5,), (), (m3,)), ((m5,), (m3,), ()), ((m5, m3), (), ()),
+        ((m3,), (), (m5,)), ((m3,), (m5,), ())]
+    # three pairs: one per axis, 3! ways; four real poles: at most two per axis
+    pairs = (complex(-2, 2), complex(-2, -2), complex(-4, 1), complex(-4, -1), complex(-6, 3),
+             complex(-6, -3))
+    assert len(_assignments(pairs)) == 6
+    assert all(all(len(p) == 2 for p in a) for a in _assignments(pairs))
+    four = _assignments(tuple(complex(v) for v in (-3, -5, -7, -9)))
+    # 4 labelled poles on 3 axes, at most 2 each: (2, 2, 0) 3 x C(4, 2) = 18 and (2, 1, 1)
+    # 3 x C(4, 2) x 2 = 36
+    assert len(four) == 54
+    assert len(set(four)) == 54
+
+
+def test_spec_checks_conjugates_of_poles_near_the_real_axis_and_of_close_pairs() -> None:
+    with pytest.raises(DesignInputError) as err:
+        DesignSpec(AF, desired=(complex(-2, 0.5),))
+    assert str(err.value) == ("desired pole -2+0.5i has no conjugate -2-0.5i; complex poles "
+                              "come in pairs")
+    # two pairs 0.71 apart (more than 2 x radius): each pole's conjugate is found exactly
+    close = (complex(-2, 2), complex(-2, -2), complex(-2.5, 2.5), complex(-2.5, -2.5))
+    assert DesignSpec(AF, desired=close, gamma=-2.5).desired == close
+
+
+def _infeasible_text(**kw: object) -> str:
+    with pytest.raises(InfeasibleDesign) as err:
+        plan_axes(DesignSpec(AF, **kw))  # type: ignore[arg-type]
+    text = str(err.value)
+    head, _, reasons = text.partition(": ")
+    assert head.startswith("no gains retain the desired poles with every residue pole left of "
+                           "gamma ")
+    for reason in reasons.split("; "):  # one reason per axis, "; " between them
+        assert reason.split(" ")[0] in AXES, reason
+    return text
+
+
+def test_an_axis_without_angle_feedback_has_a_pole_at_zero() -> None:
+    # yaw with no angle gain: s (s + b k6) has a root at 0, never left of gamma
+    layout = GainStructure.paper().layout[:2] + ((None, None, None, None, None, "k6"),)
+    text = _infeasible_text(structure=GainStructure(layout))
+    assert re.search(r"yaw axis: residue pole -?0 is not left of the gamma line -3 \(set by "
+                     r"fixed gains\)", text), text
+
+
+def test_fixed_gains_retain_two_real_poles_within_the_stated_tolerance() -> None:
+    desired = (complex(-2, 2), complex(-2, -2), -3.0, -5.0)
+    exact = {"k1": 15.0 / B[0], "k2": 8.0 / B[0]}  # (s + 3)(s + 5) = s^2 + 8 s + 15
+    for rel in (0.0, 5e-10):  # within 1e-9 of each coefficient: kept
+        fixed = {n: v * (1 + rel) for n, v in exact.items()}
+        roll = [p for a in plan_axes(DesignSpec(AF, desired=desired, gamma=-5.0, fixed=fixed))
+                for p in a[0]]
+        assert {p.retained for p in roll} == {(complex(-5), complex(-3))}
+        assert all(p.residues == () for p in roll)
+        assert all(p.k_angle == pytest.approx(fixed["k1"], rel=1e-9) for p in roll)
+    # 2e-9 off: no longer the value retention needs
+    fixed = {n: v * (1 + 2e-9) for n, v in exact.items()}
+    text = _infeasible_text(desired=desired, gamma=-5.0, fixed=fixed)
+    assert "roll axis: fixed gains cannot retain -5 and -3" in text
+
+
+@pytest.mark.parametrize("which", ["k1", "k2"])
+def test_fixed_gains_of_a_slow_pair_are_matched_absolutely_below_one(which: str) -> None:
+    # -0.5 +- i: s^2 + s + 1.25, both coefficients below 2; 1.5e-9 off one of them is beyond
+    # the tolerance of 1e-9 x max(|c|, 1)
+    fixed = {"k1": 1.25 / B[0], "k2": 1.0 / B[0]}
+    fixed[which] += 1.5e-9 / B[0]
+    text = _infeasible_text(desired=(complex(-0.5, 1), complex(-0.5, -1)), gamma=-0.5,
+                            fixed=fixed)
+    assert "roll axis: fixed gains cannot retain -0.5-1i and -0.5+1i" in text
+
+
+def test_fixed_gains_that_place_the_real_pole_are_not_reported_as_missing_it() -> None:
+    # roll fixed on (s + 6)(s + 3), or 6 (1 + 3e-10): within 1e-9 x 6 of -6, so it holds -6 and
+    # the residue -3 is what fails
+    for slow in (6.0, 6.0 * (1 + 3e-10)):
+        fixed = {"k1": 3 * slow / B[0], "k2": (3 + slow) / B[0]}
+        text = _infeasible_text(desired=(complex(-2, 2), complex(-2, -2), -6.0), gamma=-6.0,
+                                fixed=fixed)
+        assert "roll axis: residue pole -3 is not left of the gamma line -6 (set by fixed " \
+               "gains)" in text
+        assert "place poles at" not in text
+
+
+def test_fixed_gains_that_miss_the_real_pole_name_where_they_put_them() -> None:
+    # roots -1.5 - 1.7e-9 (beyond 1e-9 x max(1, 1.5) of -1.5) and -0.123456, to 4 decimals
+    r1, r2 = 1.5 + 1.7e-9, 0.123456
+    fixed = {"k1": r1 * r2 / B[0], "k2": (r1 + r2) / B[0]}
+    text = _infeasible_text(desired=(-1.5,), gamma=-1.5, fixed=fixed)
+    assert ("roll axis: fixed gains place poles at -1.5, -0.1235, not at desired -1.5" in text
+            or "roll axis: fixed gains place poles at -0.1235, -1.5, not at desired -1.5"
+            in text), text
+
+
+def test_fixed_rate_gain_alone_sets_the_second_residue() -> None:
+    # roll's k2 fixed at 10 / b: two residues r, -10 - r; only r = -4.5 (then -5.5) puts both
+    # left of gamma -4 among the grid -4.5 .. -14
+    spec = DesignSpec(AF, desired=(complex(-2, 2), complex(-2, -2), -3.5), gamma=-4.0,
+                      fixed={"k2": 10.0 / B[0]})
+    free_roll = {p.residues for a in plan_axes(spec) for p in a[0] if p.retained == ()}
+    assert len(free_roll) == 1
+    (res,) = free_roll
+    np.testing.assert_allclose(sorted(z.real for z in res), [-5.5, -4.5], atol=1e-12)
+
+
+def test_a_residue_exactly_on_the_gamma_line_is_refused_and_the_others_kept() -> None:
+    # band margin 0: the grid starts on gamma -3 itself; of its 21 pairs, 6 contain it
+    spec = DesignSpec(AF, desired=PAIR, gamma=-3.0, band_margin=0.0)
+    plans = plan_axes(spec)
+    assert plans
+    for assignment in plans:
+        for axis_plans in assignment:
+            if axis_plans[0].retained == ():
+                assert len(axis_plans) == 15
+                assert all(z.real < -3.0 for p in axis_plans for z in p.residues)
+
+
+def test_a_residue_on_a_retention_circle_is_refused_and_the_others_kept() -> None:
+    # -6.5 retained with radius 0.5: the grid's first point -7.0 lies on its circle
+    spec = DesignSpec(AF, desired=(*PAIR, -6.5), gamma=-6.5, radius=0.5)
+    holding = [p for a in plan_axes(spec) for o in a for p in o
+               if p.retained == (complex(-6.5),)]
+    assert holding
+    assert {round(p.residues[0].real, 9) for p in holding} == {
+        round(-7.0 - i * 9.5 / 6, 9) for i in range(1, 7)}
+    # fixed gains on (s + 6.5)(s + 7): the residue -7 falls in -6.5's disk
+    fixed = {"k1": 6.5 * 7 / B[0], "k2": 13.5 / B[0]}
+    text = _infeasible_text(desired=(*PAIR, -6.5), gamma=-6.5, radius=0.6, fixed=fixed)
+    assert "roll axis: a residue pole falls inside a retention disk" in text
+
+
+def test_a_candidate_list_all_right_of_gamma_is_not_said_to_be_set_by_fixed_gains() -> None:
+    # roll's angle gain fixed with b k1 = 5: with no desired pole its residues are r and 5 / r,
+    # all right of gamma -3 for r on the grid (5 / r in [-1.43, -0.38])
+    text = _infeasible_text(fixed={"k1": 5.0 / B[0]})
+    grid = [-3.5 - i * 9.5 / 6 for i in range(7)]
+    values = {f"{round(5.0 / r, 4):g}" for r in grid}
+    found = re.findall(r"roll axis: residue pole (\S+) is not left of the gamma line -3(;|$)",
+                       text)
+    assert found, text
+    assert all(v in values for v, _ in found)
+    # the one candidate of roll holding -3 (5 / -3) is set by the fixed gain
+    assert "roll axis: residue pole -1.6667 is not left of the gamma line -3 (set by fixed " \
+           "gains)" in text
+
+
+def test_assignments_pair_each_pole_with_its_own_conjugate() -> None:
+    apart = (complex(-2, 2), complex(-3), complex(-2, -2))  # conjugate not next to it
+    pair = (complex(-2, -2), complex(-2, 2))
+    real = (complex(-3),)
+    assert _assignments(apart) == [((), real, pair), ((), pair, real), (real, (), pair),
+                                   (real, pair, ()), (pair, (), real), (pair, real, ())]
+    # two pairs closer than 1: each axis holds nothing or one conjugate pair
+    near = (complex(-2, 0.3), complex(-2.2, 0.3), complex(-2, -0.3), complex(-2.2, -0.3))
+    got = _assignments(near)
+    assert len(got) == 6  # two pairs on three axes
+    for a in got:
+        for p in a:
+            assert p == () or (len(p) == 2 and abs(p[0] - p[1].conjugate()) < 1e-12), a
+
+
+def test_vertex_box_ok_gives_no_width_to_gains_left_out_of_half_widths() -> None:
+    unc = UncertaintySet("gyro", ((0.1, 0.3), (0.1, 0.3)))
+    spec = DesignSpec(AF, uncertainty=unc)
+    gains = _gains_of([(complex(-2, 2), complex(-2, -2)), (-3.0, -6.0), (-4.5, -8.0)])
+    q_points = np.vstack([unc.vertices(), [[0.2, 0.2]]])
+    for w in (0.002, 0.05):  # only k6 widened
+        want = _brute_force_box_ok(spec, gains, {"k6": w}, q_points)
+        assert vertex_box_ok(spec, gains, {"k6": w}) is want
+    assert vertex_box_ok(spec, gains, {}) is True
+
+
+def test_vertex_half_width_stops_at_its_upper_end_and_at_a_failing_centre() -> None:
+    # roll fixed on (s + 3)(s + 20); pitch and yaw on (s + 20)(s + 40): even 50 % of every
+    # free gain keeps them left of gamma -3 (slowest root about -4.7)
+    spec = DesignSpec(AF, desired=(-3.0,), gamma=-3.0, fixed={"k1": 60 / B[0], "k2": 23 / B[0]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    gains = {**spec.fixed, "k3": 800 / B[1], "k4": 60 / B[1], "k5": 800 / B[2], "k6": 60 / B[2]}
+    nominal: list[tuple[np.ndarray, np.ndarray | None]] = [(B, None)]
+    assert _box_ok_by_eigenvalues(spec, gains, 0.5, nominal)
+    assert vertex_half_width(spec, gains) == 0.5
+    # pitch on (s + 2)(s + 40): a pole right of gamma at the centre already
+    bad = dict(gains, k3=80 / B[1], k4=42 / B[1])
+    assert not _box_ok_by_eigenvalues(spec, bad, 0.0, nominal)
+    assert vertex_half_width(spec, bad) == 0.0
+
+
+P3 = (complex(-6, -3), complex(-6, 3))
+
+
+def _plan_gains(spec: DesignSpec, assignment: list[list[object]]) -> dict[str, float]:
+    gains = dict(spec.fixed)
+    for i, axis_plans in enumerate(assignment):
+        p = axis_plans[0]
+        gains.setdefault(f"k{2 * i + 1}", p.k_angle)  # type: ignore[attr-defined]
+        gains.setdefault(f"k{2 * i + 2}", p.k_rate)  # type: ignore[attr-defined]
+    return gains
+
+
+def test_design_with_six_desired_poles_has_no_residue_and_keeps_the_wider_assignment() -> None:
+    # roll's gains fixed 5e-10 off (s + 2)^2 + 4 (within the match tolerance): kept as given
+    spec = DesignSpec(AF, desired=(*PAIR, *PAIR_B, *P3), gamma=-6.0, radius=0.6,
+                      fixed={"k1": 8.0 / B[0] * (1 + 5e-10), "k2": 4.0 / B[0] * (1 - 5e-10)},
+                      uncertainty=UncertaintySet("gyro", ((-0.3, 0.3), (-0.3, 0.3))))
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    # by hand: (s + 6)^2 + 9 = s^2 + 12 s + 45 and (s + 4)^2 + 1 = s^2 + 8 s + 17
+    orders = [(P3, PAIR_B), (PAIR_B, P3)]  # pitch, yaw of the two assignments, in order
+    widths, all_gains = [], []
+    for pitch, yaw in orders:
+        g = dict(spec.fixed)
+        for i, pair in ((1, pitch), (2, yaw)):
+            c1, c0 = -2 * pair[0].real, abs(pair[0]) ** 2
+            g[f"k{2 * i + 1}"], g[f"k{2 * i + 2}"] = c0 / B[i], c1 / B[i]
+        all_gains.append(g)
+        widths.append(_width_by_eigenvalues(spec, g))
+    assert messages == [f"assignment {n}/2: uniform half-width {round(w, 3):.4%}"
+                        for n, w in enumerate(widths, start=1)]
+    best = 0 if round(widths[0], 3) >= round(widths[1], 3) else 1
+    assert ret.plans[1].retained == orders[best][0]
+    assert all(p.residues == () for p in ret.plans)
+    assert ret.residues.size == 0
+    for n, v in all_gains[best].items():
+        assert ret.gains[n] == pytest.approx(v, rel=1e-12)
+    assert ret.gains["k1"] == spec.fixed["k1"]
+    assert ret.gains["k2"] == spec.fixed["k2"]
+    assert ret.uniform_half_width == pytest.approx(widths[best], rel=2e-3)
+
+
+def test_flown_design_searches_on_the_nominal_vehicle_and_reports_the_physical_width() -> None:
+    plant = FLOWN
+    grid = np.linspace(-6.5, -16.0, 7)
+    # the roll gains that hold -2 +- 2i on the sampled plant (checked below)
+    (roll,), _ = axis_options(B[0], plant, None, None, PAIR, grid)
+    spec = _flown_spec(desired=(*PAIR, *PAIR_B, *P3), gamma=-6.0,
+                       fixed={"k1": roll[0], "k2": roll[1]})
+    messages: list[str] = []
+    ret = design_retention(spec, progress=messages.append)
+    nominal: list[tuple[np.ndarray, np.ndarray | None]] = [(B, np.full(3, 1 / 0.022))]
+    corners = nominal + [(b, np.full(3, lam)) for b in (B / 1.01, B / 0.99)
+                         for lam in (1 / 0.024, 1 / 0.020)]
+    feasible = plan_axes(spec)
+    assert len(feasible) == 2
+    widths = []
+    for assignment in feasible:
+        g = _plan_gains(spec, assignment)  # type: ignore[arg-type]
+        k = _k_matrix(g)
+        for i, axis_plans in enumerate(assignment):  # each axis's pair on the sampled loop
+            ref = list(_control_poles(k, B, 0.02, 0.004)[3 * i:3 * i + 3])
+            for z in axis_plans[0].retained:
+                assert min(abs(r - z) for r in ref) < 1e-6
+        widths.append(_width_by_eigenvalues(spec, g, corners=nominal, margin=ZOH_MARGIN_FLOOR))
+    # the search judges on the nominal vehicle only
+    assert messages == [f"assignment {n}/2: uniform half-width {round(w, 3):.4%}"
+                        for n, w in enumerate(widths, start=1)]
+    assert round(widths[0], 3) != round(widths[1], 3)
+    best = int(np.argmax(widths))
+    chosen = _plan_gains(spec, feasible[best])  # type: ignore[arg-type]
+    assert ret.gains == pytest.approx(chosen, rel=1e-12)
+    # the reported width covers the physical set's corners too, so it is narrower
+    full = _width_by_eigenvalues(spec, chosen, corners=corners, margin=ZOH_MARGIN_FLOOR)
+    assert full < widths[best]
+    assert ret.uniform_half_width == pytest.approx(full, rel=2e-3)
+    # the poles: python-control's sampled loop; the residues the three lag poles
+    ref = _control_poles(_k_matrix(chosen), B, 0.02, 0.004)
+    np.testing.assert_allclose(_sorted_poles(ret.poles), _sorted_poles(ref), atol=1e-6)
+    assert ret.residues.shape == (3,)
+    assert all(z.real < -30 for z in ret.residues)
+    assert ret.retention_error < 1e-6
+
+
+def test_vertex_box_ok_is_strict_on_the_circle_and_on_the_gamma_line() -> None:
+    # b = l / I = 1 exactly, so gains are the coefficients: roll (s + 3.5)(s + 12) =
+    # s^2 + 15.5 s + 42 (disc 72.25 = 8.5^2: roots exactly -3.5 and -12), pitch and yaw (s + 8)^2
+    one = dataclasses.replace(AF, ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25, arm_m=0.25)
+    np.testing.assert_array_equal(one.b(), [1.0, 1.0, 1.0])
+    point = UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0)))
+    gains = {"k1": 42.0, "k2": 15.5, "k3": 64.0, "k4": 16.0, "k5": 64.0, "k6": 16.0}
+    # -3.5 is exactly 0.5 from -3: on the circle is not within it
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.0,), gamma=-3.0, radius=0.5,
+                                    uncertainty=point), gains, {}) is False
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.0,), gamma=-3.0, radius=0.5000001,
+                                    uncertainty=point), gains, {}) is True
+    # -3.5 retained, residues -12 and four at -8: on the gamma line -8 is not left of it
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.5,), gamma=-8.0, radius=0.5,
+                                    uncertainty=point), gains, {}) is False
+    assert vertex_box_ok(DesignSpec(one, desired=(-3.5,), gamma=-7.9999999, radius=0.5,
+                                    uncertainty=point), gains, {}) is True
