@@ -114,3 +114,190 @@ def test_certify_box_checks_the_nominal_members_counts_with_q_too() -> None:
     assert res.reason.startswith("nominal residue pole -1")
     assert res.reason.endswith("is not left of the gamma line -3.0")
     assert res.segments == 0
+
+
+# -- second round (the survivors of the re-run on 2026-12-16) ------------------------------
+
+def _line_pieces(bound: float, desired: list[complex], radius: float, gamma: float
+                 ) -> list[tuple[float, float]]:
+    """The gamma line's 256 equal pieces of [-bound, bound] (imaginary part, rad/s), minus the
+    open chords that the disks cut from it (a disk that only touches the line cuts nothing)."""
+    edges = np.linspace(-bound, bound, 257)
+    pieces = list(zip(edges[:-1], edges[1:], strict=True))
+    for d in desired:
+        dx = abs(d.real - gamma)
+        if dx >= radius:
+            continue
+        lo, hi = d.imag - np.sqrt(radius ** 2 - dx ** 2), d.imag + np.sqrt(radius ** 2 - dx ** 2)
+        out = []
+        for a, b in pieces:
+            out += [(a, min(b, lo))] if a < lo else []
+            out += [(max(a, hi), b)] if b > hi else []
+        pieces = out
+    return pieces
+
+
+def _g_samples(bound: float, desired: list[complex], radius: float, gamma: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Mid-points of G's initial segments and their half arc lengths: each circle in 64 equal
+    arcs from angle 0, then the line's pieces (the layout the module docstring states)."""
+    t = (np.arange(64) + 0.5) * 2 * np.pi / 64
+    s = [d + radius * np.exp(1j * t) for d in desired]
+    arc = [np.full(64, radius * np.pi / 64) for _ in desired]
+    pieces = np.array(_line_pieces(bound, desired, radius, gamma))
+    s.append(gamma + 1j * pieces.mean(axis=1))
+    arc.append(0.5 * (pieces[:, 1] - pieces[:, 0]))
+    return np.concatenate(s), np.concatenate(arc)
+
+
+@pytest.mark.parametrize("desired", [
+    [-2.0, -3.0 + 1.0j],  # two disks, the second across the gamma line, off the real axis
+    [-2.5 + 0.3j],  # a disk that touches the gamma line at one point
+    [],  # no disk: gamma stability alone
+])
+def test_every_first_segment_accepted_with_the_documented_lipschitz_margin(
+        desired: list[complex]) -> None:
+    """(s + 20)^3 is far from G: every first segment is accepted, so ``segments`` is their
+    count and ``min_margin`` the smallest |p(s0)| / (h L(|s0| + h)) over them, with
+    L(r) = sum k A_k r^(k-1) the derivative of the majorant sum A_k r^k (``np.polyder``)."""
+    fam = np.poly([-20.0] * 3)  # 1, 60, 1200, 8000
+    bound = _fujiwara(list(fam)) * 1.001 + 1e-9  # 2 x 60, widened as the module does
+    s, arc = _g_samples(bound, desired, 0.5, -3.0)
+    lip = np.polyval(np.polyder(np.abs(fam)), np.abs(s) + arc)
+    ratio = np.abs(np.polyval(fam, s)) / (arc * lip)
+    assert np.all(ratio > 1.0)
+    res = certify_coefficients([fam], None, desired, 0.5, -3.0)
+    assert res.passed is True
+    assert res.segments == s.size == 64 * len(desired) + 256
+    assert res.min_margin == pytest.approx(float(ratio.min()), rel=1e-9)
+    assert res.root_bound == pytest.approx(bound, rel=1e-12)
+
+
+@pytest.mark.parametrize("gamma", [-3.0, -0.5])
+def test_a_root_on_the_line_is_chased_to_the_floor_as_derived_by_hand(gamma: float) -> None:
+    """p(s) = s - gamma: on the line |p(gamma + i t)| = |t| and L = 1, so a segment is
+    accepted iff |t_mid| > half. The 256 pieces meet at t = 0 (the root): the two beside it
+    are refused, and each of their halves next to the root is refused again (|t| = half),
+    the outer one accepted at 3 half-widths (``min_margin`` 3). Refinement ends at the first
+    level j where the half-width h0 / 2^j drops below 1e-9 max(1, |s|): 4 segments a level."""
+    fam = [1.0, -gamma]
+    bound = abs(gamma) * 1.001 + 1e-9  # Fujiwara: 2 |gamma| / 2
+    h0 = bound / 256
+    s_abs = abs(gamma)  # |gamma + i h| to far below 1e-9
+    j = 0
+    while not h0 / 2 ** j < 1e-9 * max(1.0, s_abs):
+        j += 1
+    res = certify_coefficients([fam], None, DESIRED, 0.5, gamma)
+    assert res.passed is False
+    head = "a root lies on or within 1e-09 of the boundary near s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert s.real == gamma
+    assert abs(s.imag) == pytest.approx(h0 / 2 ** j, rel=1e-5)  # the refused half, not 3 h
+    assert res.segments == 64 + 256 + 4 * j
+    assert res.min_margin == pytest.approx(3.0, rel=1e-9)
+
+
+def test_a_box_whose_value_set_holds_zero_on_the_circle_names_a_member_root() -> None:
+    """s^2 + a s + b over a in [3, 5], b in [3, 7]: every s = x + iy with -2x in [3, 5] and
+    |s|^2 in [3, 7] is a root of a member, and many circle samples are such points."""
+    verts = [[1.0, a, b] for a in (3.0, 5.0) for b in (3.0, 7.0)]
+    res = certify_coefficients(verts, None, DESIRED, RADIUS, GAMMA)
+    assert res.passed is False
+    head = "zero may lie in the value set at s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert abs(s - DESIRED[0]) == pytest.approx(RADIUS, rel=1e-5)  # a point of the circle
+    assert 3.0 <= -2 * s.real <= 5.0  # and a root of the member a = -2 Re s, b = |s|^2
+    assert 3.0 <= abs(s) ** 2 <= 7.0
+    assert res.segments == 0  # found among the first samples, before any was accepted
+    assert res.min_margin == np.inf
+    assert res.root_bound == pytest.approx(_fujiwara([1.0, 5.0, 7.0]) * 1.001 + 1e-9,
+                                           rel=1e-12)
+    assert res.vertices == 4
+
+
+def test_a_hopeless_lipschitz_bound_exhausts_the_refinement_budget() -> None:
+    """(s + 2)^20 has all roots at the disk's centre, but its coefficients (C(20, k) 2^k)
+    make L so large that no segment near the disk is accepted before the budget of 200,000:
+    the answer is "inconclusive", not a pass. The last level refused would have doubled,
+    so more than a third of the budget was checked."""
+    from math import comb
+
+    fam = [comb(20, k) * 2.0 ** k for k in range(21)]
+    np.testing.assert_allclose(fam, np.poly([-2.0] * 20), rtol=1e-12)
+    res = certify_coefficients([fam], None, DESIRED, RADIUS, GAMMA)
+    assert res.passed is False
+    assert res.reason == ("inconclusive: boundary refinement budget (200000 segments) "
+                          "exhausted")
+    assert 200_000 / 3 < res.segments <= 200_000
+    assert 1.0 < res.min_margin < np.inf  # far parts of the line were accepted
+    assert res.root_bound == pytest.approx(_fujiwara(fam) * 1.001 + 1e-9, rel=1e-12)
+    assert res.vertices == 1
+
+
+@pytest.mark.parametrize(("roots", "reason"), [
+    # a root exactly on the circle is not inside the disk
+    ([-2.5, -5.0], "nominal member has 0 roots within 0.5 of desired pole -2+0j"),
+    # ... and counts as a residue: on the circle it is right of the gamma line
+    ([-2.0, -1.5], "nominal residue pole -1.5 is not left of the gamma line -3.0"),
+    # a residue exactly on the gamma line (here -4) is not left of it
+    ([-2.0, -4.0], "nominal residue pole -4 is not left of the gamma line -4.0"),
+])
+def test_nominal_roots_exactly_on_the_circle_or_the_line(roots: list[float],
+                                                          reason: str) -> None:
+    nominal = np.poly(roots)
+    assert sorted(np.roots(nominal).real) == sorted(roots)  # np.roots finds them exactly
+    gamma = -4.0 if -4.0 in roots else GAMMA
+    fam = [1.0, 7.0, 10.0]
+    res = certify_coefficients([fam], nominal, DESIRED, RADIUS, gamma)
+    assert res.passed is False
+    assert res.reason == reason
+
+
+def test_overlapping_disks_sharing_one_root_leave_too_many_residues() -> None:
+    """Disks at -2 and -2.2 (radius 0.5, overlapping, against the stated precondition) each
+    hold the root -2.1: two of the three roots are left for one residue slot."""
+    nominal = np.poly([-2.1, -5.0, -6.0])
+    res = certify_coefficients([nominal], nominal, [-2.0, -2.2], 0.5, -3.0)
+    assert res.passed is False
+    assert res.reason == "nominal residue roots fall inside a retention disk"
+
+
+def test_certify_box_uses_the_q_nominal_it_is_given() -> None:
+    """p = s^2 + k s + (5 + 4 q1) (q2 absent) over k in [5.9, 6.1], q in [0, 2] x [0, 0]:
+    at q1 = 0, k = 6 the roots are -1 and -5 (the counts hold for a disk at -1 and gamma -3);
+    at the q box's centre q1 = 1 they are -3, -3 (the quadratic formula): no root in the disk."""
+    import sympy as sp
+
+    from mavquad.certify import certify_box
+    from mavquad.charpoly import ClosedLoopPolynomial
+
+    k, q1, q2 = sp.symbols("k q1 q2", real=True)
+    poly = ClosedLoopPolynomial((sp.Integer(1), k, 5 + 4 * q1), (k,), (q1, q2),
+                                lambda kk, a, b: [np.ones_like(kk), kk, 5 + 4 * a + 0 * b])
+    for q1v, want in [(0.0, (-1.0, -5.0)), (1.0, (-3.0, -3.0))]:
+        disc = 36 - 4 * (5 + 4 * q1v)
+        assert sorted(((-6 + np.sqrt(disc)) / 2, (-6 - np.sqrt(disc)) / 2)) == sorted(want)
+    kw = dict(nominal=[6.0], desired=[-1.0], radius=0.5, gamma=-3.0,
+              q_bounds=[[0.0, 2.0], [0.0, 0.0]])
+    at_centre = certify_box(poly, [5.9], [6.1], **kw)  # type: ignore[arg-type]
+    assert at_centre.reason == "nominal member has 0 roots within 0.5 of desired pole -1+0j"
+    given = certify_box(poly, [5.9], [6.1], q_nominal=[0.0, 0.0], **kw)  # type: ignore[arg-type]
+    assert given.passed is False  # the counts held, but q1 near 2 puts roots on the line:
+    head = "zero may lie in the value set at s = "
+    assert given.reason.startswith(head)
+    s = complex(given.reason[len(head):].replace("i", "j"))
+    assert s.real == pytest.approx(-3.0, abs=1e-12)  # on the gamma line, a root of the
+    assert 5.9 <= -2 * s.real <= 6.1  # member k = -2 Re s, 5 + 4 q1 = |s|^2
+    assert 0.0 <= (abs(s) ** 2 - 5) / 4 <= 2.0
+
+
+def test_to_dict_holds_every_field() -> None:
+    fam = [1.0, 7.0, 10.0]
+    res = certify_coefficients([fam], fam, DESIRED, RADIUS, GAMMA)
+    from mavquad.certify import CONDITION
+
+    assert res.to_dict() == {"passed": True, "reason": "", "segments": res.segments,
+                             "min_margin": res.min_margin, "root_bound": res.root_bound,
+                             "vertices": 1, "condition": CONDITION}
