@@ -301,3 +301,85 @@ def test_to_dict_holds_every_field() -> None:
     assert res.to_dict() == {"passed": True, "reason": "", "segments": res.segments,
                              "min_margin": res.min_margin, "root_bound": res.root_bound,
                              "vertices": 1, "condition": CONDITION}
+
+
+def test_the_first_margin_can_sit_on_a_circle() -> None:
+    """(s + 1.45)(s + 20)^2: the root -1.45 is 0.05 outside the circle |s + 2| = 0.5, so the
+    smallest first-level margin is on the circle (the 64 samples at angles (k + 1/2) 2 pi / 64),
+    not on the line; computed as in the test above."""
+    fam = np.poly([-1.45, -20.0, -20.0])
+    bound = _fujiwara(list(fam)) * 1.001 + 1e-9
+    s, arc = _g_samples(bound, [-2.0], 0.5, -3.0)
+    ratio = np.abs(np.polyval(fam, s)) / (arc * np.polyval(np.polyder(np.abs(fam)),
+                                                              np.abs(s) + arc))
+    assert np.all(ratio > 1.0)
+    assert int(np.argmin(ratio)) < 64  # on the circle
+    res = certify_coefficients([fam], None, [-2.0], 0.5, -3.0)
+    assert res.passed is True
+    assert res.segments == 64 + 256
+    assert res.min_margin == pytest.approx(float(ratio.min()), rel=1e-9)
+
+
+def test_a_disk_whose_chord_ends_on_piece_edges_leaves_no_empty_piece() -> None:
+    """A disk centred on the gamma line whose chord runs exactly from one piece edge to the
+    one two pieces up removes those two pieces and nothing else: 256 - 2 line pieces."""
+    fam = np.poly([-20.0] * 3)
+    bound = _fujiwara(list(fam)) * 1.001 + 1e-9
+    edges = np.linspace(-bound, bound, 257)
+    for j in range(140, 250):  # find one chord whose ends are exact in floating point
+        c, r = 0.5 * (edges[j] + edges[j + 2]), 0.5 * (edges[j + 2] - edges[j])
+        if c - np.sqrt(r ** 2) == edges[j] and c + np.sqrt(r ** 2) == edges[j + 2]:
+            break
+    else:
+        pytest.fail("no exact chord found")
+    res = certify_coefficients([fam], None, [complex(-3.0, c)], r, -3.0)
+    assert res.passed is True
+    assert res.segments == 64 + 254
+
+
+@pytest.mark.parametrize(("desired", "roots", "where"), [
+    # chord |t| < sqrt(0.5^2 - 0.2^2) = 0.458: the roots -3 +- 0.47i are on the line, on G
+    ([-2.8], [-3 + 0.47j, -3 - 0.47j], -3 + 0.47j),
+    # a second disk's circle: root -6.5 on |s + 6| = 0.5
+    ([-2.0, -6.0], [-6.5, -10.0], -6.5),
+    # a disk off the real axis: its conjugate root -3 - i lies on the line, far from any disk
+    ([-3.0 + 1.0j], [-3 + 1j, -3 - 1j], -3 - 1j),
+])
+def test_a_root_on_each_part_of_g_is_found(desired: list[complex], roots: list[complex],
+                                           where: complex) -> None:
+    fam = np.real(np.poly(roots))
+    res = certify_coefficients([fam], None, desired, 0.5, -3.0)
+    assert res.passed is False
+    head = "a root lies on or within 1e-09 of the boundary near s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert abs(s - where) < 1e-6 or abs(s - np.conj(where)) < 1e-6
+
+
+def test_roots_inside_the_disk_on_the_line_are_not_on_g() -> None:
+    """-3 +- 0.4i are on the gamma line but inside the disk |s + 2.8| < 0.5 (distance
+    sqrt(0.2^2 + 0.4^2) = 0.447): the chord |t| < 0.458 is not part of G, so nothing fails."""
+    fam = np.real(np.poly([-3 + 0.4j, -3 - 0.4j]))
+    res = certify_coefficients([fam], None, [-2.8], 0.5, -3.0)
+    assert res.passed is True
+
+
+def test_of_two_roots_on_g_the_one_whose_floor_comes_first_is_named() -> None:
+    """Roots -3 (on the line) and -0.3 (on the circle |s + 0.8| = 0.5, |s| < 1): the floor is
+    1e-9 |s| on the line and 1e-9 on the circle; halving from the first half-widths
+    (bound / 256 on the line, 0.5 pi / 64 on the circle) the line reaches it a level earlier."""
+    fam = np.poly([-3.0, -0.3])
+    bound = _fujiwara(list(fam)) * 1.001 + 1e-9
+
+    def level(h0: float, floor: float) -> int:
+        j = 0
+        while not h0 / 2 ** j < floor:
+            j += 1
+        return j
+
+    assert level(bound / 256, 3e-9) < level(0.5 * np.pi / 64, 1e-9)
+    res = certify_coefficients([fam], None, [-0.8], 0.5, -3.0)
+    head = "a root lies on or within 1e-09 of the boundary near s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert abs(s - (-3.0)) < 1e-6
