@@ -343,6 +343,7 @@ def test_a_disk_whose_chord_ends_on_piece_edges_leaves_no_empty_piece() -> None:
     # a second disk's circle: root -6.5 on |s + 6| = 0.5
     ([-2.0, -6.0], [-6.5, -10.0], -6.5),
     # a disk off the real axis: its conjugate root -3 - i lies on the line, far from any disk
+    # (-3 + i, its centre, is not on G)
     ([-3.0 + 1.0j], [-3 + 1j, -3 - 1j], -3 - 1j),
 ])
 def test_a_root_on_each_part_of_g_is_found(desired: list[complex], roots: list[complex],
@@ -353,7 +354,8 @@ def test_a_root_on_each_part_of_g_is_found(desired: list[complex], roots: list[c
     head = "a root lies on or within 1e-09 of the boundary near s = "
     assert res.reason.startswith(head)
     s = complex(res.reason[len(head):].replace("i", "j"))
-    assert abs(s - where) < 1e-6 or abs(s - np.conj(where)) < 1e-6
+    either = desired != [-3.0 + 1.0j]  # a conjugate pair on G: either may be named
+    assert abs(s - where) < 1e-6 or (either and abs(s - np.conj(where)) < 1e-6)
 
 
 def test_roots_inside_the_disk_on_the_line_are_not_on_g() -> None:
