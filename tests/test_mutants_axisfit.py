@@ -1,0 +1,201 @@
+"""Tests written against the mutants of ``mavquad/axisfit.py`` (#17, ``make mutate
+MODULE=mavquad/axisfit.py``). References computed here: the zero-order hold by scipy's
+matrix exponential of the augmented matrix, transfer functions by stepping the state
+recursion x_{k+1} = Phi x_k + Gamma u_k by hand, the autocorrelation factor from its
+textbook (Bartlett-window) sum with ``np.correlate``, and noise-free flights whose truth is
+known exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from mavquad.axisfit import LAG_BOUNDS_S, AxisFit, _acf_inflation, _transfer, axis_transition, \
+    fit_axis
+from mavquad.errors import DesignInputError
+
+
+def _zoh(tau_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """[theta, omega, a]' = [[0, 1, 0], [0, 0, 1], [0, 0, -1/tau]] x + inputs: the command
+    through the lag (1/tau on a'), an acceleration on omega', a rate on theta'."""
+    a = np.array([[0, 1, 0], [0, 0, 1], [0, 0, -1 / tau_s]], dtype=float)
+    b = np.array([[0, 0, 1], [0, 1, 0], [1 / tau_s, 0, 0]], dtype=float)
+    aug = np.zeros((6, 6))
+    aug[:3, :3], aug[:3, 3:] = a * dt_s, b * dt_s
+    e = expm(aug)
+    return e[:3, :3], e[:3, 3:]
+
+
+@pytest.mark.parametrize(("tau", "dt"), [(0.02, 0.004), (0.1, 0.01), (0.003, 0.004)])
+def test_axis_transition_is_the_matrix_exponential(tau: float, dt: float) -> None:
+    phi, gam = axis_transition(tau, dt)
+    phi_ref, gam_ref = _zoh(tau, dt)
+    np.testing.assert_allclose(phi, phi_ref, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(gam, gam_ref, rtol=1e-9, atol=1e-15)
+
+
+def test_transfer_numerators_are_the_impulse_responses() -> None:
+    """c_i (zI - Phi)^-1 g_j in powers of 1/z: its impulse response (``lfilter``) is
+    c_i Phi^(k-1) g_j for k >= 1 (0 at k = 0), stepped by hand."""
+    from scipy.signal import lfilter
+
+    phi, gam = axis_transition(0.03, 0.004)
+    phi = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])  # a closed loop, not triangular
+    cols = np.concatenate([np.eye(3), gam], axis=1)
+    den, num = _transfer(phi, cols)
+    np.testing.assert_allclose(den, np.poly(phi), rtol=1e-12, atol=1e-14)
+    assert num.shape == (2, 6, 4)
+    imp = np.zeros(30)
+    imp[0] = 1.0
+    for j in range(cols.shape[1]):
+        x = np.zeros(3)
+        want = np.zeros((30, 2))
+        u = imp
+        for k in range(30):
+            want[k] = x[:2]
+            x = phi @ x + cols[:, j] * u[k]
+        for i in range(2):
+            np.testing.assert_allclose(lfilter(num[i, j], den, imp), want[:, i],
+                                       rtol=1e-9, atol=1e-12)
+
+
+def test_the_inflation_factor_is_the_bartlett_sum_of_the_autocorrelation() -> None:
+    rng = np.random.default_rng(5)
+    for r in (np.cumsum(rng.standard_normal(400)) * 0.1,  # strongly coloured
+              (-1.0) ** np.arange(300) + 0.01 * rng.standard_normal(300),  # anti-correlated
+              rng.standard_normal(60)):  # short: only n / 4 = 15 lags
+        c = r - r.mean()
+        n = c.size
+        acf = np.correlate(c, c, "full")[n - 1:] / (c @ c)
+        lags = min(25, n // 4)
+        want = 1 + 2 * sum((1 - k / 26) * acf[k] for k in range(1, lags + 1))
+        assert _acf_inflation(r) == pytest.approx(max(1.0, want), rel=1e-12)
+    assert _acf_inflation(np.full(100, 3.0)) == 1.0  # no variance: no inflation
+    coloured = np.cumsum(rng.standard_normal(400))
+    assert _acf_inflation(coloured) > 5.0
+
+
+def _flight(tau: float, beta: float, u: np.ndarray, *, d: float = 0.0, q: float = 0.0,
+            other: np.ndarray | None = None, kin: np.ndarray | None = None,
+            accel: np.ndarray | None = None, x0: tuple[float, float, float] = (0.1, 0.0, 0.0),
+            dt: float = 0.004) -> np.ndarray:
+    """theta, omega of the axis by the exact ZOH recursion (expm), known command u."""
+    phi, gam = _zoh(tau, dt)
+    n = u.size
+    other = np.zeros(n) if other is None else other
+    kin = np.zeros(n) if kin is None else kin
+    accel = np.zeros(n) if accel is None else accel
+    x = np.array(x0, dtype=float)
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = x[:2]
+        x = phi @ x + gam @ np.array([beta * u[k], d + q * other[k] + accel[k], kin[k]])
+    return out
+
+
+def test_known_input_fit_recovers_every_parameter_exactly_without_noise() -> None:
+    rng = np.random.default_rng(11)
+    n = 1200
+    u = np.repeat(rng.choice([-1.0, 1.0], n // 4), 4) * 1e-4
+    other = np.sin(np.arange(n) * 0.02) * 0.5
+    kin = 0.01 * np.cos(np.arange(n) * 0.05)
+    accel = 0.2 * np.sin(np.arange(n) * 0.031)
+    y = _flight(0.025, 2894.6, u, d=0.05, q=0.3, other=other, kin=kin, accel=accel,
+                x0=(0.1, -0.2, 0.3))
+    y = y + 1e-9 * rng.standard_normal(y.shape)  # a floor so the weights stay finite
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 other_rate_rad_s=other, kin_rate_rad_s=kin, accel_rad_s2=accel, tau0_s=0.05)
+    assert isinstance(f, AxisFit)
+    assert f.mode == "known_input"
+    assert f.names == ("tau_s", "beta", "d", "q", "theta0", "omega0", "a0")
+    truth = {"tau_s": 0.025, "beta": 2894.6, "d": 0.05, "q": 0.3, "theta0": 0.1,
+             "omega0": -0.2, "a0": 0.3}
+    for k, v in truth.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-5, abs=1e-7), k
+        assert 0 <= f.std(k) < 1e-4 * max(1.0, abs(v)), k
+    assert f.samples == n
+    assert f.cov.shape == (7, 7)
+    np.testing.assert_allclose(f.cov, f.cov.T, rtol=1e-5, atol=1e-30)
+    assert f.noise[0] < 1e-8 and f.noise[1] < 1e-8
+    assert f.inflation >= 1.0
+    assert f.snr > 1e3  # the response is 1e6 times the noise floor
+
+
+def test_segments_share_the_parameters_and_each_has_its_own_initial_state() -> None:
+    rng = np.random.default_rng(12)
+    u1 = np.repeat(rng.choice([-1.0, 1.0], 150), 4) * 1e-4
+    u2 = np.repeat(rng.choice([-1.0, 1.0], 100), 4) * 1e-4
+    y = np.vstack([_flight(0.02, 3000.0, u1, x0=(0.1, 0.0, 0.0)),
+                   _flight(0.02, 3000.0, u2, x0=(-0.2, 0.3, 0.1))])
+    y = y + 1e-9 * rng.standard_normal(y.shape)
+    u = np.concatenate([u1, u2])
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 segment_starts=[u1.size])
+    assert f.names == ("tau_s", "beta", "d", "theta0", "omega0", "a0", "theta0_1",
+                       "omega0_1", "a0_1")
+    for k, v in {"tau_s": 0.02, "beta": 3000.0, "theta0": 0.1, "omega0": 0.0,
+                 "theta0_1": -0.2, "omega0_1": 0.3, "a0_1": 0.1}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-5, abs=1e-7), k
+
+
+def test_state_feedback_fit_from_a_hand_simulated_loop() -> None:
+    """c = -(g_a theta + g_r omega) with g = (8, 4): the loop simulated by hand (expm)."""
+    phi, gam = _zoh(0.02, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(600):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=0.025)
+    assert f.mode == "state_feedback"
+    assert f.names[:4] == ("tau_s", "g_angle", "g_rate", "d")
+    for k, v in {"tau_s": 0.02, "g_angle": 8.0, "g_rate": 4.0, "d": 0.02}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-5), k
+
+
+def test_the_lag_search_is_bounded() -> None:
+    assert LAG_BOUNDS_S == (5e-4, 0.3)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"angle_rad": np.zeros(49), "rate_rad_s": np.zeros(49)},
+     "an axis fit needs at least 50 finite samples, got 49"),
+    ({"angle_rad": np.r_[np.zeros(99), np.nan]},
+     "an axis fit needs at least 50 finite samples, got 100"),
+    ({"dt_s": 0.0}, "sample period must be positive, got 0.0"),
+    ({"dt_s": float("inf")}, "sample period must be positive, got inf"),
+    ({"mode": "known_input"}, "known_input mode needs the command"),
+    ({"mode": "other", "command": np.zeros(100)}, "unknown fit mode 'other'"),
+    ({"gains0": None}, "state_feedback mode needs starting gains"),
+    ({"command": np.zeros(99)}, "command must be finite with 100 samples, got shape (99,)"),
+    ({"other_rate_rad_s": np.r_[np.zeros(99), np.inf]},
+     "other rate must be finite with 100 samples, got shape (100,)"),
+    ({"kin_rate_rad_s": np.zeros(3)},
+     "kinematic rate must be finite with 100 samples, got shape (3,)"),
+    ({"accel_rad_s2": np.zeros(3)},
+     "known acceleration must be finite with 100 samples, got shape (3,)"),
+    ({"segment_starts": [95]}, "segments must lie within the samples, each at least 10 long"),
+    ({"segment_starts": [-5]}, "segments must lie within the samples, each at least 10 long"),
+    ({"segment_starts": [120]}, "segments must lie within the samples, each at least 10 long"),
+])
+def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: str) -> None:
+    args: dict[str, object] = {"angle_rad": np.zeros(100), "rate_rad_s": np.zeros(100),
+                               "dt_s": 0.004, "gains0": (1.0, 1.0)}
+    args.update(kwargs)
+    if "angle_rad" in kwargs and "rate_rad_s" not in kwargs:
+        args["rate_rad_s"] = np.zeros(np.size(kwargs["angle_rad"]))
+    with pytest.raises(DesignInputError) as err:
+        fit_axis(**args)  # type: ignore[arg-type]
+    assert str(err.value) == message
+
+
+def test_value_and_std_by_name() -> None:
+    f = AxisFit("known_input", ("a", "b"), np.array([1.5, -2.0]),
+                np.array([[4.0, 0.1], [0.1, -1e-30]]), (0.1, 0.2), 1.0, 100, 3.0)
+    assert f.value("b") == -2.0
+    assert f.std("a") == 2.0
+    assert f.std("b") == 0.0  # a negative rounding residue is not a complex sigma
