@@ -1,0 +1,210 @@
+"""Tests for ``mavquad/flownid.py`` written for its first mutation run (#17, ``make mutate
+MODULE=mavquad/flownid.py``). References computed here: the Euler-rate kinematics by solving
+the body-rate map omega = W(phi, theta) [phi', theta', psi'] with LAPACK, a flight of the
+sampled 9-state plant stepped by hand (scipy's expm for the hold), and its poles as the
+eigenvalues of that loop's transition matrix mapped by log(z) / T.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from mavquad.errors import DesignInputError
+from mavquad.flownid import _match, euler_excess, identify_flown, regress_gains
+
+DT = 0.004
+B = np.array([3838.4, 3838.4, 2894.6])
+TAU = np.array([0.02, 0.025, 0.03])
+Q = (0.3, -0.2)  # roll rate gets q1 * pitch rate, pitch rate gets q2 * roll rate ("gyro")
+INERTIA = (0.0082, 0.0082, 0.0149)
+
+
+def _euler_rates(x: np.ndarray) -> np.ndarray:
+    """[phi', theta', psi'] from body rates: solve [p, q, r] = W [phi', theta', psi']."""
+    out = np.empty((x.shape[0], 3))
+    for k, (phi, p, th, q, _psi, r) in enumerate(x):
+        w = np.array([[1, 0, -np.sin(th)],
+                      [0, np.cos(phi), np.sin(phi) * np.cos(th)],
+                      [0, -np.sin(phi), np.cos(phi) * np.cos(th)]])
+        out[k] = np.linalg.solve(w, [p, q, r])
+    return out
+
+
+def test_euler_excess_is_the_kinematics_minus_the_body_rates() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-0.8, 0.8, (50, 6))
+    x[:, 2] = rng.uniform(-1.2, 1.2, 50)  # theta, away from +-pi/2
+    want = _euler_rates(x) - x[:, [1, 3, 5]]
+    np.testing.assert_allclose(euler_excess(x), want, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_euler_excess_is_clamped_at_gimbal_lock(side: float) -> None:
+    """At theta = pi/2 (+ or - a hair) cos(theta) is replaced by +-1e-6 with its sign: with
+    phi = 0 and only r = 1e-3, phi' - p = tan(theta) r = r / cos and psi' - r = r / cos - r."""
+    th = np.pi / 2 + side * 1e-12
+    x = np.array([[0.0, 0.0, th, 0.0, 0.0, 1e-3]])
+    c = np.copysign(1e-6, np.cos(th))
+    got = euler_excess(x)[0]
+    assert got[0] == pytest.approx(np.sin(th) / c * 1e-3, rel=1e-12)
+    assert got[1] == 0.0
+    assert got[2] == pytest.approx(1e-3 / c - 1e-3, rel=1e-12)
+    assert abs(got[0]) == pytest.approx(1000.0, rel=1e-9)
+
+
+def test_regress_gains_recovers_k_and_measures_what_is_not_linear() -> None:
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal((200, 6))
+    k = rng.standard_normal((3, 6))
+    u = -x @ k.T
+    got, rel = regress_gains(x, u)
+    np.testing.assert_allclose(got, k, rtol=1e-10, atol=1e-12)
+    assert rel < 1e-12
+    # a residual orthogonal to every state column is left untouched by least squares
+    v = np.zeros((200, 3))
+    v[17, 1] = 0.5
+    v[:, 2] = rng.standard_normal(200) * 0.1
+    r = v - x @ np.linalg.pinv(x) @ v
+    got, rel = regress_gains(x, u + r)
+    np.testing.assert_allclose(got, k, rtol=1e-9, atol=1e-10)
+    rms = np.sqrt(np.mean((u + r) ** 2, axis=0))
+    assert rel == pytest.approx(float(np.max(np.max(np.abs(r), axis=0) / rms)), rel=1e-9)
+    # an axis that never commanded anything: its RMS 0 is taken as 1 (no 0 / 0)
+    k0 = k.copy()
+    k0[0] = 0.0
+    got, rel = regress_gains(x, -x @ k0.T)
+    np.testing.assert_allclose(got, k0, atol=1e-12)
+    assert rel < 1e-12
+
+
+def test_match_follows_the_reference_greedily_each_taken_once() -> None:
+    ref = np.array([-1 + 1j, -1 - 1j, -5.0, -5.1])
+    new = np.array([-5.09, -1.01 - 1j, -4.99, -0.99 + 1.01j])
+    np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -4.99, -5.09])
+
+
+def _hand_loop(k: np.ndarray, coupled: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phi, Gamma of the 9-state plant [phi, p, theta, q, psi, r, a_r, a_p, a_y] with lag
+    TAU, input gains B and (``coupled``) the gyroscopic q in A; Gamma's columns: the 3
+    commands (N), then 3 accelerations on the rates and 3 rates on the angles (held inputs).
+    The poles returned are always those of the coupled loop."""
+    a = np.zeros((9, 9))
+    bm = np.zeros((9, 9))
+    for i in range(3):
+        a[2 * i, 2 * i + 1] = 1.0
+        a[2 * i + 1, 6 + i] = B[i]
+        a[6 + i, 6 + i] = -1 / TAU[i]
+        bm[6 + i, i] = 1 / TAU[i]
+        bm[2 * i + 1, 3 + i] = 1.0
+        bm[2 * i, 6 + i] = 1.0
+    def zoh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        aug = np.zeros((18, 18))
+        aug[:9, :9], aug[:9, 9:] = a * DT, bm * DT
+        e = expm(aug)
+        return e[:9, :9], e[:9, 9:]
+
+    ac = a.copy()
+    ac[1, 3], ac[3, 1] = Q
+    kfull = np.zeros((3, 9))
+    kfull[:, :6] = k
+    phc, gac = zoh(ac)
+    z = np.linalg.eigvals(phc - gac[:, :3] @ kfull).astype(complex)
+    phi, gam = (phc, gac) if coupled else zoh(a)
+    return phi, gam, np.log(z) / DT
+
+
+def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """States and commands: u = -K x + excitation, held; the gyroscopic coupling, the rigid
+    body's rate products and the Euler-rate excess enter as inputs held over each period
+    (what the fit models)."""
+    phi, gam, _ = _hand_loop(k, coupled=False)
+    x = np.concatenate([x0, np.zeros(3)])
+    xs, us = np.empty((n, 6)), np.empty((n, 3))
+    ixx, iyy, izz = INERTIA
+    for j in range(n):
+        s = x[:6]
+        u = -k @ s + (0 if excitation is None else excitation[j])
+        p, q, r = s[1], s[3], s[5]
+        acc = [-(izz - iyy) * q * r / ixx + Q[0] * q, -(ixx - izz) * p * r / iyy + Q[1] * p,
+               -(iyy - ixx) * p * q / izz]
+        kin = _euler_rates(s[None])[0] - s[[1, 3, 5]]
+        xs[j], us[j] = s, u
+        x = phi @ x + gam @ np.concatenate([u, acc, kin])
+    return xs, us
+
+
+def _gains() -> np.ndarray:
+    k = np.zeros((3, 6))
+    for i, (w, z) in enumerate([(3.0, 0.7), (3.2, 0.8), (2.5, 0.9)]):
+        k[i, 2 * i:2 * i + 2] = w * w / B[i], 2 * z * w / B[i]
+    return k
+
+
+def test_known_input_identification_of_a_hand_flown_plant() -> None:
+    rng = np.random.default_rng(4)
+    k = _gains()
+    n = 1500
+    exc = np.repeat(rng.choice([-1.0, 1.0], (n // 5, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, n, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc)
+    xs = xs + 1e-10 * rng.standard_normal(xs.shape)
+    kap, rel = regress_gains(xs, us - exc)
+    assert rel < 1e-6
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=kap,
+                           inertia_kg_m2=INERTIA)
+    _, _, want = _hand_loop(k)
+    assert ident.poles.shape == (9,)
+    for p in want:
+        assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
+    assert ident.mode == "known_input"
+    assert ident.dt_s == DT
+    assert ident.samples == n
+    assert ident.cov.shape == (9, 2, 2)
+    assert np.all(ident.sigma >= 0) and np.all(ident.sigma < 1e-3)
+    np.testing.assert_allclose(ident.sigma ** 2, ident.cov[:, 0, 0] + ident.cov[:, 1, 1],
+                               rtol=1e-9, atol=1e-30)
+    np.testing.assert_allclose(ident.k_applied, kap)
+    assert len(ident.fits) == 3
+    for i, f in enumerate(ident.fits):
+        assert f.value("tau_s") == pytest.approx(TAU[i], rel=1e-4)
+        assert f.value("beta") == pytest.approx(B[i], rel=1e-4)
+    assert ident.fits[0].value("q") == pytest.approx(Q[0], rel=1e-3)
+    assert ident.fits[1].value("q") == pytest.approx(Q[1], rel=1e-3)
+    assert "q" not in ident.fits[2].names  # yaw has no gyroscopic partner
+
+
+def test_state_feedback_identification_of_a_hand_flown_plant() -> None:
+    k = _gains()
+    parts = [_fly(k, 500, np.array(x0), None)[0] for x0 in
+             ([0.2, 0.0, -0.2, 0.1, 0.3, 0.0], [-0.1, 0.4, 0.2, -0.3, -0.2, 0.4])]
+    xs = np.vstack(parts) + 1e-10 * np.random.default_rng(5).standard_normal((1000, 6))
+    g0 = np.array([[B[i] * k[i, 2 * i] * 0.9, B[i] * k[i, 2 * i + 1] * 1.1] for i in range(3)])
+    ident = identify_flown(xs, DT, mode="state_feedback", gains0=g0, inertia_kg_m2=INERTIA,
+                           segment_starts=[500])
+    _, _, want = _hand_loop(k)
+    for p in want:
+        assert np.min(np.abs(ident.poles - p)) < 1e-3 * max(1.0, abs(p))
+    assert ident.k_applied is None
+    for i, f in enumerate(ident.fits):
+        assert f.value("g_angle") == pytest.approx(B[i] * k[i, 2 * i], rel=1e-4)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"states": np.zeros((100, 5))}, r"^states must have shape \(n, 6\), got \(100, 5\)$"),
+    ({"states": np.zeros(600)}, r"^states must have shape \(n, 6\), got \(600,\)$"),
+    ({"mode": "known_input"}, r"^known_input needs the command and the applied gains$"),
+    ({"mode": "known_input", "command": np.zeros((100, 3))},
+     r"^known_input needs the command and the applied gains$"),
+    ({"mode": "state_feedback"}, r"^state_feedback needs starting gains of shape \(3, 2\)$"),
+    ({"mode": "state_feedback", "gains0": np.ones((2, 2))},
+     r"^state_feedback needs starting gains of shape \(3, 2\)$"),
+])
+def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: str) -> None:
+    args: dict[str, object] = {"states": np.zeros((100, 6)), "dt_s": DT,
+                               "mode": "state_feedback"}
+    args.update(kwargs)
+    with pytest.raises(DesignInputError, match=message):
+        identify_flown(**args)  # type: ignore[arg-type]
