@@ -12,8 +12,14 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from mavquad.axisfit import LAG_BOUNDS_S, AxisFit, _acf_inflation, _transfer, axis_transition, \
-    fit_axis
+from mavquad.axisfit import (
+    LAG_BOUNDS_S,
+    AxisFit,
+    _acf_inflation,
+    _transfer,
+    axis_transition,
+    fit_axis,
+)
 from mavquad.errors import DesignInputError
 
 
@@ -118,7 +124,8 @@ def test_known_input_fit_recovers_every_parameter_exactly_without_noise() -> Non
     assert f.samples == n
     assert f.cov.shape == (7, 7)
     np.testing.assert_allclose(f.cov, f.cov.T, rtol=1e-5, atol=1e-30)
-    assert f.noise[0] < 1e-8 and f.noise[1] < 1e-8
+    assert f.noise[0] < 1e-8
+    assert f.noise[1] < 1e-8
     assert f.inflation >= 1.0
     assert f.snr > 1e3  # the response is 1e6 times the noise floor
 

@@ -163,7 +163,8 @@ def test_known_input_identification_of_a_hand_flown_plant() -> None:
     assert ident.dt_s == DT
     assert ident.samples == n
     assert ident.cov.shape == (9, 2, 2)
-    assert np.all(ident.sigma >= 0) and np.all(ident.sigma < 1e-3)
+    assert np.all(ident.sigma >= 0)
+    assert np.all(ident.sigma < 1e-3)
     np.testing.assert_allclose(ident.sigma ** 2, ident.cov[:, 0, 0] + ident.cov[:, 1, 1],
                                rtol=1e-9, atol=1e-30)
     np.testing.assert_allclose(ident.k_applied, kap)

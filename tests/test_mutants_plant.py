@@ -110,7 +110,8 @@ def test_flown_matrices_by_hand_per_member_of_a_mixed_batch(model: str) -> None:
     q = np.array([[0.3, -0.2], [0.1, 0.4]])
     b2 = np.array([BB, 2 * BB])
     a, bm = flown_matrices(b2, lag, q, model)  # one lag per member and axis
-    assert a.shape == (2, 9, 9) and bm.shape == (2, 9, 3)
+    assert a.shape == (2, 9, 9)
+    assert bm.shape == (2, 9, 3)
     for j in range(2):
         ha, hb = _hand_matrices(b2[j], lag[j], tuple(q[j]), model)  # type: ignore[arg-type]
         np.testing.assert_array_equal(a[j], ha)
