@@ -225,7 +225,7 @@ def test_delayed_sampled_poles_with_lag_against_a_hand_shift_register() -> None:
     from mavquad.plant import closed_loop_poles
 
     k = _k_axes([(0.2, 0.05), (0.15, 0.04), (0.3, 0.09)])
-    for d in (1, 2):
+    for d in (1, 2, 3):  # 3: the queue has two links
         plant = FlownPlant(0.03, 250.0, d)
         got = closed_loop_poles(k, BB, plant)[0]
         a, bm = _hand_matrices(BB, np.full(3, 0.03), (0, 0), "gyro")
@@ -315,3 +315,82 @@ def test_bad_plants_are_refused_in_one_line(kwargs: dict[str, object], message: 
         FlownPlant(**kwargs)  # type: ignore[arg-type]
     assert str(err.value) == message
     FlownPlant(lag_s=0.0, rate_hz=0.0, delay_periods=0)  # the edges themselves are fine
+
+
+def test_closed_loop_poles_refuse_bad_b_naming_it() -> None:
+    from mavquad.plant import closed_loop_poles
+
+    with pytest.raises(DesignInputError, match=r"^b must be finite with shape \(3,\) or "
+                                               r"\(n, \*\(3,\)\), got \(2,\)$"):
+        closed_loop_poles(np.zeros((3, 6)), [1.0, 2.0], FlownPlant())
+
+
+def test_closed_loop_poles_put_q_where_the_model_says() -> None:
+    """With the "paper" positions q1 couples the roll rate to the yaw angle (1, 4), not to
+    the pitch rate (1, 3): the poles are those of the hand matrices for that model."""
+    from mavquad.plant import closed_loop_poles
+
+    k = _k_axes([(0.2, 0.05), (0.15, 0.04), (0.3, 0.09)])
+    q = (0.8, -0.6)
+    for model in ("paper", "gyro"):
+        got = closed_loop_poles(k, BB, FlownPlant(0.02, 0.0), q=q, model=model)[0]
+        a, bm = _hand_matrices(BB, np.full(3, 0.02), q, model)
+        want = np.linalg.eigvals(a - bm @ np.hstack([k, np.zeros((3, 3))]))
+        np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(want), atol=1e-9)
+
+
+def test_an_empty_lag_override_means_no_lag() -> None:
+    from mavquad.plant import closed_loop_poles
+
+    k = _k_axes([(0.2, 0.05), (0.15, 0.04), (0.3, 0.09)])
+    got = closed_loop_poles(k, BB, FlownPlant(0.02, 0.0), lag_s=np.zeros(0))[0]
+    a, bm = _hand_matrices(BB, None, (0, 0), "gyro")
+    assert got.size == 6
+    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(np.linalg.eigvals(
+        a - bm @ k)), atol=1e-9)
+
+
+def test_real_poles_come_back_complex() -> None:
+    """Over-damped lag-free axes: every pole is real, LAPACK returns a float array, and the
+    documented result is still complex."""
+    from mavquad.plant import closed_loop_poles
+
+    k = _k_axes([(2 / BB[0], 3 / BB[0]), (6 / BB[1], 5 / BB[1]), (12 / BB[2], 7 / BB[2])])
+    got = closed_loop_poles(k, BB, FlownPlant.ideal())
+    assert got.dtype == np.complex128
+    np.testing.assert_allclose(got[0].real, [-4, -3, -3, -2, -2, -1], atol=1e-9)
+
+
+def test_real_parts_equal_to_1e9_are_ordered_by_imaginary_part() -> None:
+    """Roll -1.0000000003 +- 2i and pitch -1 +- 2i (s^2 + 2 sigma s + sigma^2 + 4 per axis):
+    real parts within 1e-9 count as equal, so both -2i poles come before both +2i ones."""
+    from mavquad.plant import closed_loop_poles
+
+    sig = 1.0000000003
+    k = _k_axes([((sig * sig + 4) / BB[0], 2 * sig / BB[0]), (5 / BB[1], 2 / BB[1]),
+                 (50 / BB[2], 15 / BB[2])])
+    got = closed_loop_poles(k, BB, FlownPlant.ideal())[0]
+    np.testing.assert_allclose(got[:2], [-10.0, -5.0], atol=1e-9)  # yaw: s^2 + 15 s + 50
+    np.testing.assert_allclose(got[2:].imag, [-2, -2, 2, 2], atol=1e-9)
+    assert abs(got[2].real - got[3].real) == pytest.approx(3e-10, rel=1e-3)
+
+
+def test_equivalent_coefficients_broadcast_a_batch_of_any_argument() -> None:
+    """A batch only in k_rate, then only in b: each member by hand (np.polymul of the axes)."""
+    from mavquad.plant import equivalent_coefficients
+
+    ka = np.array([8.0, 6.0, 5.0]) / BB
+    krs = np.array([[4.0, 5.0, 6.0], [3.0, 2.0, 1.0]]) / BB
+    got = equivalent_coefficients(ka, krs, BB, None)
+    assert got.shape == (2, 7)
+    for j in range(2):
+        axes = [[1.0, BB[i] * krs[j, i], BB[i] * ka[i]] for i in range(3)]
+        np.testing.assert_allclose(got[j], np.polymul(np.polymul(axes[0], axes[1]), axes[2]),
+                                   rtol=1e-12)
+    bs = np.array([BB, 2 * BB, 3 * BB])
+    got = equivalent_coefficients(ka, krs[0], bs, None)
+    assert got.shape == (3, 7)
+    for j in range(3):
+        axes = [[1.0, bs[j, i] * krs[0, i], bs[j, i] * ka[i]] for i in range(3)]
+        np.testing.assert_allclose(got[j], np.polymul(np.polymul(axes[0], axes[1]), axes[2]),
+                                   rtol=1e-12)
