@@ -68,6 +68,8 @@ test-under-load: $(STAMP)
 # Results and cache per module in mutants/<stem>/ (`rm -rf mutants` for a fresh count).
 MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py \
 	mavquad/certify.py mavquad/verdict.py mavquad/plant.py mavquad/spread.py mavquad/flown.py \
+	mavquad/axisfit.py mavquad/flownid.py mavquad/identify.py mavquad/model.py \
+	mavquad/airframe.py mavquad/response.py mavquad/stacks.py mavquad/_checks.py \
 	sitl_bridge/gains.py
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
