@@ -62,6 +62,9 @@ def test_box_search_goes_as_fig2_says(name: str) -> None:
     assert hi - lo <= 1e-3 * hi  # the tolerance, relative
     assert res.half_width == lo
     assert res.iterations == len(h)
+    np.testing.assert_array_equal(res.centre, c)
+    np.testing.assert_allclose(res.lo, c * (1 - lo), rtol=1e-15)
+    np.testing.assert_allclose(res.hi, c * (1 + lo), rtol=1e-15)
     _verdicts_are_kharitonovs(c, h)
 
 
