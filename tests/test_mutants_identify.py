@@ -220,3 +220,44 @@ def test_window_and_its_minimum_inside_identify() -> None:
     assert identify_poles(zeros, 0.01, reps=2, snr=1.0).samples == 100 - 6
     short = np.vstack([resp[:10]] + [noise] * 10)  # loud for 10 rows only
     assert identify_poles(short, 0.01, reps=2).samples == (2 + 4 + 20) - 6  # the minimum
+
+
+def test_segment_noise_level_from_its_last_third() -> None:
+    from mavquad.identify import _noise_level
+
+    # rows 0-21 alternate +-10, rows 22-32 (the last third, from 2 * 33 // 3) +-1: ten first
+    # differences of +-2, mean 0, so their std is exactly 2 and the level 2 / sqrt 2
+    seg = np.concatenate([10.0 * ALT[:22], ALT[:11]])[:, None]
+    np.testing.assert_allclose(_noise_level(seg), [np.sqrt(2.0)], rtol=1e-14)
+    # 10 rows: the last 4 (from 2 * 10 // 3 = 6), differences [2, -2, 2] or the negatives:
+    # std sqrt(32 / 9) = 4 sqrt 2 / 3, so the level is exactly 4 / 3
+    np.testing.assert_allclose(_noise_level(ALT[:10, None]), [4.0 / 3.0], rtol=1e-14)
+    np.testing.assert_array_equal(_noise_level(ALT[:9, None]), [0.0])  # a tail of 3 rows
+
+
+def test_input_blocks_keep_each_axis_to_its_own_inputs() -> None:
+    """Block A is driven by input 0; input 1 is block A's own angle, known to block B only.
+    Given to block A as well, it would duplicate a regressor and the estimate of A's
+    transition would split between the two (a pseudo-inverse): poles off."""
+    from scipy.linalg import expm
+
+    from mavquad.identify import identify_poles
+
+    dt, n = 0.01, 400
+    a_a = np.array([[0.0, 1.0], [-8.0, -4.0]])  # -2 +- 2i
+    a_b = np.array([[0.0, 1.0], [-15.0, -8.0]])  # -3, -5
+    aug = np.zeros((3, 3))
+    aug[:2, :2], aug[1, 2] = a_a, 1.0
+    phi = expm(aug * dt)  # zero-order hold of u0 on block A's rate
+    ad_b = expm(a_b * dt)
+    u0 = np.random.default_rng(5).standard_normal(n)
+    xa, xb = np.zeros((n, 2)), np.zeros((n, 2))
+    xa[0], xb[0] = [0.3, 0.0], [-0.2, 0.1]
+    for k in range(n - 1):
+        xa[k + 1] = phi[:2, :2] @ xa[k] + phi[:2, 2] * u0[k]
+        xb[k + 1] = ad_b @ xb[k]
+    x = np.hstack([xa, xb])
+    u = np.column_stack([u0, xa[:, 0]])
+    res = identify_poles([x], dt, state_blocks=[(0, 1), (2, 3)], inputs=[u],
+                         input_blocks=[(0,), (1,)], horizon_s=0.0, snr=0, reps=2)
+    np.testing.assert_allclose(res.poles, [-5.0, -3.0, -2 - 2j, -2 + 2j], atol=1e-6)
