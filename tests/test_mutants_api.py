@@ -62,3 +62,26 @@ def test_spread_ok_means_no_violation() -> None:
 
     assert spread(0).ok
     assert not spread(1).ok
+
+
+def test_write_atomic_writes_beside_the_target(tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """The temporary file is made in the target's folder (a rename across file systems
+    would fail), never in the system's temporary folder, which is made unusable here."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no such folder"))
+    target = tmp_path / "out" / "design.json"
+    write_atomic(target, "{}")
+    assert target.read_text(encoding="utf-8") == "{}"
+
+
+def test_audit_paper_audits_the_airframe_given() -> None:
+    from mavquad.airframe import Airframe
+    from mavquad.api import audit_paper
+    from mavquad.audit import run_audit
+
+    assert [c.to_dict() for c in audit_paper()] == [c.to_dict() for c in run_audit()]
+    other = Airframe(**{**Airframe.paper().to_dict(), "ixx_kg_m2": 9e-5, "iyy_kg_m2": 9e-5})
+    assert [c.to_dict() for c in audit_paper(other)] == [c.to_dict() for c in run_audit(other)]
+    assert [c.to_dict() for c in audit_paper(other)] != [c.to_dict() for c in audit_paper()]
