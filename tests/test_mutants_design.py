@@ -133,3 +133,25 @@ def test_hash_is_sha256_of_the_canonical_json() -> None:
     changed = _doc()
     changed["gamma"] = -3.5
     assert design_hash(changed) != design_hash(DOC)
+
+
+def test_the_optional_pieces_are_read_when_present() -> None:
+    """The reference design has no fixed gains, the default b convention, the paper's
+    layout and a symmetric q box: a document with each of them otherwise."""
+    doc = _doc()
+    doc["fixed"] = {"k3": 0.5}
+    doc["b_convention"] = "unit_arm"
+    layout = [["k2", "k1", None, None, None, None], [None, None, "k4", "k3", None, None],
+              [None, None, None, None, "k6", "k5"]]
+    doc["structure"] = layout
+    doc["uncertainty"]["q_bounds"] = [[-0.6, 0.5], [-0.3, 0.4]]
+    doc["K"] = [[int(round(v * 1000)) for v in row] for row in doc["K"]]  # integers
+    d = design_from_dict(doc)
+    assert d.k.dtype == np.float64
+    np.testing.assert_array_equal(d.k, np.array(doc["K"], dtype=float))
+    assert d.structure.layout == tuple(tuple(r) for r in layout)
+    assert d.uncertainty.q_bounds == ((-0.6, 0.5), (-0.3, 0.4))
+    spec = d.spec()
+    assert spec.fixed == {"k3": 0.5}
+    assert spec.convention == "unit_arm"
+    assert spec.structure.layout == tuple(tuple(r) for r in layout)
