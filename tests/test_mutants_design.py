@@ -137,7 +137,8 @@ def test_hash_is_sha256_of_the_canonical_json() -> None:
 
 def test_the_optional_pieces_are_read_when_present() -> None:
     """The reference design has no fixed gains, the default b convention, the paper's
-    layout and a symmetric q box: a document with each of them otherwise."""
+    layout, a symmetric q box, no delay and no arm uncertainty: a document with each of them
+    otherwise."""
     doc = _doc()
     doc["fixed"] = {"k3": 0.5}
     doc["b_convention"] = "unit_arm"
@@ -146,7 +147,11 @@ def test_the_optional_pieces_are_read_when_present() -> None:
     doc["structure"] = layout
     doc["uncertainty"]["q_bounds"] = [[-0.6, 0.5], [-0.3, 0.4]]
     doc["K"] = [[int(round(v * 1000)) for v in row] for row in doc["K"]]  # integers
+    doc["plant"]["delay_periods"] = 1
+    doc["physical"]["arm_rel"] = 0.02
     d = design_from_dict(doc)
+    assert d.plant.delay_periods == 1
+    assert d.physical.arm_rel == 0.02
     assert d.k.dtype == np.float64
     np.testing.assert_array_equal(d.k, np.array(doc["K"], dtype=float))
     assert d.structure.layout == tuple(tuple(r) for r in layout)
