@@ -577,3 +577,14 @@ def test_the_root_counts_are_taken_at_the_centre_of_the_q_box() -> None:
                                                        LAM_NOM)))
     zero_product = _certify(_point_box(g), bb, lb, q_bounds=np.array([[0.0, 0.0], [3.0, 3.0]]))
     assert zero_product.passed, zero_product.reason
+
+
+def test_a_residue_right_of_the_retained_pole_stays_a_residue() -> None:
+    # a grid point at -1, right of the retained -3: the sampled loop's poles (python-control)
+    # are -3, -1 and the lag's; -3 is the retained one, -1 and the lag pole the residues
+    plant = FlownPlant()
+    (ka, kr, res), = axis_options(B[0], plant, None, None, (complex(-3),), np.array([-1.0]))[0]
+    left = _matches(_axis_poles(B[0], ka, kr, plant), (complex(-3),), 1e-6)
+    assert sorted(z.real for z in res) == pytest.approx(sorted(z.real for z in left), abs=1e-6)
+    assert any(abs(z + 1.0) < 1e-6 for z in res)
+    assert all(abs(z + 3.0) > 1e-3 for z in res)
