@@ -588,3 +588,24 @@ def test_a_residue_right_of_the_retained_pole_stays_a_residue() -> None:
     assert sorted(z.real for z in res) == pytest.approx(sorted(z.real for z in left), abs=1e-6)
     assert any(abs(z + 1.0) < 1e-6 for z in res)
     assert all(abs(z + 3.0) > 1e-3 for z in res)
+
+
+@pytest.mark.parametrize("q_bounds", [
+    [[-0.5, 0.1], [-0.4, 0.2]],  # products 0.2, -0.1, -0.04, 0.02: low-low the largest
+    [[-0.5, 0.1], [-0.1, 0.4]],  # products 0.05, -0.2, -0.01, 0.04: low-high the smallest
+])
+def test_the_q_product_range_takes_every_corner(q_bounds: list[list[float]]) -> None:
+    """Each corner product in turn is the only extreme of q1 q2 over the box: the
+    certificate must equal the one on a box of q1 alone spanning those products (q2 = 1)."""
+    g = _retaining_gains()
+    box = {n: (v * 0.998, v * 1.002) for n, v in g.items()}
+    bb = np.column_stack([B, B])
+    lb = np.column_stack([LAM_NOM, LAM_NOM])
+    qb = np.array(q_bounds)
+    products = [qb[0, i] * qb[1, j] for i in (0, 1) for j in (0, 1)]
+    same = np.array([[min(products), max(products)], [1.0, 1.0]])
+    first = _certify(box, bb, lb, q_bounds=qb)
+    second = _certify(box, bb, lb, q_bounds=same)
+    assert (first.passed, first.segments, first.vertices) == (second.passed, second.segments,
+                                                              second.vertices)
+    assert first.min_margin == pytest.approx(second.min_margin, rel=1e-12)
