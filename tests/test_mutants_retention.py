@@ -866,3 +866,23 @@ def test_vertex_box_ok_is_strict_on_the_circle_and_on_the_gamma_line() -> None:
                                     uncertainty=point), gains, {}) is False
     assert vertex_box_ok(DesignSpec(one, desired=(-3.5,), gamma=-7.9999999, radius=0.5,
                                     uncertainty=point), gains, {}) is True
+
+
+def test_flown_judge_keeps_the_hold_margin_from_the_gamma_line() -> None:
+    # band margin 0.001: the free axes' first residues sit 0.001 left of gamma -2 on the
+    # sampled plant; on the continuous equivalent (LAPACK, 9 states) one is at about -2.0005,
+    # inside the hold margin ZOH_MARGIN_FLOOR of the gamma line: refused
+    spec = _flown_spec(desired=PAIR, gamma=-2.0, radius=0.5, band_margin=0.001,
+                       physical=PhysicalSet(),
+                       uncertainty=UncertaintySet("gyro", ((0.0, 0.0), (0.0, 0.0))))
+    gains: dict[str, float] = {}
+    for i, axis_plans in enumerate(plan_axes(spec)[0]):
+        gains[f"k{2 * i + 1}"], gains[f"k{2 * i + 2}"] = (axis_plans[0].k_angle,
+                                                          axis_plans[0].k_rate)
+    lam = np.full(3, 1 / 0.022)
+    poles = np.linalg.eigvals(_closed_loop(spec.uncertainty, np.zeros(2), _k_matrix(gains), B,
+                                           lam))
+    residue = max(z.real for z in poles if min(abs(z - d) for d in PAIR) > 0.5)
+    assert -2.0 - ZOH_MARGIN_FLOOR < residue < -2.0
+    assert not _box_ok_by_eigenvalues(spec, gains, 0.0, [(B, lam)], margin=ZOH_MARGIN_FLOOR)
+    assert vertex_box_ok(spec, gains, {}) is False
