@@ -206,3 +206,55 @@ def test_value_and_std_by_name() -> None:
     assert f.value("b") == -2.0
     assert f.std("a") == 2.0
     assert f.std("b") == 0.0  # a negative rounding residue is not a complex sigma
+
+
+def _known_input_data(n: int, seed: int = 21) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.choice([-1.0, 1.0], n // 2 + 1), 2)[:n] * 1e-4
+    y = _flight(0.02, 3000.0, u, x0=(0.1, 0.2, 0.0))
+    return y + 1e-9 * rng.standard_normal(y.shape), u
+
+
+def test_the_smallest_accepted_fit_and_segment() -> None:
+    """50 samples are enough (49 are refused above); a last segment of exactly 10 samples is
+    accepted; a start at -20 lies outside the samples even though the piece is long."""
+    y, u = _known_input_data(50)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.samples == 50
+    y, u = _known_input_data(300)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u, segment_starts=[290])
+    assert f.names[-3:] == ("theta0_1", "omega0_1", "a0_1")
+    with pytest.raises(DesignInputError, match="^segments must lie within the samples"):
+        fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u, segment_starts=[-20])
+
+
+def test_a_coupling_that_never_moved_is_fitted_as_zero() -> None:
+    """An all-zero other rate gives q a zero column: it is solved as 0, the rest unharmed."""
+    y, u = _known_input_data(600)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 other_rate_rad_s=np.zeros(600))
+    assert f.value("q") == 0.0
+    assert f.value("beta") == pytest.approx(3000.0, rel=1e-5)
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5)
+
+
+def test_three_segments_each_with_its_own_initial_state() -> None:
+    rng = np.random.default_rng(22)
+    parts, us = [], []
+    x0s = [(0.1, 0.0, 0.0), (-0.2, 0.3, 0.1), (0.05, -0.4, -0.2)]
+    for n, x0 in zip((300, 200, 252), x0s, strict=True):
+        u = np.repeat(rng.choice([-1.0, 1.0], n // 4), 4) * 1e-4
+        parts.append(_flight(0.02, 3000.0, u, x0=x0))
+        us.append(u)
+    y = np.vstack(parts) + 1e-9 * rng.standard_normal((752, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=np.concatenate(us),
+                 segment_starts=[300, 500])
+    assert f.value("beta") == pytest.approx(3000.0, rel=1e-5)
+    for si, x0 in enumerate(x0s):
+        sfx = "" if si == 0 else f"_{si}"
+        for name, v in zip(("theta0", "omega0", "a0"), x0, strict=True):
+            assert f.value(name + sfx) == pytest.approx(v, rel=1e-5, abs=1e-7), name + sfx
+    assert f.noise[0] < 1e-8  # the residual of each segment is noise alone
+    assert f.noise[1] < 1e-8
+    assert f.cov.shape == (12, 12)
+    assert np.all(np.diag(f.cov) >= 0)
