@@ -258,3 +258,27 @@ def test_three_segments_each_with_its_own_initial_state() -> None:
     assert f.noise[1] < 1e-8
     assert f.cov.shape == (12, 12)
     assert np.all(np.diag(f.cov) >= 0)
+
+
+def test_a_flight_that_never_moved_fits_a_zero_gain() -> None:
+    """Angle and rate exactly 0 under a non-zero command: their noise levels are 0 and are
+    floored (1e-9, then 1e-12), not divided by: every linear parameter is exactly 0."""
+    u = np.repeat(np.random.default_rng(1).choice([-1.0, 1.0], 50), 4) * 1e-4
+    f = fit_axis(np.zeros(200), np.zeros(200), 0.004, mode="known_input", command=u)
+    assert np.all(np.isfinite(f.values))
+    assert f.value("beta") == 0.0
+    assert f.value("d") == 0.0
+    assert f.noise == (1e-12, 1e-12)
+
+
+def test_a_starting_lag_outside_the_search_range_is_clipped_into_it() -> None:
+    phi, gam = _zoh(0.02, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(600):
+        ys.append(x[:2].copy())
+        x = acl @ x
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=1.0)  # > 0.3 s
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-4)
