@@ -63,14 +63,16 @@ def test_regress_gains_recovers_k_and_measures_what_is_not_linear() -> None:
     np.testing.assert_allclose(got, k, rtol=1e-10, atol=1e-12)
     assert rel < 1e-12
     # a residual orthogonal to every state column is left untouched by least squares
-    v = np.zeros((200, 3))
-    v[17, 1] = 0.5
-    v[:, 2] = rng.standard_normal(200) * 0.1
-    r = v - x @ np.linalg.pinv(x) @ v
-    got, rel = regress_gains(x, u + r)
-    np.testing.assert_allclose(got, k, rtol=1e-9, atol=1e-10)
-    rms = np.sqrt(np.mean((u + r) ** 2, axis=0))
-    assert rel == pytest.approx(float(np.max(np.max(np.abs(r), axis=0) / rms)), rel=1e-9)
+    # (commands of a real airframe are ~1e-4 N: an RMS far below 1 is divided by, too)
+    for scale in (1.0, 1e-4):
+        v = np.zeros((200, 3))
+        v[17, 1] = 0.5 * scale
+        v[:, 2] = rng.standard_normal(200) * 0.1 * scale
+        r = v - x @ np.linalg.pinv(x) @ v
+        got, rel = regress_gains(x, u * scale + r)
+        np.testing.assert_allclose(got, k * scale, rtol=1e-9, atol=1e-10 * scale)
+        rms = np.sqrt(np.mean((u * scale + r) ** 2, axis=0))
+        assert rel == pytest.approx(float(np.max(np.max(np.abs(r), axis=0) / rms)), rel=1e-9)
     # an axis that never commanded anything: its RMS 0 is taken as 1 (no 0 / 0)
     k0 = k.copy()
     k0[0] = 0.0
