@@ -71,7 +71,7 @@ def test_the_inflation_factor_is_the_bartlett_sum_of_the_autocorrelation() -> No
     rng = np.random.default_rng(5)
     for r in (np.cumsum(rng.standard_normal(400)) * 0.1,  # strongly coloured
               (-1.0) ** np.arange(300) + 0.01 * rng.standard_normal(300),  # anti-correlated
-              rng.standard_normal(60)):  # short: only n / 4 = 15 lags
+              np.cumsum(rng.standard_normal(60))):  # short: only n / 4 = 15 lags
         c = r - r.mean()
         n = c.size
         acf = np.correlate(c, c, "full")[n - 1:] / (c @ c)
@@ -282,3 +282,29 @@ def test_a_starting_lag_outside_the_search_range_is_clipped_into_it() -> None:
     y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=1.0)  # > 0.3 s
     assert f.value("tau_s") == pytest.approx(0.02, rel=1e-4)
+
+
+def test_sigma_noise_and_snr_are_honest_on_noisy_flights_of_known_truth() -> None:
+    """16 known-input flights with white noise of known levels (angle 1e-4 rad, rate 2e-3
+    rad/s): the RMS of error / sigma is near 1 for tau, beta and d (a wrong covariance misses
+    by a large factor), the noise levels are the ones added, and the SNR is the true rate's
+    RMS over the rate noise."""
+    rng = np.random.default_rng(31)
+    sig_th, sig_om = 1e-4, 2e-3
+    truth = {"tau_s": 0.02, "beta": 3000.0, "d": 0.05}
+    z: dict[str, list[float]] = {k: [] for k in truth}
+    for j in range(16):
+        u = np.repeat(rng.choice([-1.0, 1.0], 100), 3) * 1e-4
+        clean = _flight(0.02, 3000.0, u, d=0.05, x0=(0.05, 0.1, 0.0))
+        y = clean + rng.standard_normal(clean.shape) * [sig_th, sig_om]
+        f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+        for k, v in truth.items():
+            z[k].append((f.value(k) - v) / f.std(k))
+        if j == 0:
+            assert f.noise[0] == pytest.approx(sig_th, rel=0.15)
+            assert f.noise[1] == pytest.approx(sig_om, rel=0.15)
+            assert f.inflation == pytest.approx(1.0, abs=0.5)
+            want_snr = np.sqrt(np.mean(clean[:, 1] ** 2)) / sig_om
+            assert f.snr == pytest.approx(want_snr, rel=0.15)
+    for k in truth:
+        assert 0.5 < np.sqrt(np.mean(np.square(z[k]))) < 1.6, k
