@@ -211,3 +211,64 @@ def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: st
     args.update(kwargs)
     with pytest.raises(DesignInputError, match=message):
         identify_flown(**args)  # type: ignore[arg-type]
+
+
+def _poles_at(theta: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Poles of the coupled sampled loop at theta = (tau, beta) per axis, then q1, q2."""
+    a = np.zeros((9, 9))
+    bm = np.zeros((9, 3))
+    for i in range(3):
+        tau, beta = theta[2 * i], theta[2 * i + 1]
+        a[2 * i, 2 * i + 1] = 1.0
+        a[2 * i + 1, 6 + i] = beta
+        a[6 + i, 6 + i] = -1 / tau
+        bm[6 + i, i] = 1 / tau
+    a[1, 3], a[3, 1] = theta[6], theta[7]
+    aug = np.zeros((12, 12))
+    aug[:9, :9], aug[:9, 9:] = a * DT, bm * DT
+    e = expm(aug)
+    kfull = np.hstack([k, np.zeros((3, 3))])
+    return np.log(np.linalg.eigvals(e[:9, :9] - e[:9, 9:] @ kfull).astype(complex)) / DT
+
+
+def test_pole_sigma_is_the_delta_method_over_the_fits_covariances() -> None:
+    """sigma of each pole = sqrt(J C J^T) over (Re, Im), with C block diagonal from the axis
+    fits' own covariances of (tau, beta) and of q, and J by central differences of the
+    eigenvalues of the hand-built loop (not ``closed_loop_poles``), poles matched by nearness."""
+    rng = np.random.default_rng(6)
+    k = _gains()
+    n = 1500
+    exc = np.repeat(rng.choice([-1.0, 1.0], (n // 5, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, n, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc)
+    xs = xs + rng.standard_normal(xs.shape) * np.tile([2e-4, 3e-3], 3)
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k,
+                           inertia_kg_m2=INERTIA)
+    fits = ident.fits
+    names = [("tau_s", "beta")] * 3
+    theta = np.array([fits[i].value(nm) for i in range(3) for nm in names[i]]
+                     + [fits[0].value("q"), fits[1].value("q")])
+    cov = np.zeros((8, 8))
+    for i in range(3):
+        ix = [fits[i].names.index(nm) for nm in names[i]]
+        cov[2 * i:2 * i + 2, 2 * i:2 * i + 2] = fits[i].cov[np.ix_(ix, ix)]
+    cov[6, 6] = fits[0].std("q") ** 2
+    cov[7, 7] = fits[1].std("q") ** 2
+    p0 = _poles_at(theta, k)
+    np.testing.assert_allclose(np.sort_complex(ident.poles), np.sort_complex(p0), atol=1e-6)
+    jac = np.zeros((9, 2, 8))
+    for j in range(8):
+        h = 1e-6 * abs(theta[j])
+        up, dn = theta.copy(), theta.copy()
+        up[j] += h
+        dn[j] -= h
+        pu, pd = _poles_at(up, k), _poles_at(dn, k)
+        for m, p in enumerate(p0):
+            d = (pu[np.argmin(np.abs(pu - p))] - pd[np.argmin(np.abs(pd - p))]) / (2 * h)
+            jac[m, :, j] = d.real, d.imag
+    var = np.einsum("mik,kl,mil->m", jac, cov, jac)
+    for m, p in enumerate(p0):
+        i = int(np.argmin(np.abs(ident.poles - p)))
+        assert ident.sigma[i] == pytest.approx(np.sqrt(var[m]), rel=1e-3), p
+        np.testing.assert_allclose(ident.cov[i], jac[m] @ cov @ jac[m].T, rtol=2e-3,
+                                   atol=2e-3 * var[m])
+    assert np.all(ident.sigma > 0)
