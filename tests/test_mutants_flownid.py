@@ -18,7 +18,7 @@ DT = 0.004
 B = np.array([3838.4, 3838.4, 2894.6])
 TAU = np.array([0.02, 0.025, 0.03])
 Q = (0.3, -0.2)  # roll rate gets q1 * pitch rate, pitch rate gets q2 * roll rate ("gyro")
-INERTIA = (0.0082, 0.0082, 0.0149)
+INERTIA = (0.0082, 0.0095, 0.0149)  # distinct: every rate product is non-zero
 
 
 def _euler_rates(x: np.ndarray) -> np.ndarray:
@@ -82,9 +82,10 @@ def test_regress_gains_recovers_k_and_measures_what_is_not_linear() -> None:
 
 
 def test_match_follows_the_reference_greedily_each_taken_once() -> None:
-    ref = np.array([-1 + 1j, -1 - 1j, -5.0, -5.1])
-    new = np.array([-5.09, -1.01 - 1j, -4.99, -0.99 + 1.01j])
-    np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -4.99, -5.09])
+    ref = np.array([-1 + 1j, -1 - 1j, -5.0, -5.05])
+    new = np.array([-5.2, -1.01 - 1j, -5.01, -0.99 + 1.01j])
+    # -5.05 is nearest to -5.01, but -5.0 took it first: it gets -5.2
+    np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -5.01, -5.2])
 
 
 def _hand_loop(k: np.ndarray, coupled: bool = True
@@ -118,8 +119,8 @@ def _hand_loop(k: np.ndarray, coupled: bool = True
     return phi, gam, np.log(z) / DT
 
 
-def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None
-         ) -> tuple[np.ndarray, np.ndarray]:
+def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None,
+         rigid: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """States and commands: u = -K x + excitation, held; the gyroscopic coupling, the rigid
     body's rate products and the Euler-rate excess enter as inputs held over each period
     (what the fit models)."""
@@ -131,8 +132,9 @@ def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None
         s = x[:6]
         u = -k @ s + (0 if excitation is None else excitation[j])
         p, q, r = s[1], s[3], s[5]
-        acc = [-(izz - iyy) * q * r / ixx + Q[0] * q, -(ixx - izz) * p * r / iyy + Q[1] * p,
-               -(iyy - ixx) * p * q / izz]
+        on = 1.0 if rigid else 0.0  # without the rigid body's rate products
+        acc = [-on * (izz - iyy) * q * r / ixx + Q[0] * q,
+               -on * (ixx - izz) * p * r / iyy + Q[1] * p, -on * (iyy - ixx) * p * q / izz]
         kin = _euler_rates(s[None])[0] - s[[1, 3, 5]]
         xs[j], us[j] = s, u
         x = phi @ x + gam @ np.concatenate([u, acc, kin])
@@ -272,3 +274,15 @@ def test_pole_sigma_is_the_delta_method_over_the_fits_covariances() -> None:
         np.testing.assert_allclose(ident.cov[i], jac[m] @ cov @ jac[m].T, rtol=2e-3,
                                    atol=2e-3 * var[m])
     assert np.all(ident.sigma > 0)
+
+
+def test_without_inertia_no_rate_products_are_modelled() -> None:
+    """A plant without the rate products, identified without inertias: the poles exact."""
+    rng = np.random.default_rng(7)
+    k = _gains()
+    exc = np.repeat(rng.choice([-1.0, 1.0], (200, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, 1000, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc, rigid=False)
+    xs = xs + 1e-10 * rng.standard_normal(xs.shape)
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k)
+    for p in _hand_loop(k)[2]:
+        assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
