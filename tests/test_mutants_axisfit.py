@@ -71,7 +71,7 @@ def test_the_inflation_factor_is_the_bartlett_sum_of_the_autocorrelation() -> No
     rng = np.random.default_rng(5)
     for r in (np.cumsum(rng.standard_normal(400)) * 0.1,  # strongly coloured
               (-1.0) ** np.arange(300) + 0.01 * rng.standard_normal(300),  # anti-correlated
-              rng.standard_normal(60)):  # short: only n / 4 = 15 lags
+              np.cumsum(rng.standard_normal(60))):  # short: only n / 4 = 15 lags
         c = r - r.mean()
         n = c.size
         acf = np.correlate(c, c, "full")[n - 1:] / (c @ c)
@@ -206,3 +206,105 @@ def test_value_and_std_by_name() -> None:
     assert f.value("b") == -2.0
     assert f.std("a") == 2.0
     assert f.std("b") == 0.0  # a negative rounding residue is not a complex sigma
+
+
+def _known_input_data(n: int, seed: int = 21) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.choice([-1.0, 1.0], n // 2 + 1), 2)[:n] * 1e-4
+    y = _flight(0.02, 3000.0, u, x0=(0.1, 0.2, 0.0))
+    return y + 1e-9 * rng.standard_normal(y.shape), u
+
+
+def test_the_smallest_accepted_fit_and_segment() -> None:
+    """50 samples are enough (49 are refused above); a last segment of exactly 10 samples is
+    accepted; a start at -20 lies outside the samples even though the piece is long."""
+    y, u = _known_input_data(50)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.samples == 50
+    y, u = _known_input_data(300)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u, segment_starts=[290])
+    assert f.names[-3:] == ("theta0_1", "omega0_1", "a0_1")
+    with pytest.raises(DesignInputError, match="^segments must lie within the samples"):
+        fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u, segment_starts=[-20])
+
+
+def test_a_coupling_that_never_moved_is_fitted_as_zero() -> None:
+    """An all-zero other rate gives q a zero column: it is solved as 0, the rest unharmed."""
+    y, u = _known_input_data(600)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 other_rate_rad_s=np.zeros(600))
+    assert f.value("q") == 0.0
+    assert f.value("beta") == pytest.approx(3000.0, rel=1e-5)
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5)
+
+
+def test_three_segments_each_with_its_own_initial_state() -> None:
+    rng = np.random.default_rng(22)
+    parts, us = [], []
+    x0s = [(0.1, 0.0, 0.0), (-0.2, 0.3, 0.1), (0.05, -0.4, -0.2)]
+    for n, x0 in zip((300, 200, 252), x0s, strict=True):
+        u = np.repeat(rng.choice([-1.0, 1.0], n // 4), 4) * 1e-4
+        parts.append(_flight(0.02, 3000.0, u, x0=x0))
+        us.append(u)
+    y = np.vstack(parts) + 1e-9 * rng.standard_normal((752, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=np.concatenate(us),
+                 segment_starts=[300, 500])
+    assert f.value("beta") == pytest.approx(3000.0, rel=1e-5)
+    for si, x0 in enumerate(x0s):
+        sfx = "" if si == 0 else f"_{si}"
+        for name, v in zip(("theta0", "omega0", "a0"), x0, strict=True):
+            assert f.value(name + sfx) == pytest.approx(v, rel=1e-5, abs=1e-7), name + sfx
+    assert f.noise[0] < 1e-8  # the residual of each segment is noise alone
+    assert f.noise[1] < 1e-8
+    assert f.cov.shape == (12, 12)
+    assert np.all(np.diag(f.cov) >= 0)
+
+
+def test_a_flight_that_never_moved_fits_a_zero_gain() -> None:
+    """Angle and rate exactly 0 under a non-zero command: their noise levels are 0 and are
+    floored (1e-9, then 1e-12), not divided by: every linear parameter is exactly 0."""
+    u = np.repeat(np.random.default_rng(1).choice([-1.0, 1.0], 50), 4) * 1e-4
+    f = fit_axis(np.zeros(200), np.zeros(200), 0.004, mode="known_input", command=u)
+    assert np.all(np.isfinite(f.values))
+    assert f.value("beta") == 0.0
+    assert f.value("d") == 0.0
+    assert f.noise == (1e-12, 1e-12)
+
+
+def test_a_starting_lag_outside_the_search_range_is_clipped_into_it() -> None:
+    phi, gam = _zoh(0.02, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(600):
+        ys.append(x[:2].copy())
+        x = acl @ x
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=1.0)  # > 0.3 s
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-4)
+
+
+def test_sigma_noise_and_snr_are_honest_on_noisy_flights_of_known_truth() -> None:
+    """16 known-input flights with white noise of known levels (angle 1e-4 rad, rate 2e-3
+    rad/s): the RMS of error / sigma is near 1 for tau, beta and d (a wrong covariance misses
+    by a large factor), the noise levels are the ones added, and the SNR is the true rate's
+    RMS over the rate noise."""
+    rng = np.random.default_rng(31)
+    sig_th, sig_om = 1e-4, 2e-3
+    truth = {"tau_s": 0.02, "beta": 3000.0, "d": 0.05}
+    z: dict[str, list[float]] = {k: [] for k in truth}
+    for j in range(16):
+        u = np.repeat(rng.choice([-1.0, 1.0], 100), 3) * 1e-4
+        clean = _flight(0.02, 3000.0, u, d=0.05, x0=(0.05, 0.1, 0.0))
+        y = clean + rng.standard_normal(clean.shape) * [sig_th, sig_om]
+        f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+        for k, v in truth.items():
+            z[k].append((f.value(k) - v) / f.std(k))
+        if j == 0:
+            assert f.noise[0] == pytest.approx(sig_th, rel=0.15)
+            assert f.noise[1] == pytest.approx(sig_om, rel=0.15)
+            assert f.inflation == pytest.approx(1.0, abs=0.5)
+            want_snr = np.sqrt(np.mean(clean[:, 1] ** 2)) / sig_om
+            assert f.snr == pytest.approx(want_snr, rel=0.15)
+    for k in truth:
+        assert 0.5 < np.sqrt(np.mean(np.square(z[k]))) < 1.6, k

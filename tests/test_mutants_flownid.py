@@ -18,7 +18,7 @@ DT = 0.004
 B = np.array([3838.4, 3838.4, 2894.6])
 TAU = np.array([0.02, 0.025, 0.03])
 Q = (0.3, -0.2)  # roll rate gets q1 * pitch rate, pitch rate gets q2 * roll rate ("gyro")
-INERTIA = (0.0082, 0.0082, 0.0149)
+INERTIA = (0.0082, 0.0095, 0.0149)  # distinct: every rate product is non-zero
 
 
 def _euler_rates(x: np.ndarray) -> np.ndarray:
@@ -63,14 +63,16 @@ def test_regress_gains_recovers_k_and_measures_what_is_not_linear() -> None:
     np.testing.assert_allclose(got, k, rtol=1e-10, atol=1e-12)
     assert rel < 1e-12
     # a residual orthogonal to every state column is left untouched by least squares
-    v = np.zeros((200, 3))
-    v[17, 1] = 0.5
-    v[:, 2] = rng.standard_normal(200) * 0.1
-    r = v - x @ np.linalg.pinv(x) @ v
-    got, rel = regress_gains(x, u + r)
-    np.testing.assert_allclose(got, k, rtol=1e-9, atol=1e-10)
-    rms = np.sqrt(np.mean((u + r) ** 2, axis=0))
-    assert rel == pytest.approx(float(np.max(np.max(np.abs(r), axis=0) / rms)), rel=1e-9)
+    # (commands of a real airframe are ~1e-4 N: an RMS far below 1 is divided by, too)
+    for scale in (1.0, 1e-4):
+        v = np.zeros((200, 3))
+        v[17, 1] = 0.5 * scale
+        v[:, 2] = rng.standard_normal(200) * 0.1 * scale
+        r = v - x @ np.linalg.pinv(x) @ v
+        got, rel = regress_gains(x, u * scale + r)
+        np.testing.assert_allclose(got, k * scale, rtol=1e-9, atol=1e-10 * scale)
+        rms = np.sqrt(np.mean((u * scale + r) ** 2, axis=0))
+        assert rel == pytest.approx(float(np.max(np.max(np.abs(r), axis=0) / rms)), rel=1e-9)
     # an axis that never commanded anything: its RMS 0 is taken as 1 (no 0 / 0)
     k0 = k.copy()
     k0[0] = 0.0
@@ -80,9 +82,10 @@ def test_regress_gains_recovers_k_and_measures_what_is_not_linear() -> None:
 
 
 def test_match_follows_the_reference_greedily_each_taken_once() -> None:
-    ref = np.array([-1 + 1j, -1 - 1j, -5.0, -5.1])
-    new = np.array([-5.09, -1.01 - 1j, -4.99, -0.99 + 1.01j])
-    np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -4.99, -5.09])
+    ref = np.array([-1 + 1j, -1 - 1j, -5.0, -5.05])
+    new = np.array([-5.2, -1.01 - 1j, -5.01, -0.99 + 1.01j])
+    # -5.05 is nearest to -5.01, but -5.0 took it first: it gets -5.2
+    np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -5.01, -5.2])
 
 
 def _hand_loop(k: np.ndarray, coupled: bool = True
@@ -116,8 +119,8 @@ def _hand_loop(k: np.ndarray, coupled: bool = True
     return phi, gam, np.log(z) / DT
 
 
-def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None
-         ) -> tuple[np.ndarray, np.ndarray]:
+def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None,
+         rigid: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """States and commands: u = -K x + excitation, held; the gyroscopic coupling, the rigid
     body's rate products and the Euler-rate excess enter as inputs held over each period
     (what the fit models)."""
@@ -129,8 +132,9 @@ def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None
         s = x[:6]
         u = -k @ s + (0 if excitation is None else excitation[j])
         p, q, r = s[1], s[3], s[5]
-        acc = [-(izz - iyy) * q * r / ixx + Q[0] * q, -(ixx - izz) * p * r / iyy + Q[1] * p,
-               -(iyy - ixx) * p * q / izz]
+        on = 1.0 if rigid else 0.0  # without the rigid body's rate products
+        acc = [-on * (izz - iyy) * q * r / ixx + Q[0] * q,
+               -on * (ixx - izz) * p * r / iyy + Q[1] * p, -on * (iyy - ixx) * p * q / izz]
         kin = _euler_rates(s[None])[0] - s[[1, 3, 5]]
         xs[j], us[j] = s, u
         x = phi @ x + gam @ np.concatenate([u, acc, kin])
@@ -209,3 +213,76 @@ def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: st
     args.update(kwargs)
     with pytest.raises(DesignInputError, match=message):
         identify_flown(**args)  # type: ignore[arg-type]
+
+
+def _poles_at(theta: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Poles of the coupled sampled loop at theta = (tau, beta) per axis, then q1, q2."""
+    a = np.zeros((9, 9))
+    bm = np.zeros((9, 3))
+    for i in range(3):
+        tau, beta = theta[2 * i], theta[2 * i + 1]
+        a[2 * i, 2 * i + 1] = 1.0
+        a[2 * i + 1, 6 + i] = beta
+        a[6 + i, 6 + i] = -1 / tau
+        bm[6 + i, i] = 1 / tau
+    a[1, 3], a[3, 1] = theta[6], theta[7]
+    aug = np.zeros((12, 12))
+    aug[:9, :9], aug[:9, 9:] = a * DT, bm * DT
+    e = expm(aug)
+    kfull = np.hstack([k, np.zeros((3, 3))])
+    return np.log(np.linalg.eigvals(e[:9, :9] - e[:9, 9:] @ kfull).astype(complex)) / DT
+
+
+def test_pole_sigma_is_the_delta_method_over_the_fits_covariances() -> None:
+    """sigma of each pole = sqrt(J C J^T) over (Re, Im), with C block diagonal from the axis
+    fits' own covariances of (tau, beta) and of q, and J by central differences of the
+    eigenvalues of the hand-built loop (not ``closed_loop_poles``), poles matched by nearness."""
+    rng = np.random.default_rng(6)
+    k = _gains()
+    n = 1500
+    exc = np.repeat(rng.choice([-1.0, 1.0], (n // 5, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, n, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc)
+    xs = xs + rng.standard_normal(xs.shape) * np.tile([2e-4, 3e-3], 3)
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k,
+                           inertia_kg_m2=INERTIA)
+    fits = ident.fits
+    names = [("tau_s", "beta")] * 3
+    theta = np.array([fits[i].value(nm) for i in range(3) for nm in names[i]]
+                     + [fits[0].value("q"), fits[1].value("q")])
+    cov = np.zeros((8, 8))
+    for i in range(3):
+        ix = [fits[i].names.index(nm) for nm in names[i]]
+        cov[2 * i:2 * i + 2, 2 * i:2 * i + 2] = fits[i].cov[np.ix_(ix, ix)]
+    cov[6, 6] = fits[0].std("q") ** 2
+    cov[7, 7] = fits[1].std("q") ** 2
+    p0 = _poles_at(theta, k)
+    np.testing.assert_allclose(np.sort_complex(ident.poles), np.sort_complex(p0), atol=1e-6)
+    jac = np.zeros((9, 2, 8))
+    for j in range(8):
+        h = 1e-6 * abs(theta[j])
+        up, dn = theta.copy(), theta.copy()
+        up[j] += h
+        dn[j] -= h
+        pu, pd = _poles_at(up, k), _poles_at(dn, k)
+        for m, p in enumerate(p0):
+            d = (pu[np.argmin(np.abs(pu - p))] - pd[np.argmin(np.abs(pd - p))]) / (2 * h)
+            jac[m, :, j] = d.real, d.imag
+    var = np.einsum("mik,kl,mil->m", jac, cov, jac)
+    for m, p in enumerate(p0):
+        i = int(np.argmin(np.abs(ident.poles - p)))
+        assert ident.sigma[i] == pytest.approx(np.sqrt(var[m]), rel=1e-3), p
+        np.testing.assert_allclose(ident.cov[i], jac[m] @ cov @ jac[m].T, rtol=2e-3,
+                                   atol=2e-3 * var[m])
+    assert np.all(ident.sigma > 0)
+
+
+def test_without_inertia_no_rate_products_are_modelled() -> None:
+    """A plant without the rate products, identified without inertias: the poles exact."""
+    rng = np.random.default_rng(7)
+    k = _gains()
+    exc = np.repeat(rng.choice([-1.0, 1.0], (200, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, 1000, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc, rigid=False)
+    xs = xs + 1e-10 * rng.standard_normal(xs.shape)
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k)
+    for p in _hand_loop(k)[2]:
+        assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
