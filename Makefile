@@ -14,9 +14,18 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# Reinstall whenever pyproject.toml changes (the stamp is older than it).
+# Reinstall whenever pyproject.toml changes (the stamp is older than it). With uv (installed
+# into the venv from the package registry when it can be; INSTALLER=pip skips it) the install
+# takes 7-60 s instead of 105-180 s, bytecode compiled as pip does; without it, pip as before.
+INSTALLER ?= uv
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@if [ "$(INSTALLER)" = uv ] && $(BIN)/python -m pip install --quiet uv 2>/dev/null; then \
+		echo "$(BIN)/uv pip install --compile-bytecode -e '.[test]'"; \
+		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]'; \
+	else \
+		echo "$(BIN)/python -m pip install -e '.[test]'"; \
+		$(BIN)/python -m pip install --quiet -e '.[test]'; \
+	fi
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -45,7 +54,14 @@ unit: $(STAMP)
 realstack: $(STAMP)
 	$(BIN)/python -m pytest -m realstack
 
-test: lint typecheck unit
+# ruff and mypy run beside the parallel part of `make unit` (the cores wait on flights and
+# process start-ups there), their output printed once it ends; the target fails if any did.
+test: $(STAMP)
+	@rc=0; checks=$$(mktemp); \
+	{ $(MAKE) --no-print-directory lint typecheck >$$checks 2>&1; } & checks_pid=$$!; \
+	$(MAKE) --no-print-directory unit || rc=$$?; \
+	wait $$checks_pid || rc=$$?; \
+	echo "== make lint typecheck (run beside the tests):"; cat $$checks; rm -f $$checks; exit $$rc
 
 # `make test` while both cores are kept busy by two other processes (what a developer's
 # machine running a SITL and a flight looks like): the suite must pass so too. The hogs are

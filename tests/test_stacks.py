@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 
 from mavquad.airframe import Airframe
-from mavquad.design import default_spec
-from mavquad.retention import design_retention
+from mavquad.design import DesignResult, default_spec
 from mavquad.stacks import STACK_LIMITS
 from sitl_bridge.gains import check_ranges, k_to_params
 from sitl_bridge.params import definitions
@@ -24,10 +23,13 @@ def test_limits_are_the_bridge_parameter_ranges(stack: str) -> None:
         assert (defs[name].lo, defs[name].hi) == (lo, hi), name
 
 
-def test_px4_constrained_design_exports_within_px4_ranges() -> None:
+def test_px4_constrained_design_exports_within_px4_ranges(flown_design: DesignResult) -> None:
+    # the shared fixture is that design (`mavquad design --stack px4`): its retention step is
+    # design_retention(default_spec(paper, limits=px4)), deterministic, so not computed again
     af = Airframe.paper()
     spec = default_spec(af, limits=STACK_LIMITS["px4"])
-    ret = design_retention(spec)
+    assert flown_design.spec == spec
+    ret = flown_design.retention
     k = spec.structure.matrix([ret.gains[n] for n in spec.structure.names])
     # independent path: the bridge's own mapping and range check
     params = k_to_params(k, af, "px4")
