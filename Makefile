@@ -39,14 +39,19 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad sitl_bridge
 
-# Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
-# outcome depends on this machine's timing, one at a time. Both always run; the target fails
-# if either did. WORKERS=1 runs the first part in one process too. Both share one directory
+# Two runs: every test not marked `alone` on three xdist workers (more than the 2 cores: the
+# tests wait on real-time flights, process start-ups and sockets much of the time; worksteal
+# hands the long tail to idle workers), then the few whose outcome depends on this machine's
+# timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
+# first part in one process too. Both share one directory
 # (MAVQUAD_TEST_SHARED) where the designs the tests fly are computed once (tests/conftest.py).
-WORKERS ?= 2
+# The tests start many Python processes: where PYTHONDONTWRITEBYTECODE is set (as on
+# this machine) each would compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the
+# run writes their bytecode (to __pycache__/, ignored by git).
+WORKERS ?= 3
 unit: $(STAMP)
-	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; \
-	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
+	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; unset PYTHONDONTWRITEBYTECODE; \
+	$(BIN)/python -m pytest -n $(WORKERS) --dist worksteal -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
 	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	rm -rf $$shared; exit $$rc
 

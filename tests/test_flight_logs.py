@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -20,6 +21,7 @@ from sitl_procs import bridge, free_udp_port, running_sim
 from mavquad.design import design_from_dict
 from sitl_bridge.gains import k_to_params, params_to_k
 from sitl_bridge.link import mavlink
+from sitl_bridge.logcheck import LogError, read_log
 from sitl_bridge.record import Recorder
 
 
@@ -174,12 +176,18 @@ def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) ->
                                        "--record", str(path), "--flush-interval", "0.5"),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
-        deadline = time.monotonic() + 60  # start-up (imports, arming) varies with the load:
-        while not (path.exists() and path.stat().st_size > 0):  # its first chunk is the flight
-            assert time.monotonic() < deadline, "no recording within 60 s"
+        # until the file itself holds 4 s of flight state (250 Hz), read as check-log reads
+        # it: start-up (imports, arming) and how much of the flight a starved streamer
+        # receives vary with the load, so the test waits for the recording, not a clock
+        deadline = time.monotonic() + 60
+        flushed = 0
+        while flushed < 4.0 * 250:
+            assert time.monotonic() < deadline, f"{flushed} /state recorded within 60 s"
             assert proc.poll() is None
-            time.sleep(0.05)
-        time.sleep(6.0)  # the recording is open: about 6 s of real-time arming and flight
+            if path.exists() and path.stat().st_size > 0:
+                with contextlib.suppress(LogError):  # no complete chunk yet
+                    flushed = read_log(path).counts["/state"]
+            time.sleep(0.2)
         os.killpg(proc.pid, signal.SIGKILL)  # the streamer and its recorder child
         proc.wait(timeout=10)
     assert path.stat().st_size > 0
@@ -190,8 +198,10 @@ def test_sigkill_leaves_a_recoverable_file(design_json: Path, tmp_path: Path) ->
     assert "recovered" in chk.stderr
     info = run("log", "info", str(path))
     assert "NOT closed cleanly" in info.stdout
-    # about 5-6 s flown, at most about a second lost: most of the state is there
+    # nothing that was in the file before the kill is lost (the recovery reads every
+    # complete chunk), and most of the flight's state is there
     n_state = int([ln for ln in info.stdout.splitlines() if ln.startswith("/state")][0].split()[1])
+    assert n_state >= flushed
     assert n_state > 3.5 * 250
 
 

@@ -189,13 +189,30 @@ def test_sim_stops_cleanly_on_sigterm() -> None:
     assert "simulated" in sim.stdout
 
 
+def _until_armed(port: int, streamer: subprocess.Popen[str], timeout_s: float = 60.0) -> None:
+    """Until the vehicle on ``port`` says (HEARTBEAT) that the streamer armed it."""
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                     dialect="common")
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            assert time.monotonic() < deadline, "the streamer never armed the vehicle"
+            assert streamer.poll() is None, streamer.stderr.read() if streamer.stderr else ""
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+            hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                return
+    finally:
+        gcs.close()
+
+
 def test_streamer_stops_when_telemetry_goes_stale(design_json: Path) -> None:
     port = free_udp_port()
     with running_sim(port) as sim:
         streamer = subprocess.Popen(bridge("fly", "--design", str(design_json), "--connect",
                                            f"udpout:127.0.0.1:{port}", "--duration", "30"),
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
+        _until_armed(port, streamer)  # a busy machine takes a while to start the streamer
         sim.proc.kill()  # the vehicle vanishes mid-flight
         out, err = streamer.communicate(timeout=20)
     assert streamer.returncode == 4
