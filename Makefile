@@ -43,7 +43,9 @@ typecheck: $(STAMP)
 # tests wait on real-time flights, process start-ups and sockets much of the time; worksteal
 # hands the long tail to idle workers), then the few whose outcome depends on this machine's
 # timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
-# first part in one process too. Both share one directory
+# first part in one process too. The second part holds a machine-wide lock (flock, when the
+# machine has it): two `make unit` runs on one machine would otherwise share its timing and
+# PX4 / ArduPilot SITL's fixed ports. Both share one directory
 # (MAVQUAD_TEST_SHARED) where the designs the tests fly are computed once (tests/conftest.py).
 # The tests start many Python processes: where PYTHONDONTWRITEBYTECODE is set (as on
 # this machine) each would compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the
@@ -52,7 +54,8 @@ WORKERS ?= 3
 unit: $(STAMP)
 	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; unset PYTHONDONTWRITEBYTECODE; \
 	$(BIN)/python -m pytest -n $(WORKERS) --dist worksteal -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
-	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
+	alone=""; command -v flock >/dev/null && alone="flock $${TMPDIR:-/tmp}/mavquad-alone.lock"; \
+	$$alone $(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	rm -rf $$shared; exit $$rc
 
 # the real PX4 / ArduPilot SITL flights (#13): 14-25 min, one stack at a time
