@@ -18,6 +18,9 @@ def test_impairments_are_validated() -> None:
         Impairments(delay_ms=-1)
 
 
+# real time through a delaying relay: with three xdist workers, two suites and a CPU hog on the
+# machine the flight did not settle within 0.02 rad (0.03, 0.16 rad; 2 runs of 2); alone it does
+@pytest.mark.alone
 def test_offboard_flight_through_20_percent_loss_and_20ms_delay(design_json: Path,
                                                                  tmp_path: Path) -> None:
     vport, rport = free_udp_port(), free_udp_port()

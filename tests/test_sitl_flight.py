@@ -173,12 +173,13 @@ def test_watchdog_fails_safe_and_holds_level(design_json: Path) -> None:
 
 def test_fly_without_vehicle_exits_3(design_json: Path) -> None:
     port = free_udp_port()
-    t0 = time.monotonic()
-    out = fly(port, design_json, "--heartbeat-timeout", "1.5")
+    out = fly(port, design_json, "--heartbeat-timeout", "1.5")  # fails if it hangs 60 s
     assert out.returncode == 3
+    # the 1.5 s asked for, not the default (a wall-clock bound here failed under load: the
+    # process start-up alone took 20-25 s)
     assert "no heartbeat" in out.stderr
+    assert "within 1.5 s" in out.stderr, out.stderr
     assert "Traceback" not in out.stderr
-    assert time.monotonic() - t0 < 15
 
 
 def test_sim_stops_cleanly_on_sigterm() -> None:
