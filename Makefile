@@ -14,9 +14,18 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# Reinstall whenever pyproject.toml changes (the stamp is older than it).
+# Reinstall whenever pyproject.toml changes (the stamp is older than it). With uv (installed
+# into the venv from the package registry when it can be; INSTALLER=pip skips it) the install
+# takes 7-60 s instead of 105-180 s, bytecode compiled as pip does; without it, pip as before.
+INSTALLER ?= uv
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@if [ "$(INSTALLER)" = uv ] && $(BIN)/python -m pip install --quiet uv 2>/dev/null; then \
+		echo "$(BIN)/uv pip install --compile-bytecode -e '.[test]'"; \
+		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]'; \
+	else \
+		echo "$(BIN)/python -m pip install -e '.[test]'"; \
+		$(BIN)/python -m pip install --quiet -e '.[test]'; \
+	fi
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -30,22 +39,37 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad sitl_bridge
 
-# Two runs: every test not marked `alone` on both cores (pytest-xdist), then the few whose
-# outcome depends on this machine's timing, one at a time. Both always run; the target fails
-# if either did. WORKERS=1 runs the first part in one process too. Both share one directory
+# Two runs: every test not marked `alone` on three xdist workers (more than the 2 cores: the
+# tests wait on real-time flights, process start-ups and sockets much of the time; worksteal
+# hands the long tail to idle workers), then the few whose outcome depends on this machine's
+# timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
+# first part in one process too. The second part holds a machine-wide lock (flock, when the
+# machine has it): two `make unit` runs on one machine would otherwise share its timing and
+# PX4 / ArduPilot SITL's fixed ports. Both share one directory
 # (MAVQUAD_TEST_SHARED) where the designs the tests fly are computed once (tests/conftest.py).
-WORKERS ?= 2
+# The tests start many Python processes: where PYTHONDONTWRITEBYTECODE is set (as on
+# this machine) each would compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the
+# run writes their bytecode (to __pycache__/, ignored by git).
+WORKERS ?= 3
 unit: $(STAMP)
-	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; \
-	$(BIN)/python -m pytest -n $(WORKERS) -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
-	$(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
+	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; unset PYTHONDONTWRITEBYTECODE; \
+	$(BIN)/python -m pytest -n $(WORKERS) --dist worksteal -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
+	alone=""; command -v flock >/dev/null && alone="flock $${TMPDIR:-/tmp}/mavquad-alone.lock"; \
+	$$alone $(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
 	rm -rf $$shared; exit $$rc
 
 # the real PX4 / ArduPilot SITL flights (#13): 14-25 min, one stack at a time
 realstack: $(STAMP)
 	$(BIN)/python -m pytest -m realstack
 
-test: lint typecheck unit
+# ruff and mypy run beside the parallel part of `make unit` (the cores wait on flights and
+# process start-ups there), their output printed once it ends; the target fails if any did.
+test: $(STAMP)
+	@rc=0; checks=$$(mktemp); \
+	{ $(MAKE) --no-print-directory lint typecheck >$$checks 2>&1; } & checks_pid=$$!; \
+	$(MAKE) --no-print-directory unit || rc=$$?; \
+	wait $$checks_pid || rc=$$?; \
+	echo "== make lint typecheck (run beside the tests):"; cat $$checks; rm -f $$checks; exit $$rc
 
 # `make test` while both cores are kept busy by two other processes (what a developer's
 # machine running a SITL and a flight looks like): the suite must pass so too. The hogs are
