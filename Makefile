@@ -21,7 +21,9 @@ INSTALLER ?= uv
 $(STAMP): pyproject.toml | $(BIN)/python
 	@if [ "$(INSTALLER)" = uv ] && $(BIN)/python -m pip install --quiet uv 2>/dev/null; then \
 		echo "$(BIN)/uv pip install --compile-bytecode -e '.[test]'"; \
-		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]'; \
+		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]' \
+		|| { echo "uv failed: $(BIN)/python -m pip install -e '.[test]'"; \
+		     $(BIN)/python -m pip install --quiet -e '.[test]'; }; \
 	else \
 		echo "$(BIN)/python -m pip install -e '.[test]'"; \
 		$(BIN)/python -m pip install --quiet -e '.[test]'; \
@@ -39,10 +41,10 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad sitl_bridge
 
-# Two runs: every test not marked `alone` on three xdist workers (more than the 2 cores: the
-# tests wait on real-time flights, process start-ups and sockets much of the time; worksteal
-# hands the long tail to idle workers), then the few whose outcome depends on this machine's
-# timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
+# Two runs: every test not marked `alone` on two xdist workers (worksteal hands the long tail
+# to an idle worker; WORKERS=3 was 21 s faster on a quiet machine, 237 against 258 s, but under
+# a two-core CPU load it failed timing tests that two workers pass), then the few whose outcome
+# depends on this machine's timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
 # first part in one process too. The second part holds a machine-wide lock (flock, when the
 # machine has it): two `make unit` runs on one machine would otherwise share its timing and
 # PX4 / ArduPilot SITL's fixed ports. Both share one directory
@@ -50,7 +52,7 @@ typecheck: $(STAMP)
 # The tests start many Python processes: where PYTHONDONTWRITEBYTECODE is set (as on
 # this machine) each would compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the
 # run writes their bytecode (to __pycache__/, ignored by git).
-WORKERS ?= 3
+WORKERS ?= 2
 unit: $(STAMP)
 	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; unset PYTHONDONTWRITEBYTECODE; \
 	$(BIN)/python -m pytest -n $(WORKERS) --dist worksteal -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
