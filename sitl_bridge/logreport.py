@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -68,14 +68,7 @@ def plot_check(res: CheckResult, path: str | Path) -> None:
     if res.predicted.size:
         ax.scatter(res.predicted.real, res.predicted.imag, marker="+", color="gray",
                    label="flown-plant model")
-    ax.axvline(res.design.gamma, color="green", label=f"gamma {res.design.gamma:g}")
-    ax.set_xlabel("real part (rad/s)")
-    ax.set_ylabel("imaginary part (rad/s)")
-    ax.set_title(f"pole check: {res.verdict}", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _finish(fig, ax, res.design.gamma, f"pole check: {res.verdict}", path)
 
 
 def plot_cascade(axes: list[CascadeAxis], radius: float, gamma: float, verdict: str,
@@ -106,12 +99,18 @@ def plot_cascade(axes: list[CascadeAxis], radius: float, gamma: float, verdict: 
                         fmt="x", color=color,
                         label=f"{a.axis}: identified ({a.verdict.z:g} sigma), "
                               f"{a.verdict.verdict}")
+    _finish(fig, ax, gamma, f"pole check (cascade fit on the logged setpoint): {verdict}",
+            path)
+    return fig
+
+
+def _finish(fig: Figure, ax: Any, gamma: float, title: str, path: str | Path) -> None:
+    """The gamma line, axes, title and legend of a pole-plane figure; write it (PNG)."""
     ax.axvline(gamma, color="green", label=f"gamma {gamma:g}")
     ax.set_xlabel("real part (rad/s)")
     ax.set_ylabel("imaginary part (rad/s)")
-    ax.set_title(f"pole check (cascade fit on the logged setpoint): {verdict}", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    return fig
