@@ -156,11 +156,12 @@ class LogCheck:
         from .logreport import plot_cascade
 
         check = self.identified
-        real = None if isinstance(self.result, CheckResult) else self.result
         if check is not None:
             plot_check(check, path)
-        elif (real is not None and real.radius is not None and real.gamma is not None
-              and any(a.fit is not None for a in real.cascade)):
+        elif self.plottable and not isinstance(self.result, CheckResult):
+            real = self.result
+            assert real.radius is not None
+            assert real.gamma is not None
             plot_cascade(real.cascade, real.radius, real.gamma, self.verdict, path)
         else:
             raise InputError(f"{self.path}: no plot: {self.verdict}, nothing identified")
@@ -175,7 +176,7 @@ class LogCheck:
             return True
         real = self.result
         return (not isinstance(real, CheckResult) and real.radius is not None
-                and any(a.fit is not None for a in real.cascade))
+                and real.gamma is not None and any(a.fit is not None for a in real.cascade))
 
 
 def check_log(path: str | Path, *, design: LoadedDesign | str | Path | None = None,
