@@ -162,8 +162,9 @@ def import_tlog(path: str | Path, out: str | Path, design_doc: Mapping[str, Any]
     tmp = o.with_name(o.name + ".partial")
     col = _Collect()
     try:
-        rec = ImportRecorder(tmp, design_doc=design_doc,
-                             metadata={"imported_from": str(p), **dict(extra_metadata)})
+        rec = ImportRecorder(tmp, design_doc=design_doc,  # publish time = the vehicle's
+                             metadata={"imported_from": str(p), **dict(extra_metadata)},
+                             publish_times=True)
     except OSError as exc:
         raise LogFormatError(f"{o}: cannot write: {exc.strerror}") from None
     try:

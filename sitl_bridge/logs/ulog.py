@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from .detect import LogFormatError
 from .source import LogSource, Row, Signals, intervals_from_flags
@@ -46,7 +47,6 @@ MAV_TYPE_KINDS = {1: "fixed-wing", 2: "multirotor", 3: "other (coaxial helicopte
 _PX4_ARMED = 2
 _INT_TYPES = {"int8_t", "uint8_t", "int16_t", "uint16_t", "int32_t", "uint32_t", "int64_t",
               "uint64_t"}
-_NON_FINITE = {"NaN", "Infinity", "-Infinity"}
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -233,14 +233,45 @@ def _rows(ulog: Any) -> Iterator[Row]:
         yield "/events", t, {"level": level, "message": text}
 
 
-def _json_tokens(values: np.ndarray) -> list[str]:
-    """Each element of a column as JSON text, by one C-level ``json.dumps`` of the column
-    (NaN and infinities become null, as the recorder writes them)."""
-    text = json.dumps(values.tolist(), separators=(",", ":"))[1:-1]
-    tokens = text.split(",") if text else []
-    if "N" in text or "I" in text:  # NaN, Infinity, -Infinity
-        tokens = ["null" if t in _NON_FINITE else t for t in tokens]
-    return tokens
+def _json_tokens(values: np.ndarray) -> list[bytes]:
+    """Each element of a column as JSON text, by one C-level ``orjson`` encoding of the
+    column: integers as integers, a double as its shortest round-trip text, a float32 as the
+    double it is (0.10000000149011612, not 0.1: every value reads back unchanged), NaN and
+    infinities as null (as the recorder writes them)."""
+    if values.dtype.kind == "f" and values.dtype.itemsize < 8:
+        values = values.astype(np.float64)
+    try:
+        text = orjson.dumps(np.ascontiguousarray(values), option=orjson.OPT_SERIALIZE_NUMPY)
+    except orjson.JSONEncodeError:  # a dtype orjson does not take as an array
+        text = orjson.dumps(values.tolist())
+    return text[1:-1].split(b",") if values.size else []
+
+
+def _template(keys: list[str]) -> bytes:
+    """``{"key":%s,...}`` for bytes ``%`` formatting, the keys as JSON strings."""
+    return b"{" + b",".join(orjson.dumps(k).replace(b"%", b"%%") + b":%s" for k in keys) + b"}"
+
+
+def _event_json(level: str, text: str) -> bytes:
+    return json.dumps({"level": level, "message": text}).encode()
+
+
+def _event_slots(t_sorted: np.ndarray, n_zero: int, start_us: int, t_events: list[int]
+                 ) -> list[int]:
+    """Where each logged text goes among the rows in time order: before the first row (after
+    the previous text's place) whose time is not earlier. ``t_sorted`` is sorted but for its
+    first ``n_zero`` rows (stamped 0, placed at ``start_us``)."""
+    rest = t_sorted[n_zero:]
+    slots = []
+    pos = 0
+    for te in t_events:
+        if pos < n_zero and start_us >= te:
+            slot = pos
+        else:
+            slot = max(pos, n_zero + int(np.searchsorted(rest, te, side="left")))
+        slots.append(slot)
+        pos = slot
+    return slots
 
 
 def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
@@ -253,26 +284,40 @@ def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
     stamps = []
     for d in ulog.data_list:
         keys = [f.field_name for f in d.field_data if not f.field_name.startswith("_padding")]
-        tmpl = "{" + ",".join(json.dumps(k).replace("%", "%%") + ":%s" for k in keys) + "}"
         cols = [_json_tokens(d.data[k]) for k in keys]
-        texts.extend([(tmpl % row).encode() for row in zip(*cols, strict=True)])
+        texts.extend(map(_template(keys).__mod__, zip(*cols, strict=True)))
         ts = np.asarray(d.data["timestamp"], dtype=np.int64)
         topics.extend([_topic(d.name, d.multi_id)] * ts.size)
         stamps.append(ts)
-    msgs = [(int(m.timestamp), m.log_level_str(), m.message) for m in ulog.logged_messages]
     t_all = np.concatenate(stamps) if stamps else np.zeros(0, dtype=np.int64)
     order = np.argsort(t_all, kind="stable")
     t_sorted = t_all[order]
-    t_sorted[t_sorted == 0] = start_us
-    mi = 0
-    for t, j in zip(t_sorted.tolist(), order.tolist(), strict=True):
-        while mi < len(msgs) and msgs[mi][0] <= t:
-            yield "/events", msgs[mi][0], json.dumps({"level": msgs[mi][1],
-                                                      "message": msgs[mi][2]}).encode()
-            mi += 1
-        yield topics[j], t, texts[j]
-    for t, level, text in msgs[mi:]:
-        yield "/events", t, json.dumps({"level": level, "message": text}).encode()
+    n_zero = int(np.count_nonzero(t_all == 0))
+    t_sorted[:n_zero] = start_us
+    ordered = order.tolist()
+    row_topics = [topics[j] for j in ordered]
+    row_t = t_sorted.tolist()
+    row_texts = [texts[j] for j in ordered]
+    msgs = [(int(m.timestamp), m.log_level_str(), m.message) for m in ulog.logged_messages]
+    if not msgs:
+        return zip(row_topics, row_t, row_texts, strict=True)
+    out_topics: list[str] = []
+    out_t: list[int] = []
+    out_texts: list[bytes] = []
+    pos = 0
+    for slot, (t, level, text) in zip(_event_slots(t_sorted, n_zero, start_us,
+                                                   [m[0] for m in msgs]), msgs, strict=True):
+        out_topics += row_topics[pos:slot]
+        out_t += row_t[pos:slot]
+        out_texts += row_texts[pos:slot]
+        out_topics.append("/events")
+        out_t.append(t)
+        out_texts.append(_event_json(level, text))
+        pos = slot
+    out_topics += row_topics[pos:]
+    out_t += row_t[pos:]
+    out_texts += row_texts[pos:]
+    return zip(out_topics, out_t, out_texts, strict=True)
 
 
 def open_ulog(path: str | Path) -> LogSource:
