@@ -247,9 +247,34 @@ def _json_tokens(values: np.ndarray) -> list[bytes]:
     return text[1:-1].split(b",") if values.size else []
 
 
-def _template(keys: list[str]) -> bytes:
-    """``{"key":%s,...}`` for bytes ``%`` formatting, the keys as JSON strings."""
-    return b"{" + b",".join(orjson.dumps(k).replace(b"%", b"%%") + b":%s" for k in keys) + b"}"
+def _constant(values: np.ndarray) -> bool:
+    """True when a column of two or more has one value, bit for bit (-0.0 is not 0.0)."""
+    if values.size < 2 or values.dtype.kind not in "biuf":
+        return False
+    bits = values.view(f"u{values.dtype.itemsize}")
+    return bool((bits == bits[0]).all())
+
+
+def _topic_messages(d: Any) -> list[bytes]:
+    """Every message of one topic instance as its JSON bytes: one ``{"key":%s,...}``
+    template per topic, holding the keys and the value of every column that never changes
+    (about half the values of a PX4 log), filled by bytes ``%`` with the other columns'
+    tokens, row by row."""
+    parts, cols = [], []
+    for f in d.field_data:
+        if f.field_name.startswith("_padding"):
+            continue
+        values = d.data[f.field_name]
+        key = orjson.dumps(f.field_name).replace(b"%", b"%%") + b":"
+        if _constant(values):
+            parts.append(key + _json_tokens(values[:1])[0])
+        else:
+            parts.append(key + b"%s")
+            cols.append(_json_tokens(values))
+    template = b"{" + b",".join(parts) + b"}"
+    if not cols:
+        return [template % ()] * int(d.data["timestamp"].size)
+    return list(map(template.__mod__, zip(*cols, strict=True)))
 
 
 def _event_json(level: str, text: str) -> bytes:
@@ -283,9 +308,7 @@ def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
     topics: list[str] = []
     stamps = []
     for d in ulog.data_list:
-        keys = [f.field_name for f in d.field_data if not f.field_name.startswith("_padding")]
-        cols = [_json_tokens(d.data[k]) for k in keys]
-        texts.extend(map(_template(keys).__mod__, zip(*cols, strict=True)))
+        texts.extend(_topic_messages(d))
         ts = np.asarray(d.data["timestamp"], dtype=np.int64)
         topics.extend([_topic(d.name, d.multi_id)] * ts.size)
         stamps.append(ts)
