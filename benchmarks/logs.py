@@ -7,10 +7,13 @@
 * tlog: the import against pymavlink's tlog reader alone (``recv_msg`` every frame).
 
 Each figure is the best of ``--repeat`` runs, in CPU time (``time.process_time``, so MB/s
-are per CPU second); the ratio is import time / bare time (target: within 2x). For context
-the last columns time a bare ``mcap`` Writer (zstd, as the recorder) writing the import's
-own messages, already encoded, and give import time / (bare reader + bare writer): what the
-conversion itself adds to the two libraries it joins.
+are per CPU second, the writer's threads included); the ratio is import time / bare time
+(target: within 2x). For context the last columns time the import's own MCAP writer alone
+writing the import's own messages, already encoded (the Foxglove SDK's writer with the
+import's options for ULog and DataFlash, the ``mcap`` package's Writer with zstd, as the
+recorder, for a tlog), give import time / (bare reader + bare writer): what the conversion
+itself adds to the two libraries it joins, and time the ``mcap`` package's Writer on the
+same messages (``mcap py s``).
 Inputs: the real samples in ../shared/logs (or ``--ulog``/``--bin``) and a tlog of 60 s of
 50 Hz ATTITUDE + 1 Hz HEARTBEAT written here.
 
@@ -76,7 +79,29 @@ def _messages_of(path: Path) -> list[tuple[str, bytes, bytes, int]]:
                 for s, c, m in make_reader(fh).iter_messages(log_time_order=False)]
 
 
+def _sdk_writer(msgs: list[tuple[str, bytes, bytes, int]], out: Path) -> None:
+    """The Foxglove SDK's MCAP writer with the import's options (zstd level 1, one thread)."""
+    import foxglove
+
+    from sitl_bridge.logs.writer import McapSdkWriter
+
+    with open(out, "wb") as fh:
+        w = McapSdkWriter(fh)
+        w.start()
+        logs: dict[str, Callable[[bytes, int], None]] = {}
+        for topic, schema, data, t in msgs:
+            log = logs.get(topic)
+            if log is None:
+                ch = foxglove.Channel(topic, message_encoding="json", context=w._ctx,
+                                      schema=foxglove.Schema(name=topic, encoding="jsonschema",
+                                                             data=schema))
+                log = logs[topic] = ch.base.log
+            log(data, t)
+        w.finish()
+
+
 def _bare_writer(msgs: list[tuple[str, bytes, bytes, int]], out: Path) -> None:
+    """The ``mcap`` package's Writer, zstd (as the recorder and a tlog import)."""
     from mcap.writer import CompressionType, Writer
 
     with open(out, "wb") as fh:
@@ -114,12 +139,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tlog = Path(tmp) / "gcs.tlog"
         _write_tlog(tlog, 60.0)
-        cases = [("ULog", args.ulog, _pyulog, "pyulog"),
-                 ("DataFlash", args.bin, _dfreader, "DFReader"),
-                 ("tlog", tlog, _tlog_reader, "pymavlink tlog")]
+        cases = [("ULog", args.ulog, _pyulog, "pyulog", _sdk_writer),
+                 ("DataFlash", args.bin, _dfreader, "DFReader", _sdk_writer),
+                 ("tlog", tlog, _tlog_reader, "pymavlink tlog", _bare_writer)]
         print(f"{'format':<10}{'MB':>7}{'bare reader':>16}{'MB/s':>8}{'import MB/s':>13}"
-              f"{'ratio':>7}{'messages':>10}{'bare writer s':>15}{'vs reader+writer':>18}")
-        for name, path, bare, bare_name in cases:
+              f"{'ratio':>7}{'messages':>10}{'bare writer s':>15}{'vs reader+writer':>18}"
+              f"{'mcap py s':>11}")
+        for name, path, bare, bare_name, writer in cases:
             if not path.exists():
                 print(f"{name:<10} skipped: {path} not found")
                 continue
@@ -128,11 +154,13 @@ def main() -> None:
             t_bare = _best(lambda p=path, f=bare: f(p), args.repeat)
             t_imp = _best(lambda p=path, o=out: import_log(p, o), args.repeat)
             msgs = _messages_of(out)
-            t_w = _best(lambda m=msgs, o=Path(tmp) / "bare.mcap": _bare_writer(m, o),
+            t_w = _best(lambda m=msgs, o=Path(tmp) / "bare.mcap", f=writer: f(m, o),
                         args.repeat)
+            t_py = _best(lambda m=msgs, o=Path(tmp) / "bare.mcap": _bare_writer(m, o),
+                         args.repeat)
             print(f"{name:<10}{mb:>7.2f}{bare_name:>16}{mb / t_bare:>8.2f}{mb / t_imp:>13.2f}"
                   f"{t_imp / t_bare:>7.2f}{len(msgs):>10}{t_w:>15.3f}"
-                  f"{t_imp / (t_bare + t_w):>18.2f}")
+                  f"{t_imp / (t_bare + t_w):>18.2f}{t_py:>11.3f}")
 
 
 if __name__ == "__main__":

@@ -164,8 +164,14 @@ class ImportRecorder(Recorder):
         return cid
 
     def row(self, topic: str, values: dict[str, Any], t_ns: int) -> None:
-        """One logged message of a declared topic at ``t_ns`` (log and publish time)."""
-        self.row_json(topic, _dumps(values), t_ns)
+        """One logged message of a declared topic at ``t_ns`` (log and publish time),
+        encoded by ``orjson`` (NaN as null), else, for what it does not take (bytes, integers
+        past 64 bits), by the recorder's encoder."""
+        try:
+            data = orjson.dumps(values)
+        except orjson.JSONEncodeError:
+            data = _dumps(values)
+        self.row_json(topic, data, t_ns)
 
     def row_json(self, topic: str, data: bytes, t_ns: int) -> None:
         """Like :meth:`row` for a message already encoded as JSON (straight to the MCAP
