@@ -58,6 +58,32 @@ def read_mcap(path: Path) -> tuple[dict[str, list[tuple[int, dict]]], dict, dict
     return by_topic, schemas, meta
 
 
+def assert_valid_mcap(path: Path) -> int:
+    """Every record of the file read back with its CRCs checked, a summary whose statistics
+    count the messages there are, and JSON channels with JSON Schema schemas: what the
+    ``mcap`` reader and Foxglove need. Returns the message count."""
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as fh:
+        kinds: dict[str, int] = {}
+        for rec in StreamReader(fh, skip_magic=False, validate_crcs=True).records:
+            kinds[type(rec).__name__] = kinds.get(type(rec).__name__, 0) + 1
+    for kind in ("Header", "ChunkIndex", "MessageIndex", "Statistics", "SummaryOffset",
+                 "DataEnd", "Footer"):
+        assert kinds.get(kind), (kind, kinds)
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None
+        assert summary.statistics is not None
+        n = sum(1 for _ in reader.iter_messages())
+        assert summary.statistics.message_count == n == kinds.get("Message", 0)
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "json"
+            assert summary.schemas[ch.schema_id].encoding == "jsonschema"
+    return n
+
+
 def same(a: object, b: object) -> bool:
     if isinstance(a, array.array):  # DataFlash 'a' fields (int16[32])
         a = a.tolist()
@@ -122,6 +148,48 @@ def test_ulog_import_round_trip(tmp_path: Path) -> None:
     assert imp["vehicle"] == "multirotor"
     assert len(json.loads(imp["armed_s"])) == 1
     assert not (tmp_path / "px4.mcap.partial").exists()
+    assert assert_valid_mcap(out) == sum(len(r) for r in topics.values())
+
+
+def test_ulog_columns_encode_exactly() -> None:
+    """The column encoder (orjson over whole numpy columns) gives back every value bit for
+    bit: doubles at their extremes, float32 as the double it is, the sign of zero, the
+    integer limits; NaN and infinities as null; a strided view (pyulog's columns) too; a
+    constant column folded into the template keeps its exact value."""
+    from types import SimpleNamespace
+
+    from sitl_bridge.logs.ulog import _json_tokens, _topic_messages
+
+    f64 = np.array([0.1, -0.0, 5e-324, 1.7976931348623157e308, 1e16, 1e-7, 2.5, np.nan,
+                    np.inf, -np.inf])
+    f32 = np.array([0.1, -0.0, 1.4e-45, 3.4028235e38, 1e-7, np.nan, np.inf], dtype=np.float32)
+    ints = [np.array([np.iinfo(t).min, np.iinfo(t).max, 0], dtype=t)
+            for t in (np.int8, np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.int64,
+                      np.uint64)]
+    rec = np.zeros(3, dtype=[("t", "<u8"), ("x", "<f4"), ("b", "i1")])
+    rec["x"] = [0.3, -0.0, 7.5]
+    rec["b"] = [1, 0, 1]
+    for col in [f64, f32, *ints, rec["x"], rec["b"]]:
+        got = [json.loads(t) for t in _json_tokens(col)]
+        want = [None if isinstance(v, float) and not math.isfinite(v) else v
+                for v in col.tolist()]
+        assert len(got) == len(want)
+        for g, w in zip(got, want, strict=True):
+            assert g == w, (col.dtype, g, w)
+            assert type(g) is type(w), (col.dtype, g, w)
+            if isinstance(w, float):
+                assert math.copysign(1.0, g) == math.copysign(1.0, w)
+    n = 4
+    data = {"timestamp": np.arange(n, dtype=np.uint64), "neg0": np.full(n, -0.0),
+            "mixed0": np.array([0.0, -0.0, 0.0, 0.0]), "nan": np.full(n, np.nan),
+            "f32": np.full(n, 0.1, dtype=np.float32), "100%": np.ones(n, dtype=np.int8)}
+    d = SimpleNamespace(data=data, field_data=[SimpleNamespace(field_name=k) for k in data])
+    rows = [json.loads(m) for m in _topic_messages(d)]
+    assert [r["timestamp"] for r in rows] == list(range(n))
+    assert all(math.copysign(1.0, r["neg0"]) == -1.0 for r in rows)
+    assert [math.copysign(1.0, r["mixed0"]) for r in rows] == [1.0, -1.0, 1.0, 1.0]
+    assert all(r["nan"] is None and r["f32"] == float(np.float32(0.1)) and r["100%"] == 1
+               for r in rows)
 
 
 def test_ulog_state_matches_the_attitude_quaternion(tmp_path: Path) -> None:
@@ -169,6 +237,7 @@ def test_dataflash_import_round_trip(tmp_path: Path) -> None:
     assert len(topics["/torque_setpoint"]) == len(want["RATE"])
     assert [d["roll_norm"] for _t, d in topics["/torque_setpoint"]] == pytest.approx(
         [d["ROut"] for d in want["RATE"]])
+    assert assert_valid_mcap(out) == sum(len(r) for r in topics.values())
 
 
 def test_tlog_import_carries_armed_and_parameters(tmp_path: Path) -> None:
@@ -182,6 +251,12 @@ def test_tlog_import_carries_armed_and_parameters(tmp_path: Path) -> None:
     assert meta["log.parameters"]["MC_ROLL_P"] == repr(float(np.float32(6.5)))
     armed = json.loads(meta["mavquad.import"]["armed_s"])
     assert armed[0][0] == pytest.approx(1.0, abs=0.03)  # on the vehicle clock (time_boot_ms)
+    with open(out, "rb") as fh:  # a tlog's publish times stay the vehicle's own
+        pub = [(m.publish_time, m.log_time) for _s, c, m in make_reader(fh).iter_messages()
+               if c.topic == "/state"]
+    assert [p for p, _t in pub[:2]] == [0, 20_000_000]  # time_boot_ms 0, 20 ms
+    assert all(p != t for p, t in pub)
+    assert_valid_mcap(out)
 
 
 def _tlog(*, armed_from: int, n: int, rate_hz: float) -> bytes:
