@@ -6,14 +6,14 @@
   ``recv_msg`` every record, ``to_dict`` each, i.e. every value decoded once).
 * tlog: the import against pymavlink's tlog reader alone (``recv_msg`` every frame).
 
-Each figure is the best of ``--repeat`` runs, in CPU time (``time.process_time``, so MB/s
-are per CPU second, the writer's threads included); the ratio is import time / bare time
-(target: within 2x). For context the last columns time the import's own MCAP writer alone
-writing the import's own messages, already encoded (the Foxglove SDK's writer with the
-import's options for ULog and DataFlash, the ``mcap`` package's Writer with zstd, as the
-recorder, for a tlog), give import time / (bare reader + bare writer): what the conversion
-itself adds to the two libraries it joins, and time the ``mcap`` package's Writer on the
-same messages (``mcap py s``).
+Each figure is the best of ``--repeat`` runs (bare reader and import in turn), in CPU time
+(``time.process_time``, so MB/s are per CPU second, the writer's threads included); the
+ratio is import time / bare time (target: within 2x). For context the last columns time the
+import's own MCAP writer alone on the import's own messages, already encoded (the Foxglove
+SDK's writer with the import's options for ULog and DataFlash; the ``mcap`` package's
+Writer with zstd, as the recorder, for a tlog), give import time / (bare reader + bare
+writer), what the conversion itself adds to the two libraries it joins, and time the
+``mcap`` package's Writer on the same messages (``mcap py s``).
 Inputs: the real samples in ../shared/logs (or ``--ulog``/``--bin``) and a tlog of 60 s of
 50 Hz ATTITUDE + 1 Hz HEARTBEAT written here.
 
@@ -39,11 +39,18 @@ SHARED = ROOT / ".." / "shared" / "logs"
 def _best(fn: Callable[[], object], repeat: int) -> float:
     """Best CPU time of ``repeat`` calls, s (this process's user + system time: on a shared
     machine, wall time mostly measures the other jobs)."""
-    best = float("inf")
+    return _best_of([fn], repeat)[0]
+
+
+def _best_of(fns: list[Callable[[], object]], repeat: int) -> list[float]:
+    """Best CPU time of each of ``fns``, s, called in turn ``repeat`` times (so that a
+    burst of load on the shared machine falls on all of them alike)."""
+    best = [float("inf")] * len(fns)
     for _ in range(repeat):
-        t0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t0)
+        for i, fn in enumerate(fns):
+            t0 = time.process_time()
+            fn()
+            best[i] = min(best[i], time.process_time() - t0)
     return best
 
 
@@ -151,8 +158,9 @@ def main() -> None:
                 continue
             mb = path.stat().st_size / 1e6
             out = Path(tmp) / f"{name}.mcap"
-            t_bare = _best(lambda p=path, f=bare: f(p), args.repeat)
-            t_imp = _best(lambda p=path, o=out: import_log(p, o), args.repeat)
+            import_log(path, out)  # once first: the readers' and writers' imports
+            t_bare, t_imp = _best_of([lambda p=path, f=bare: f(p),
+                                      lambda p=path, o=out: import_log(p, o)], args.repeat)
             msgs = _messages_of(out)
             t_w = _best(lambda m=msgs, o=Path(tmp) / "bare.mcap", f=writer: f(m, o),
                         args.repeat)
