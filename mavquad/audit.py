@@ -171,7 +171,8 @@ def _claim_fixed(af: Airframe) -> Claim:
         "residues left of -3",
         {"roll_poles": _poles_list(np.sort_complex(roll)), "feasible": feasible}, feasible,
         "the roll axis alone is s^2 + b1 k2 s + b1 k1, whose roots "
-        + ", ".join(f"{z.real:.4f}" for z in np.sort_complex(roll))
+        + ", ".join(f"{z.real:.4f}" + (f"{z.imag:+.4f}i" if z.imag else "")
+                    for z in np.sort_complex(roll))
         + " no k3..k6 can move; " + why)
 
 
