@@ -118,19 +118,21 @@ def _claim_nominal(b: NDArray[np.float64]) -> tuple[Claim, NDArray[np.complex128
         + f"; all in the left half plane: {stable}"), poles
 
 
-def _match(poles: NDArray[np.complex128]) -> tuple[list[float], NDArray[np.complex128]]:
+def _match(poles: NDArray[np.complex128]
+           ) -> tuple[list[float], NDArray[np.complex128], NDArray[np.complex128]]:
     taken = np.zeros(poles.size, dtype=bool)
-    dists = []
+    dists, chosen = [], []
     for d in DEFAULT_DESIRED:
         dist = np.where(taken, np.inf, np.abs(poles - d))
         j = int(np.argmin(dist))
         taken[j] = True
         dists.append(float(dist[j]))
-    return dists, poles[~taken]
+        chosen.append(j)
+    return dists, poles[~taken], poles[chosen]
 
 
 def _claim_assigned(poles: NDArray[np.complex128]) -> Claim:
-    dists, _ = _match(poles)
+    dists, _, _ = _match(poles)
     tol = PAPER["radius_fig6"]
     holds = all(d <= tol for d in dists)
     return Claim(
@@ -144,16 +146,18 @@ def _claim_assigned(poles: NDArray[np.complex128]) -> Claim:
 
 
 def _claim_gamma(poles: NDArray[np.complex128]) -> Claim:
-    _, residues = _match(poles)
+    _, residues, matched = _match(poles)
     gamma = PAPER["gamma"]
     worst = float(np.max(residues.real))
+    at3 = float(matched[-1].real)  # the pole matched to -3
+    side = "right of" if at3 > gamma else "on" if at3 == gamma else "left of"
     return Claim(
         "gamma_region_eq22_23", "eq. (22), (23), Fig. 4",
         "the residue poles of K (23) lie left of the gamma line s = -3",
         {"residue_poles": _poles_list(residues), "worst_real_part": worst}, worst < gamma,
         f"after matching the three desired poles, the residue poles have largest real part "
         f"{worst:.4f} (gamma line {gamma}); the pole matched to -3 is itself at "
-        f"{float(poles.real.max()):.4f}, right of the line.")
+        f"{at3:.4f}, {side} the line.")
 
 
 def _claim_fixed(af: Airframe) -> Claim:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import cmath
 import dataclasses
+import functools
 import itertools
 import math
 
@@ -84,26 +85,32 @@ def _acl(b: np.ndarray, k: dict[str, float], q: tuple[float, float] = (0.0, 0.0)
     return a
 
 
-def _q_grid_poles(b: np.ndarray, model: str) -> np.ndarray:
-    """LAPACK's eigenvalues of A(q) - BK on the whole q grid, shape (121 * 121, 6), each row
-    sorted by real then imaginary part (conjugates in ascending imaginary part)."""
-    mats = np.array([_acl(b, K23, (q1, q2), model) for q1 in Q_GRID for q2 in Q_GRID])
+@functools.lru_cache(maxsize=8)
+def _q_grid_poles_of(b: tuple[float, float, float], model: str) -> np.ndarray:
+    mats = np.array([_acl(np.array(b), K23, (q1, q2), model) for q1 in Q_GRID for q2 in Q_GRID])
     ev = np.linalg.eigvals(mats)
     order = np.lexsort((ev.imag, np.round(ev.real, 9)), axis=-1)
     return np.take_along_axis(ev, order, axis=-1)
 
 
+def _q_grid_poles(b: np.ndarray, model: str) -> np.ndarray:
+    """LAPACK's eigenvalues of A(q) - BK on the whole q grid, shape (121 * 121, 6), each row
+    sorted by real then imaginary part (conjugates in ascending imaginary part)."""
+    return _q_grid_poles_of(tuple(float(v) for v in b), model)
+
+
 def _greedy(poles: list[complex], desired: tuple[complex, ...] = DESIRED
-            ) -> tuple[list[float], list[complex]]:
+            ) -> tuple[list[float], list[complex], list[complex]]:
     """Each desired pole takes the nearest pole not yet taken, in the order given; returns
-    the distances and the poles left over (the residues), in their original order."""
+    the distances, the poles taken and the poles left over (the residues, in their order)."""
     left = list(range(len(poles)))
-    dists = []
+    dists, taken = [], []
     for d in desired:
         j = min(left, key=lambda i: abs(poles[i] - d))
         dists.append(abs(poles[j] - d))
+        taken.append(poles[j])
         left.remove(j)
-    return dists, [poles[i] for i in left]
+    return dists, taken, [poles[i] for i in left]
 
 
 def _axis_coeffs(b: np.ndarray, k: list[float]) -> np.ndarray:
@@ -147,7 +154,8 @@ def _airframe(**changes: float) -> Airframe:
 
 def _rows_close(got: object, want: list[list[float]], atol: float = 1e-6) -> None:
     """A claim's list of [re, im] rows against the reference, entry by entry."""
-    assert isinstance(got, list) and all(isinstance(r, list) and len(r) == 2 for r in got)
+    assert isinstance(got, list)
+    assert all(isinstance(r, list) and len(r) == 2 for r in got)
     np.testing.assert_allclose(np.array(got, dtype=float), np.array(want, dtype=float),
                                rtol=0, atol=atol)
 
@@ -167,9 +175,10 @@ def test_match_takes_each_pole_once_in_the_desired_order() -> None:
     # -2.6+1i is the nearest pole of both -2+2i (sqrt(1.36)) and -3 (sqrt(1.16)): -2+2i comes
     # first and takes it, so -3 takes -4.5 (1.5 away); -2-2i is a pole itself (0)
     poles = np.array([-2.6 + 1j, -2 - 2j, -4.5 + 0j, -10 + 0j, -11 + 0j, -12 + 0j])
-    dists, residues = audit._match(poles)
+    dists, residues, matched = audit._match(poles)
     assert dists == pytest.approx([math.sqrt(1.36), 0.0, 1.5], abs=1e-12)
     assert residues.tolist() == [-10, -11, -12]
+    assert matched.tolist() == [-2.6 + 1j, -2 - 2j, -4.5]
 
 
 # -- each claim -----------------------------------------------------------------------------
@@ -281,8 +290,11 @@ def _a0_factor(b: np.ndarray) -> float:
     return float(np.poly(_acl(b, k))[-1].real) / (3.0 * 2.838**2)
 
 
-@pytest.mark.parametrize("b", [B_PAPER, np.full(3, (1.03 * 6.7e6 * 3 * 2.838**2 / 0.005) ** (1 / 3))],
-                         ids=["table1", "within_5_percent"])
+# the second b: b1 b2 b3 = 1.03 x 6.7e6 p wn^2 / k1, so a0 = 1.03 x the printed 6.7e6 k3 k5
+B_A0_WITHIN = np.full(3, (1.03 * 6.7e6 * 3 * 2.838**2 / 0.005) ** (1 / 3))
+
+
+@pytest.mark.parametrize("b", [B_PAPER, B_A0_WITHIN], ids=["table1", "within_5_percent"])
 def test_eq21_claim_a0_from_the_constant_terms(b: np.ndarray) -> None:
     c = audit._claim_eq21(b)
     factor = _a0_factor(b)
@@ -305,6 +317,9 @@ def test_eq21_claim_of_table1_is_off_by_a_third() -> None:
     c = audit._claim_eq21(B_PAPER)
     assert c.holds is False
     assert "8.825e+06 k3 k5, 1.317 x" in c.detail  # the README's figures
+    c = audit._claim_eq21(B_A0_WITHIN)
+    assert c.computed["ratio_to_printed"] == pytest.approx(1.03, rel=1e-12)
+    assert c.holds is True
 
 
 def _box22_reference(b: np.ndarray) -> tuple[int, float, float]:
@@ -315,7 +330,7 @@ def _box22_reference(b: np.ndarray) -> tuple[int, float, float]:
     n, shift, res = 0, 0.0, -math.inf
     for k3, k4, k5, k6 in itertools.product(*axes):
         poles = _k23_poles(b, dict(K23, k3=k3, k4=k4, k5=k5, k6=k6))
-        dists, residues = _greedy(poles)
+        dists, _, residues = _greedy(poles)
         n += 1
         shift = max(shift, *dists)
         res = max(res, *(z.real for z in residues))
@@ -367,3 +382,164 @@ def test_nominal_claim_of_table1_is_stable_and_the_others_not() -> None:
     roots = _axis_roots(-10.0, 0.005, 0.003)
     assert max(z.real for z in roots) == pytest.approx(0.015 + math.sqrt(0.015**2 + 0.05))
     assert audit._claim_nominal(np.array([-10.0, 1.0, 1.0]))[0].holds is False
+
+
+# a pole exactly 0.1 from -2+2i in floating point (|p - d| rounds to the double 0.1), found
+# by a search along the circle; its conjugate is as far from -2-2i
+ON_RADIUS = complex(-1.9975292646323162, 2.0999694726741263)
+
+
+def test_assigned_claim_distances_of_k23() -> None:
+    poles = _k23_poles(B_PAPER)
+    c = audit._claim_assigned(np.array(poles))
+    dists, taken, _ = _greedy(poles)
+    # by hand: -2 +- 2i take the pitch pair -2.6869 +- 2.0726i, -3 the roll root -2.0216
+    assert taken == [poles[4], poles[3], poles[5]]
+    assert dists[0] == pytest.approx(abs(complex(-2.686886 + 2, 2.072648 - 2)), abs=2e-6)
+    assert dists[2] == pytest.approx(3 - 2.021564, abs=2e-6)
+    assert c.computed == {"distance_to_nearest_pole": {
+        "-2+2i": pytest.approx(dists[0], rel=1e-12), "-2-2i": pytest.approx(dists[1], rel=1e-12),
+        "-3": pytest.approx(dists[2], rel=1e-12)}}
+    assert list(c.computed["distance_to_nearest_pole"]) == ["-2+2i", "-2-2i", "-3"]
+    assert c.holds is False
+    assert (c.id, c.where) == ("assigned_poles_eq20_23", "eq. (20), (23)")
+    assert c.claim == "K (23) places poles at -2+2i, -2-2i and -3"
+    assert c.detail == (
+        f"nearest poles of K (23) lie {dists[0]:.3f}, {dists[1]:.3f}, {dists[2]:.3f} rad/s "
+        "from the desired ones (tolerance: the paper's own radius 0.1). With the decoupled K "
+        "each axis is s^2 + b k_rate s + b k_angle, and none of the three axes of (23) has "
+        "these roots.")
+
+
+def test_assigned_claim_counts_a_pole_on_the_radius_as_placed() -> None:
+    d = complex(-2, 2)
+    assert abs(ON_RADIUS - d) == 0.1
+    assert abs(ON_RADIUS.conjugate() - d.conjugate()) == 0.1
+    c = audit._claim_assigned(np.array([ON_RADIUS, ON_RADIUS.conjugate(), -3, -10, -11, -12]))
+    assert c.computed["distance_to_nearest_pole"] == {"-2+2i": 0.1, "-2-2i": 0.1, "-3": 0.0}
+    assert c.holds is True  # within the circle of radius 0.1, its edge included
+    c = audit._claim_assigned(np.array([ON_RADIUS + 1e-9j, -2 - 2j, -3, -10, -11, -12]))
+    assert c.holds is False
+
+
+def test_gamma_claim_residues_of_k23() -> None:
+    poles = _k23_poles(B_PAPER)
+    c = audit._claim_gamma(np.array(poles))
+    _, taken, residues = _greedy(poles)
+    worst = max(z.real for z in residues)
+    assert worst == pytest.approx(-2.894595, abs=1e-6)  # yaw's pair -2.8946 +- 4.2039i
+    assert set(c.computed) == {"residue_poles", "worst_real_part"}
+    _rows_close(c.computed["residue_poles"], [[z.real, z.imag] for z in residues])
+    assert c.computed["worst_real_part"] == pytest.approx(worst, rel=1e-12)
+    assert c.holds is False
+    assert (c.id, c.where) == ("gamma_region_eq22_23", "eq. (22), (23), Fig. 4")
+    assert c.claim == "the residue poles of K (23) lie left of the gamma line s = -3"
+    assert c.detail == (
+        "after matching the three desired poles, the residue poles have largest real part "
+        f"{worst:.4f} (gamma line -3.0); the pole matched to -3 is itself at "
+        f"{taken[2].real:.4f}, right of the line.")
+
+
+@pytest.mark.parametrize(("poles", "holds", "at3", "side"), [
+    # a residue exactly on the line is not left of it; the pole matched to -3 is on it
+    ([-2 + 2j, -2 - 2j, -3, -3, -10, -11], False, -3.0, "on"),
+    # -3.5 is nearer -3 than -4: matched, left of the line, while the rightmost pole is -2
+    ([-2 + 2j, -2 - 2j, -3.5, -4, -5, -6], True, -3.5, "left of"),
+])
+def test_gamma_claim_names_the_pole_matched_to_minus_3(poles: list[complex], holds: bool,
+                                                        at3: float, side: str) -> None:
+    c = audit._claim_gamma(np.array(poles, dtype=complex))
+    _, taken, residues = _greedy([complex(z) for z in poles])
+    assert taken[2].real == at3
+    worst = max(z.real for z in residues)
+    assert c.computed["worst_real_part"] == worst
+    assert c.holds is holds
+    assert c.detail.endswith(f"largest real part {worst:.4f} (gamma line -3.0); the pole "
+                             f"matched to -3 is itself at {at3:.4f}, {side} the line.")
+
+
+def _nominal_sorted(b: np.ndarray) -> np.ndarray:
+    return np.array(_k23_poles(b))
+
+
+@pytest.mark.parametrize("b", [B_PAPER, np.array([0.0, B_PAPER[1], B_PAPER[2]])],
+                         ids=["table1", "roll_b_zero"])
+def test_robust_claim_over_the_q_grid(b: np.ndarray) -> None:
+    c = audit._claim_robust(b)
+    nominal = _nominal_sorted(b)
+    paper, gyro = _q_grid_poles(b, "paper"), _q_grid_poles(b, "gyro")
+    assert paper.shape == gyro.shape == (121 * 121, 6)
+    # (24) as printed is block triangular: yaw feeds roll through q1, roll feeds pitch
+    # through q2: q moves no pole (LAPACK agrees to rounding; b1 = 0 leaves a Jordan block)
+    assert np.max(np.abs(paper - nominal)) < (1e-9 if b[0] else 1e-6)
+    worst = float(nominal.real.max())
+    worst_g = float(gyro.real.max())
+    shift_g = float(np.max(np.abs(gyro - nominal)))
+    assert set(c.computed) == {"worst_real_part", "max_pole_shift", "grid_step", "gyro_model"}
+    assert c.computed["worst_real_part"] == pytest.approx(worst, abs=1e-9)
+    assert c.computed["max_pole_shift"] == 0.0
+    assert c.computed["grid_step"] == 0.01
+    assert set(c.computed["gyro_model"]) == {"worst_real_part", "max_pole_shift"}
+    assert c.computed["gyro_model"]["worst_real_part"] == pytest.approx(worst_g, abs=1e-6)
+    assert c.computed["gyro_model"]["max_pole_shift"] == pytest.approx(shift_g, rel=1e-6)
+    assert c.holds is (worst < 0)
+    assert (c.id, c.where) == ("robust_stability_eq24_25", "eq. (24), (25), Fig. 6-7")
+    assert c.claim == "K (23) stabilises A(q) for every q in [-0.6, 0.6]^2"
+    assert c.detail == (
+        f"over the q grid (step 0.01) with A(q) as printed the worst real part is "
+        f"{worst + 0.0:.4f} and the poles move by at most 0.00e+00: the printed A(q) is block "
+        "triangular (yaw feeds roll through q1, roll feeds pitch through q2, nothing feeds "
+        "back), so q cannot move any pole and the robustness test is vacuous. With the "
+        f"coupling that linearising (2) gives (model 'gyro'), worst real part {worst_g:.4f}, "
+        f"largest shift {shift_g:.3f}.")
+
+
+def test_robust_claim_of_table1_and_of_a_marginal_roll() -> None:
+    c = audit._claim_robust(B_PAPER)
+    assert c.holds is True
+    assert c.computed["worst_real_part"] == pytest.approx(-2.021564, abs=1e-6)
+    # b1 = 0: roll is s^2 for every q, a double pole exactly on the axis: not stable
+    c = audit._claim_robust(np.array([0.0, B_PAPER[1], B_PAPER[2]]))
+    assert c.computed["worst_real_part"] == 0.0
+    assert c.holds is False
+
+
+def test_radius_claim_over_the_q_grid() -> None:
+    c = audit._claim_radius(B_PAPER)
+    near = {m: max(float(np.min(np.abs(_q_grid_poles(B_PAPER, m) - d), axis=1).max())
+                   for d in DESIRED[:2]) for m in ("paper", "gyro")}
+    # the printed A(q) moves nothing: the nominal distance of the pitch pair from -2 +- 2i
+    assert near["paper"] == pytest.approx(abs(complex(-2.686886 + 2, 2.072648 - 2)), abs=2e-6)
+    assert set(c.computed) == {"max_distance_paper_model", "max_distance_gyro_model"}
+    assert c.computed["max_distance_paper_model"] == pytest.approx(near["paper"], rel=1e-9)
+    assert c.computed["max_distance_gyro_model"] == pytest.approx(near["gyro"], rel=1e-6)
+    assert c.holds is False
+    assert (c.id, c.where) == ("dominant_radius_fig6", "Fig. 6, section V-C")
+    assert c.claim == ("the poles placed at -2+-2i stay within a circle of radius 0.1 for "
+                       "every q")
+    assert c.detail == (
+        f"over the q grid the pole nearest to -2+-2i is up to {near['paper']:.3f} rad/s away "
+        f"(printed A(q)), {near['gyro']:.3f} (gyro model): K (23) never placed poles at "
+        "-2+-2i, so the circle cannot contain them.")
+
+
+def test_run_audit_in_the_paper_order_with_the_airframe_given() -> None:
+    # half Table I's inertias: b doubled, all six poles real but yaw's pair -5.79 +- 4.31i.
+    # -2+2i takes -1.809, -2-2i takes -2.956 and -3 takes -7.792, left of the line; the
+    # detail used to name the rightmost pole, -1.809, as "the pole matched to -3"
+    af = _airframe(ixx_kg_m2=INERTIA_KG_M2[0] / 2, iyy_kg_m2=INERTIA_KG_M2[1] / 2,
+                   izz_kg_m2=INERTIA_KG_M2[2] / 2)
+    claims = audit.run_audit(af)
+    assert [c.id for c in claims] == list(audit.CLAIM_IDS)
+    b = 2 * B_PAPER
+    poles = _k23_poles(b)
+    _, taken, _ = _greedy(poles)
+    assert [z.real for z in taken] == pytest.approx([-1.808716, -2.955721, -7.791822], abs=1e-6)
+    assert max(z.real for z in poles) == pytest.approx(-1.808716, abs=1e-6)
+    by_id = {c.id: c for c in claims}
+    _rows_close(by_id["nominal_poles_eq23"].computed, [[z.real, z.imag] for z in poles])
+    assert by_id["gamma_region_eq22_23"].detail.endswith(
+        f"the pole matched to -3 is itself at {taken[2].real:.4f}, left of the line.")
+    assert by_id["fixed_gains_eq20"].computed["roll_poles"][0][0] == pytest.approx(
+        min(z.real for z in _axis_roots(b[0], 0.005, 0.003)), abs=1e-6)
+    assert [c.to_dict() for c in claims] == [c.to_dict() for c in audit.run_audit(af)]
