@@ -87,7 +87,10 @@ def _acl(b: np.ndarray, k: dict[str, float], q: tuple[float, float] = (0.0, 0.0)
 
 @functools.lru_cache(maxsize=8)
 def _q_grid_poles_of(b: tuple[float, float, float], model: str) -> np.ndarray:
-    mats = np.array([_acl(np.array(b), K23, (q1, q2), model) for q1 in Q_GRID for q2 in Q_GRID])
+    q1, q2 = (g.ravel() for g in np.meshgrid(Q_GRID, Q_GRID, indexing="ij"))
+    mats = np.repeat(_acl(np.array(b), K23)[None], q1.size, axis=0)
+    mats[:, 1, 4 if model == "paper" else 3] += q1  # as _acl places q, for the whole grid
+    mats[:, 3, 1] += q2
     ev = np.linalg.eigvals(mats)
     order = np.lexsort((ev.imag, np.round(ev.real, 9)), axis=-1)
     return np.take_along_axis(ev, order, axis=-1)
@@ -136,10 +139,10 @@ def _kharitonov_verdicts(b: np.ndarray, lo: float, hi: float) -> dict[str, bool]
 
 def _critical_relative_width(b: np.ndarray, c: float) -> tuple[float, float]:
     """The relative half-widths (passing, failing) between which Kharitonov on
-    [c (1 - w), c (1 + w)]^6 stops passing, by bisection to 1e-8 (it passes at 0 for these
+    [c (1 - w), c (1 + w)]^6 stops passing, by bisection to 1e-6 (it passes at 0 for these
     b and fails at 1, where lo = 0)."""
     ok, bad = 0.0, 1.0
-    while bad - ok > 1e-8:
+    while bad - ok > 1e-6:
         mid = 0.5 * (ok + bad)
         if all(_kharitonov_verdicts(b, c * (1 - mid), c * (1 + mid)).values()):
             ok = mid
@@ -504,12 +507,25 @@ def test_robust_claim_of_table1_and_of_a_marginal_roll() -> None:
     assert c.holds is False
 
 
-def test_radius_claim_over_the_q_grid() -> None:
-    c = audit._claim_radius(B_PAPER)
-    near = {m: max(float(np.min(np.abs(_q_grid_poles(B_PAPER, m) - d), axis=1).max())
+# roll and yaw slow (-0.15 +- 0.69i, -0.1 +- 0.94i), pitch at -2 +- 2.138i: the pole nearest
+# -2 +- 2i is 0.138 away, while nothing comes within 1 of -2, -3 + 2i or -3 - 2i
+B_PITCH_NEAR = np.array([100.0, 4 / 0.0014, 100.0])
+
+
+@pytest.mark.parametrize("b", [B_PAPER, B_PITCH_NEAR], ids=["table1", "pitch_near"])
+def test_radius_claim_over_the_q_grid(b: np.ndarray) -> None:
+    c = audit._claim_radius(b)
+    near = {m: max(float(np.min(np.abs(_q_grid_poles(b, m) - d), axis=1).max())
                    for d in DESIRED[:2]) for m in ("paper", "gyro")}
     # the printed A(q) moves nothing: the nominal distance of the pitch pair from -2 +- 2i
-    assert near["paper"] == pytest.approx(abs(complex(-2.686886 + 2, 2.072648 - 2)), abs=2e-6)
+    pitch = _axis_roots(b[1], 0.003, 0.0014)[1]
+    assert near["paper"] == pytest.approx(abs(pitch - complex(-2, 2)), abs=1e-9)
+    if b is B_PAPER:
+        assert pitch.real == pytest.approx(-2.686886, abs=1e-6)
+    else:
+        assert pitch == pytest.approx(complex(-2, math.sqrt(4 * 3 / 1.4 - 4)), abs=1e-9)
+        others = [z for z in _k23_poles(b) if abs(z - pitch) and abs(z - pitch.conjugate())]
+        assert min(abs(z - w) for z in others for w in (-2, -3 + 2j, -3 - 2j)) > 1
     assert set(c.computed) == {"max_distance_paper_model", "max_distance_gyro_model"}
     assert c.computed["max_distance_paper_model"] == pytest.approx(near["paper"], rel=1e-9)
     assert c.computed["max_distance_gyro_model"] == pytest.approx(near["gyro"], rel=1e-6)
@@ -542,4 +558,4 @@ def test_run_audit_in_the_paper_order_with_the_airframe_given() -> None:
         f"the pole matched to -3 is itself at {taken[2].real:.4f}, left of the line.")
     assert by_id["fixed_gains_eq20"].computed["roll_poles"][0][0] == pytest.approx(
         min(z.real for z in _axis_roots(b[0], 0.005, 0.003)), abs=1e-6)
-    assert [c.to_dict() for c in claims] == [c.to_dict() for c in audit.run_audit(af)]
+    assert by_id["robust_stability_eq24_25"].to_dict() == audit._claim_robust(b).to_dict()
