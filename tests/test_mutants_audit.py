@@ -233,8 +233,6 @@ def test_kharitonov_claim_reports_the_largest_passing_box(b: np.ndarray) -> None
         "paper says; note that any positive gains stabilise each decoupled axis.")
 
 
-
-
 def _why_infeasible(af: Airframe) -> str:
     try:
         plan_axes(DesignSpec(af, fixed={"k1": 0.005, "k2": 0.003}))
