@@ -101,8 +101,10 @@ def _claim_kharitonov(b: NDArray[np.float64]) -> Claim:
         res.stable,
         "(16) prints '0.0012 > k > 0.0013', an empty set; read as 0.0012 < k < 0.0013. All four "
         f"Kharitonov polynomials are Hurwitz: {res.stable}. The test passes up to "
-        f"+-{grow.half_width:.1%} around 0.00125, so the printed box is conservative, as the "
-        "paper says; note that any positive gains stabilise each decoupled axis.")
+        f"+-{grow.half_width:.1%} around 0.00125, so the printed box is "
+        + ("conservative, as the paper says" if res.stable
+           else "not certified for this airframe (the paper says it is conservative)")
+        + "; note that any positive gains stabilise each decoupled axis.")
 
 
 def _claim_nominal(b: NDArray[np.float64]) -> tuple[Claim, NDArray[np.complex128]]:

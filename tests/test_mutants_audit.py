@@ -229,8 +229,12 @@ def test_kharitonov_claim_reports_the_largest_passing_box(b: np.ndarray) -> None
     assert c.detail == (
         "(16) prints '0.0012 > k > 0.0013', an empty set; read as 0.0012 < k < 0.0013. All "
         f"four Kharitonov polynomials are Hurwitz: {all(verdicts.values())}. The test passes "
-        f"up to +-{w_ok:.1%} around 0.00125, so the printed box is conservative, as the "
-        "paper says; note that any positive gains stabilise each decoupled axis.")
+        f"up to +-{w_ok:.1%} around 0.00125, so the printed box is "
+        + ("conservative, as the paper says" if all(verdicts.values())
+           else "not certified for this airframe (the paper says it is conservative)")
+        + "; note that any positive gains stabilise each decoupled axis.")
+    # the box (16) is +-4 % around 0.00125: it passes exactly when the largest box reaches it
+    assert all(verdicts.values()) is (w_ok >= 0.04 - 1e-9)
 
 
 def _why_infeasible(af: Airframe) -> str:
