@@ -385,3 +385,70 @@ def test_of_two_roots_on_g_the_one_whose_floor_comes_first_is_named() -> None:
     assert res.reason.startswith(head)
     s = complex(res.reason[len(head):].replace("i", "j"))
     assert abs(s - (-3.0)) < 1e-6
+
+
+# -- third round: the exact-equality corners (the survivors left on 2026-12-16) --------------
+
+def test_a_vertex_value_exactly_zero_at_a_line_sample_is_refused_there() -> None:
+    """gamma = 0 and no disk: G is the imaginary axis, sampled at the mid-points of 256 equal
+    pieces of [-bound, bound]. The second vertex s^2 + 8 s + 1 fixes the bound (Fujiwara:
+    2 x 8, widened as the module does); the first, s^2 + t0^2 with t0 the 101st mid-point,
+    is exactly 0 at s = i t0 in floating point (Horner: (i t0) (i t0) = -t0^2 + 0i, then
+    + t0^2). A value set holding 0 itself is refused at that point, among the first samples,
+    and every earlier sample's hull (-t^2 + t0^2 < 0 real and 1 - t^2 + 8 i t, t < 0) is clear
+    of 0."""
+    bound = 2 * 8.0 * 1.001 + 1e-9
+    edges = np.linspace(-bound, bound, 257)
+    t0 = 0.5 * (edges[100] + edges[101])
+    first = [1.0, 0.0, t0 * t0]
+    assert np.polyval(first, 1j * t0) == 0  # exactly, by construction
+    assert _fujiwara([1.0, 8.0, t0 * t0]) == 16.0  # 8 dominates sqrt(t0^2 / 2)
+    res = certify_coefficients([first, [1.0, 8.0, 1.0]], None, [], 0.5, 0.0)
+    assert res.passed is False
+    head = "zero may lie in the value set at s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert s == pytest.approx(1j * t0, abs=1e-5)  # named where the zero is, not elsewhere
+    assert res.segments == 0
+    assert res.vertices == 2
+
+
+def test_exactly_the_budget_of_segments_is_checked_not_refused() -> None:
+    """3121 tiny disks far from the line (64 arcs each) and the line's 256 pieces make
+    64 x 3121 + 256 = 200,000 first segments: the budget is the segments checked, so this
+    many are checked. s + 1 (root bound 1.001, L = 1) clears every one: |s + 1| >= 9 on the
+    circles around -10 + 0.01 j i, which is far more than their arcs 0.001 pi / 64, and
+    |1 + i t| >= 1 on the line, more than its half-pieces 1.001 / 256."""
+    desired = -10.0 + 0.01j * np.arange(3121)
+    assert 64 * desired.size + 256 == 200_000
+    res = certify_coefficients([[1.0, 1.0]], None, desired, 0.001, 0.0)
+    assert res.reason == ""
+    assert res.passed is True
+    assert res.segments == 200_000
+
+
+def test_a_half_width_exactly_on_the_floor_is_split_once_more() -> None:
+    """s - c with c = d + r on the circle |s - d| = r (angle 0, where two of the 64 arcs
+    meet): the arc beside the root is refused at every level (|p| = r sin(t) <= r t = h L)
+    and halved. The radius is chosen so that r (pi / 64) / 2^24 is exactly 1e-9 in floating
+    point; |s| < 1 there, so the floor is 1e-9 and refinement stops at the first level whose
+    half-width is *below* it: level 25, naming the refused point d + r e^(i t) with
+    t = (pi / 64) / 2^25, whose imaginary part is r sin t = 5e-10 (level 24's is 1e-9)."""
+    h0, k = np.pi / 64, 24
+    target = 1e-9 * 2.0 ** k
+    r = target / h0
+    for _ in range(8):  # the nearest radius whose product with pi / 64 rounds to it
+        if r * h0 == target:
+            break
+        r = np.nextafter(r, np.inf if r * h0 < target else -np.inf)
+    assert r * h0 * 2.0 ** -k == 1e-9
+    d = -0.75
+    c = d + r
+    res = certify_coefficients([[1.0, -c]], None, [d], r, 0.0)
+    assert res.passed is False
+    head = "a root lies on or within 1e-09 of the boundary near s = "
+    assert res.reason.startswith(head)
+    s = complex(res.reason[len(head):].replace("i", "j"))
+    assert s.real == pytest.approx(c, abs=1e-6)
+    assert s.imag == pytest.approx(r * np.sin(h0 / 2.0 ** (k + 1)), rel=1e-4)
+    assert abs(s) < 1.0
