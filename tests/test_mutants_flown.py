@@ -609,3 +609,95 @@ def test_the_q_product_range_takes_every_corner(q_bounds: list[list[float]]) -> 
     assert (first.passed, first.segments, first.vertices) == (second.passed, second.segments,
                                                               second.vertices)
     assert first.min_margin == pytest.approx(second.min_margin, rel=1e-12)
+
+
+# -- the survivors left on 2026-12-16 -------------------------------------------------------
+# axis_options' consistency tolerances, on b = 1 (exact arithmetic): without lag the axis is
+# s^2 + k_rate s + k_angle, with lag 1/8 s it is s^3 + 8 s^2 + 8 k_rate s + 8 k_angle.
+# Retaining the pole 0 asks for a zero constant coefficient, so a k_angle of eps leaves a
+# mismatch of exactly eps (x 8 with the lag). The tolerance on that mismatch is 1e-9 times
+# the largest of 1 and the polynomial's coefficients (both gains fixed), or of 1 and the
+# right-hand sides (some gain free; allclose's rtol of 1e-5 adds nothing on a zero side).
+
+IDEAL, LAG8 = FlownPlant.ideal(), FlownPlant(0.125, 0.0, 0)
+
+
+@pytest.mark.parametrize(("plant", "mismatch", "retained"), [
+    (IDEAL, 0.5e-9, True),  # below 1e-9 x max(1, 1)
+    (IDEAL, 1.5e-9, False),  # above it (and below 2e-9 and allclose's default 1e-8)
+    (LAG8, 4e-9, True),  # below 1e-9 x max(1, 8)
+    (LAG8, 1e-8, False),
+])
+def test_fixed_gains_retain_a_pole_within_the_documented_tolerance(
+        plant: FlownPlant, mismatch: float, retained: bool) -> None:
+    lam = 8.0 if plant.lag_s else 1.0
+    ka = mismatch / lam  # the constant coefficient lam k_angle is the mismatch
+    opts, why = axis_options(1.0, plant, ka, 3.0, (complex(0),), GRID)
+    if retained:
+        assert why == ""
+        assert len(opts) == 1
+        assert opts[0][:2] == (ka, 3.0)
+    else:
+        assert opts == []
+        assert why == "fixed gains cannot retain 0+0i on the flown plant"
+
+
+@pytest.mark.parametrize(("mismatch", "d", "retained"), [
+    (0.5e-9, -1.0, True),  # the other side -(d^2 + k_angle) is about 1: tolerance 1e-9
+    (1.5e-9, -1.0, False),
+    (8e-9, -4.0, True),  # about 16: tolerance 1.6e-8
+    (2e-8, -4.0, False),
+])
+def test_a_free_gain_whose_system_is_off_by_more_than_the_tolerance_is_refused(
+        mismatch: float, d: float, retained: bool) -> None:
+    """k_angle fixed at eps, k_rate free, 0 and d retained: the row of 0 reads 0 k_rate = -eps
+    (off by eps whatever k_rate is); the row of d, d^2 + d k_rate + eps = 0, gives
+    k_rate = -(d^2 + eps) / d and fits exactly."""
+    opts, why = axis_options(1.0, IDEAL, mismatch, None, (complex(0), complex(d)), GRID)
+    if retained:
+        assert why == ""
+        ((ka, kr, res),) = opts
+        assert ka == mismatch
+        assert kr == pytest.approx(-(d * d + mismatch) / d, rel=1e-12)
+        assert res == ()  # both roots are retained ones
+    else:
+        assert opts == []
+        assert why == f"fixed gains cannot retain 0+0i, {d:g}+0i on the flown plant"
+
+
+def test_a_grid_point_that_cannot_be_a_root_is_skipped_not_the_end_of_the_grid() -> None:
+    """k_angle = 2 fixed, k_rate free, nothing retained: a residue r needs
+    r^2 + k_rate r + 2 = 0, k_rate = -(r^2 + 2) / r, impossible at r = 0 (the first grid
+    point); r = -1 and r = -2 both give k_rate = 3, the roots -1 and -2."""
+    opts, why = axis_options(1.0, IDEAL, 2.0, None, (), np.array([0.0, -1.0, -2.0]))
+    assert why == ""
+    assert len(opts) == 2
+    for ka, kr, res in opts:
+        assert (ka, kr) == (2.0, pytest.approx(3.0, rel=1e-12))
+        assert sorted(z.real for z in res) == pytest.approx([-2.0, -1.0], abs=1e-12)
+
+
+def test_the_root_bound_covers_each_axis_own_lambda_range() -> None:
+    """Per-axis lambda ranges with different upper ends (roll 4, pitch 2, yaw 3 x nominal):
+    q = 0, so the roll-pitch factor is the product of the two axes' cubics
+    s^3 + lam s^2 + lam b k_rate s + lam b k_angle, whose coefficients grow with every
+    parameter (positive gains): the largest |a_k| over the box is at the upper ends. The
+    certificate's root bound is Fujiwara's on those, widened as certify_coefficients does."""
+    g = _retaining_gains()
+    assert all(v > 0 for v in g.values())
+    lam = LAM_NOM[0]
+    lb = np.array([[lam, 4 * lam], [lam, 2 * lam], [lam, 3 * lam]])
+    bb = np.column_stack([B, B])
+    res = _certify(_point_box(g), bb, lb, q_bounds=np.zeros((2, 2)))
+
+    def cubic(lm: float, b: float, ka: float, kr: float) -> np.ndarray:
+        return np.array([1.0, lm, lm * b * kr, lm * b * ka])
+
+    def fujiwara(c: np.ndarray) -> float:
+        n = c.size - 1
+        return 2 * max([abs(c[k]) ** (1 / k) for k in range(1, n)] + [(abs(c[n]) / 2) ** (1 / n)])
+
+    rp = np.polymul(cubic(4 * lam, B[0], g["k1"], g["k2"]), cubic(2 * lam, B[1], g["k3"], g["k4"]))
+    yaw = cubic(3 * lam, B[2], g["k5"], g["k6"])
+    assert fujiwara(rp) > fujiwara(yaw)
+    assert res.root_bound == pytest.approx(fujiwara(rp) * 1.001 + 1e-9, rel=1e-9)
