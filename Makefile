@@ -96,7 +96,7 @@ MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py 
 	mavquad/certify.py mavquad/verdict.py mavquad/plant.py mavquad/spread.py mavquad/flown.py \
 	mavquad/axisfit.py mavquad/flownid.py mavquad/identify.py mavquad/model.py \
 	mavquad/airframe.py mavquad/response.py mavquad/stacks.py mavquad/_checks.py \
-	mavquad/design.py mavquad/api.py \
+	mavquad/design.py mavquad/api.py mavquad/plots.py mavquad/errors.py mavquad/__init__.py \
 	sitl_bridge/gains.py
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'

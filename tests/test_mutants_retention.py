@@ -28,6 +28,7 @@ from mavquad.retention import (
     AXES,
     DesignSpec,
     _assignments,
+    _axis_options,
     design_retention,
     nominal_poles,
     physical_corners,
@@ -886,3 +887,80 @@ def test_flown_judge_keeps_the_hold_margin_from_the_gamma_line() -> None:
     assert -2.0 - ZOH_MARGIN_FLOOR < residue < -2.0
     assert not _box_ok_by_eigenvalues(spec, gains, 0.0, [(B, lam)], margin=ZOH_MARGIN_FLOOR)
     assert vertex_box_ok(spec, gains, {}) is False
+
+
+# -- the exact ties left on 2026-12-16: inputs exact in binary floating point ------------------
+
+def test_a_pole_exactly_1e_12_from_another_is_not_its_copy_nor_its_conjugate() -> None:
+    """d = -1e-12 + i and its conjugate, and e = -2e-12 + i: e - d = -1e-12 exactly (2e-12 is
+    1e-12 doubled), so |e - d| is exactly the 1e-12 below which two poles count as one.
+    Strictly below: d and its conjugate match one for one, and e is the pole without its
+    conjugate (its distance to d's conjugate is 1e-12 + 2i)."""
+    d = complex(-1e-12, 1.0)
+    e = complex(-2e-12, 1.0)
+    assert abs(e - d) == 1e-12
+    with pytest.raises(DesignInputError, match=re.escape(
+            "desired pole -2e-12+1i has no conjugate -2e-12-1i; complex poles come in pairs")):
+        DesignSpec(AF, desired=(d, d.conjugate(), e), gamma=-1.0, radius=1e-13)
+
+
+def test_assignments_pair_each_pole_with_the_one_exactly_its_conjugate() -> None:
+    """d = -1e-12 + i, e = -2e-12 - i and their conjugates, e listed before d's conjugate:
+    e is exactly 1e-12 from d's conjugate (a valid spec with radius 1e-13), so "within 1e-12"
+    must be strict for d to pair with its own conjugate. Each axis then holds whole pairs."""
+    d, e = complex(-1e-12, 1.0), complex(-2e-12, -1.0)
+    assert abs(e - d.conjugate()) == 1e-12
+    spec = DesignSpec(AF, desired=(d, e, d.conjugate(), e.conjugate()), gamma=-1.0,
+                      radius=1e-13)
+    out = _assignments(spec.desired)
+    # two pairs on two of the three axes, in either order: 3 x 2 assignments
+    assert len(out) == 6
+    for a in out:
+        held = [p for p in a if p]
+        assert sorted(len(p) for p in a) == [0, 2, 2]
+        for p in held:
+            assert p[0] == p[1].conjugate()
+
+
+def test_fixed_gains_match_a_pair_at_exactly_the_relative_tolerance() -> None:
+    """-2^-40 +- 2^-20 i: the axis needs b k_rate = 2^-39 and b k_angle = 2^-40 + 2^-80 (b = 1),
+    both exact; adding 1e-9 to either is exact too (every term a multiple of 2^-82), so the
+    mismatch is exactly the tolerance 1e-9 max(1, |c|) = 1e-9: matched (the tolerance is
+    inclusive); twice that is not."""
+    d = complex(-2.0 ** -40, 2.0 ** -20)
+    pair = (d, d.conjugate())
+    c1, c0 = 2.0 ** -39, 2.0 ** -40 + 2.0 ** -80
+    assert (c1 + 1e-9) - c1 == 1e-9 and (c0 + 1e-9) - c0 == 1e-9
+    assert _axis_options("roll", 1.0, c0 + 1e-9, None, pair, (-10.0, -1.0)) == ([()], "")
+    assert _axis_options("roll", 1.0, None, c1 + 1e-9, pair, (-10.0, -1.0)) == ([()], "")
+    assert _axis_options("roll", 1.0, c0 + 2e-9, None, pair, (-10.0, -1.0))[0] == []
+    assert _axis_options("roll", 1.0, None, c1 + 2e-9, pair, (-10.0, -1.0))[0] == []
+
+
+def test_fixed_gains_place_a_real_pole_at_exactly_the_root_tolerance() -> None:
+    """k_angle = 0 and b k_rate = c (b = 1): the roots of s^2 + c s are exactly 0 and -c
+    (np.roots drops the zero constant). Desired d = -1.5e-9 and c = -(d + 1e-9) = 5e-10,
+    every term a multiple of 2^-82: the nearer root -c is exactly 1e-9 = 1e-9 max(1, |d|)
+    from d, which is within the tolerance (inclusive), and the residue is the root 0."""
+    d = -1.5e-9
+    c = -(d + 1e-9)
+    assert (-c) - d == 1e-9
+    assert _axis_options("roll", 1.0, 0.0, c, (complex(d),), (-10.0, -1.0)) == ([(0j,)], "")
+    opts, why = _axis_options("roll", 1.0, 0.0, -(d + 1.1e-9), (complex(d),), (-10.0, -1.0))
+    assert opts == []
+    assert why.endswith("not at desired -1.5e-09")
+
+
+def test_vertex_half_width_stops_as_soon_as_the_bracket_is_within_tol() -> None:
+    """With tol = 1 the first bracket [0, 0.5] already has hi - lo = tol x hi: no bisection,
+    the answer is its lower end 0 (the box is good at width 0 and refused at 0.5, by the
+    judge; the width it accepts is about 0.13 (tol 1e-3), so bisecting would return more)."""
+    spec = DesignSpec(AF, desired=(-3.0,), gamma=-3.0, fixed={"k1": 60 / B[0], "k2": 23 / B[0]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    gains = {**spec.fixed, "k3": 160 / B[1], "k4": 44 / B[1], "k5": 800 / B[2], "k6": 60 / B[2]}
+    free = dict.fromkeys(spec.free_names)
+    assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.0))
+    assert not vertex_box_ok(spec, gains, dict.fromkeys(free, 0.5))
+    assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.125))
+    assert vertex_half_width(spec, gains, tol=1.0) == 0.0
+    assert vertex_half_width(spec, gains, tol=0.5) == 0.125  # [0, .5] -> [0, .25] -> [.125, .25]
