@@ -964,3 +964,58 @@ def test_vertex_half_width_stops_as_soon_as_the_bracket_is_within_tol() -> None:
     assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.125))
     assert vertex_half_width(spec, gains, tol=1.0) == 0.0
     assert vertex_half_width(spec, gains, tol=0.5) == 0.125  # [0, .5] -> [0, .25] -> [.125, .25]
+
+
+def test_an_axis_with_two_candidates_is_searched_too() -> None:
+    """The small spec with yaw's angle P held to [2.1, 2.3] (a made-up stack range): yaw
+    retaining -3 with residue r has P_angle = k5 / k6 = 3 |r| / (3 + |r|), which is inside only
+    for r = -7.67 (2.156) and r = -9.25 (2.265) of the band grid (-6.08 gives 2.009, -10.83
+    gives 2.349). Both boxes are equally wide to 0.1 % (the pairs bind, widths by
+    eigenvalues), so the residue margin decides: -9.25, 5 from gamma (capped), over -7.67."""
+    from mavquad.stacks import CascadeLimits
+
+    wide = ("P", 0.0, 1e9)
+    limits = CascadeLimits("T", (wide, wide, ("YAW_P", 2.1, 2.3)), (wide, wide, wide))
+    spec = _small_spec(limits=limits)
+    grid = [-4.5 - i * 9.5 / 6 for i in range(7)]
+    inside = [r for r in grid if 2.1 <= 3 * abs(r) / (3 + abs(r)) <= 2.3]
+    assert inside == pytest.approx([-4.5 - 2 * 9.5 / 6, -9.25])
+    first = plan_axes(spec)[0]
+    assert [p.residues[0].real for p in first[2]] == pytest.approx(inside)
+    pitch = {"k3": 17.0 / B[1], "k4": 8.0 / B[1]}
+    widths = [_width_by_eigenvalues(spec, {**spec.fixed, **pitch, "k5": -3 * r / B[2],
+                                           "k6": (3 - r) / B[2]}) for r in inside]
+    assert round(widths[0], 3) == round(widths[1], 3)
+    ret = design_retention(spec)
+    assert ret.plans[2].retained == (complex(-3.0),)
+    assert ret.plans[2].residues[0] == pytest.approx(-9.25, abs=1e-12)
+    assert ret.gains["k5"] == pytest.approx(-3 * -9.25 / B[2], rel=1e-12)
+
+
+def test_flown_judge_is_strict_at_exactly_the_radius_and_gamma_less_the_hold_margin() -> None:
+    """Continuous control with lag 1/16 s (lambda = 16 exactly) on a unit-b airframe: each
+    axis's continuous equivalent is s^3 + 16 s^2 + 16 k_rate s + 16 k_angle. Roll and pitch
+    (s + 4)(s + 5)(s + 7) = s^3 + 16 s^2 + 83 s + 140; yaw with k_angle = 0 and
+    16 k_rate = 39 is s (s + 3)(s + 13), whose companion matrix has an all-zero column, so
+    LAPACK returns 0, -3 and -13 exactly. Desired d retained by the root 0 (|d| from it):
+    |d| = radius - ZOH_MARGIN_FLOOR exactly is refused, as is the residue -3 at exactly
+    gamma - ZOH_MARGIN_FLOOR (gamma = -2.998); a hair inside either is accepted."""
+    one = dataclasses.replace(AF, ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25, arm_m=0.25)
+    np.testing.assert_array_equal(one.b(), [1.0, 1.0, 1.0])
+    plant = FlownPlant(0.0625, 0.0, 0)
+    assert 1.0 / plant.equivalent_lag_s() == 16.0
+    point = UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0)))
+    gains = {"k1": 140 / 16, "k2": 83 / 16, "k3": 140 / 16, "k4": 83 / 16, "k5": 0.0,
+             "k6": 39 / 16}
+
+    def judge(d: float, gamma: float, radius: float) -> bool:
+        spec = DesignSpec(one, desired=(d,), gamma=gamma, radius=radius, plant=plant,
+                          uncertainty=point)
+        return vertex_box_ok(spec, gains, {})
+
+    on_circle = -(0.01 - ZOH_MARGIN_FLOOR)
+    assert judge(on_circle, -2.0, 0.01) is False
+    assert judge(on_circle, -2.0, 0.0100001) is True
+    assert -2.998 - ZOH_MARGIN_FLOOR == -3.0
+    assert judge(-0.001, -2.998, 0.01) is False
+    assert judge(-0.001, -2.9979, 0.01) is True
