@@ -338,6 +338,7 @@ def test_fig5_draws_the_linear_and_the_nonlinear_response_of_each_angle(
 
     assert plots._fig5(ideal, tmp_path) == tmp_path / "fig5_initial_response.png"
     (fig,) = figures
+    assert tuple(fig.get_size_inches()) == (6.4, 4.8)
     (ax,) = fig.axes
     t = np.linspace(0.0, 5.0, 1001)
     x0 = np.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
@@ -377,6 +378,8 @@ def test_fig6_is_the_q_spread_of_both_models_one_colour_per_q(
     (fig,) = figures
     assert tuple(fig.get_size_inches()) == (11.0, 4.8)
     assert len(fig.axes) == 2
+    left, right = (ax.get_position() for ax in fig.axes)
+    assert left.x1 <= right.x0 and (left.y0, left.y1) == (right.y0, right.y1)  # side by side
     b = ideal.airframe.b()
     step_n = 25  # [-0.6, 0.6] in steps of 0.05, ends included
     axis = np.linspace(-0.6, 0.6, step_n)
@@ -393,6 +396,10 @@ def test_fig6_is_the_q_spread_of_both_models_one_colour_per_q(
                          "one colour each")
         lim = max(np.abs(want.imag).max(), 1.0) + 0.5
         assert ax.get_ylim() == pytest.approx((-lim, lim))
+        # the design's gamma line, damping lines and circles (the legend names them)
+        assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+            f"gamma line s = {ideal.gamma:g}", "zeta = 0.707",
+            f"radius {ideal.radius:g} around desired"]
 
 
 def test_fig7_draws_roll_and_pitch_of_every_member_of_both_models(

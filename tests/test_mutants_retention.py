@@ -1019,3 +1019,27 @@ def test_flown_judge_is_strict_at_exactly_the_radius_and_gamma_less_the_hold_mar
     assert -2.998 - ZOH_MARGIN_FLOOR == -3.0
     assert judge(-0.001, -2.998, 0.01) is False
     assert judge(-0.001, -2.9979, 0.01) is True
+
+
+def test_the_reported_residues_are_the_poles_left_after_each_desired_takes_its_own() -> None:
+    """Desired -10 and -1 +- 5i (gamma -10); yaw held by fixed gains on
+    s^2 + 21 s + 135.25 = (s + 10.5)^2 + 25, residues -10.5 +- 5i. The nominal poles are the
+    three desired ones, yaw's pair and the residue of the axis retaining -10 (on the band,
+    real, at or left of -10.5). The residues reported are the three poles other than the
+    desired ones, each farther than the radius from every desired pole; -10.5 + 5i is nearer
+    to 1 + 5i (the mirror of -1 - 5i) than -10 is, so matching mirrors would report -10."""
+    b = B
+    spec = DesignSpec(AF, desired=(-10.0, complex(-1, 5), complex(-1, -5)), gamma=-10.0,
+                      radius=0.6, fixed={"k5": 135.25 / b[2], "k6": 21.0 / b[2]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    yaw = np.roots([1.0, 21.0, 135.25])
+    np.testing.assert_allclose(np.sort_complex(yaw), [-10.5 - 5j, -10.5 + 5j], atol=1e-12)
+    assert abs((1 + 5j) - (-10.5 + 5j)) < abs((1 + 5j) - (-10.0))
+    ret = design_retention(spec)
+    assert ret.residues.size == 3
+    for z in ret.residues:
+        assert min(abs(z - d) for d in spec.desired) > spec.radius
+    for y in yaw:
+        assert min(abs(z - y) for z in ret.residues) < 1e-9
+    real = [z for z in ret.residues if abs(z.imag) < 1e-9]
+    assert len(real) == 1 and real[0].real <= -10.5 + 1e-9
