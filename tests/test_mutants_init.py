@@ -64,7 +64,8 @@ def test_import_mavquad_imports_no_design_module() -> None:
                          timeout=60, check=True)
     loaded = eval(out.stdout)  # a printed list of module names
     assert "mavquad.plant" in loaded  # imported on first use
-    assert "mavquad.api" not in loaded and "mavquad.design" not in loaded
+    assert "mavquad.api" not in loaded
+    assert "mavquad.design" not in loaded
 
 
 @pytest.mark.parametrize("cls", [errors.AirframeError, errors.ShapeError, errors.DesignInputError,

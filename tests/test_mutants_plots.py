@@ -179,13 +179,15 @@ def test_decorate_draws_the_gamma_line_the_damping_lines_and_the_circles(
         assert z.size == 200
         np.testing.assert_allclose(np.abs(z - d), ideal.radius, rtol=1e-12)
         assert z[0] == pytest.approx(z[-1])  # a closed circle
-        assert np.angle(z - d).max() > 3.1 and np.angle(z - d).min() < -3.1
+        assert np.angle(z - d).max() > 3.1
+        assert np.angle(z - d).min() < -3.1
         assert ln.get_linewidth() == 1.0
     assert circles[0].get_label() == f"radius {ideal.radius:g} around desired"
     assert all(c.get_label().startswith("_") for c in circles[1:])
     legend = ax.get_legend()
     assert [t.get_text() for t in legend.get_texts()] == [
-        f"gamma line s = {ideal.gamma:g}", "zeta = 0.707", f"radius {ideal.radius:g} around desired"]
+        f"gamma line s = {ideal.gamma:g}", "zeta = 0.707",
+        f"radius {ideal.radius:g} around desired"]
     assert legend._loc == 2  # upper left
     assert legend.get_texts()[0].get_fontsize() == 7
 
@@ -379,7 +381,8 @@ def test_fig6_is_the_q_spread_of_both_models_one_colour_per_q(
     assert tuple(fig.get_size_inches()) == (11.0, 4.8)
     assert len(fig.axes) == 2
     left, right = (ax.get_position() for ax in fig.axes)
-    assert left.x1 <= right.x0 and (left.y0, left.y1) == (right.y0, right.y1)  # side by side
+    assert left.x1 <= right.x0
+    assert (left.y0, left.y1) == (right.y0, right.y1)
     b = ideal.airframe.b()
     step_n = 25  # [-0.6, 0.6] in steps of 0.05, ends included
     axis = np.linspace(-0.6, 0.6, step_n)
@@ -428,6 +431,7 @@ def test_fig7_draws_roll_and_pitch_of_every_member_of_both_models(
                                        atol=1e-5)
         for ln_top, ln_bottom, c in zip(top.lines, bottom.lines, colours, strict=True):
             np.testing.assert_array_equal(ln_top.get_xdata(), t)
+            np.testing.assert_array_equal(ln_bottom.get_xdata(), t)
             assert to_rgba(ln_top.get_color()) == tuple(c)
             assert to_rgba(ln_bottom.get_color()) == tuple(c)
             assert ln_top.get_linewidth() == ln_bottom.get_linewidth() == 0.8
@@ -464,3 +468,15 @@ def test_write_figures_makes_the_directory_and_returns_the_five_in_order(
     other = box_samples(lo, hi, 20_000, np.random.default_rng(3))[:1]
     _same_points(figures[6].axes[0].collections[0].get_offsets()[64 * 6: 65 * 6],
                  _axis_poles(ideal.airframe.b(), other), 1e-9)
+
+
+def test_decorate_keeps_the_limits_the_poles_had_when_autoscaling_is_on(
+        ideal: LoadedDesign) -> None:
+    """On axes still autoscaling, the damping lines (to 1.5 x the largest limit) and the
+    circles would widen the view: _decorate puts back the limits it found."""
+    ax = Figure().add_subplot()
+    ax.scatter([-6.0, -2.5, -1.0], [-1.5, 2.0, 0.5])
+    before = (ax.get_xlim(), ax.get_ylim())
+    assert before[0][1] < 0  # the view ends left of 0, where the damping lines start
+    plots._decorate(ax, ideal, "T")
+    assert (ax.get_xlim(), ax.get_ylim()) == before

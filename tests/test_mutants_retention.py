@@ -930,7 +930,8 @@ def test_fixed_gains_match_a_pair_at_exactly_the_relative_tolerance() -> None:
     d = complex(-2.0 ** -40, 2.0 ** -20)
     pair = (d, d.conjugate())
     c1, c0 = 2.0 ** -39, 2.0 ** -40 + 2.0 ** -80
-    assert (c1 + 1e-9) - c1 == 1e-9 and (c0 + 1e-9) - c0 == 1e-9
+    assert (c1 + 1e-9) - c1 == 1e-9
+    assert (c0 + 1e-9) - c0 == 1e-9
     assert _axis_options("roll", 1.0, c0 + 1e-9, None, pair, (-10.0, -1.0)) == ([()], "")
     assert _axis_options("roll", 1.0, None, c1 + 1e-9, pair, (-10.0, -1.0)) == ([()], "")
     assert _axis_options("roll", 1.0, c0 + 2e-9, None, pair, (-10.0, -1.0))[0] == []
@@ -1042,4 +1043,5 @@ def test_the_reported_residues_are_the_poles_left_after_each_desired_takes_its_o
     for y in yaw:
         assert min(abs(z - y) for z in ret.residues) < 1e-9
     real = [z for z in ret.residues if abs(z.imag) < 1e-9]
-    assert len(real) == 1 and real[0].real <= -10.5 + 1e-9
+    assert len(real) == 1
+    assert real[0].real <= -10.5 + 1e-9
