@@ -13,7 +13,7 @@ import sys
 import pytest
 
 import mavquad
-from mavquad import errors
+import mavquad.errors as errors  # the submodule itself, not through the lazy __getattr__
 
 
 def test_each_public_name_is_the_object_its_module_defines() -> None:
