@@ -1045,3 +1045,58 @@ def test_the_reported_residues_are_the_poles_left_after_each_desired_takes_its_o
     real = [z for z in ret.residues if abs(z.imag) < 1e-9]
     assert len(real) == 1
     assert real[0].real <= -10.5 + 1e-9
+
+
+def test_the_search_sweeps_the_axes_exactly_twice() -> None:
+    """Roll held on -2 +- 2i; pitch retains -1 and yaw -0.5 (made-up angle-P ranges leave only
+    that assignment), each with a residue r_k = -5.1 - 0.1 k on the band, near enough to the
+    gamma line -5 to bind: each axis's box width W(k) grows with k. Roll's gains are fixed and
+    the axes decoupled (q = 0), so the box of a choice (kp, ky) is as wide as the narrower
+    axis, min(Wp(kp), Wy(ky)), each W judged alone (the other axis fixed). The widths
+    interleave (Wp(k) < Wy(k) < Wp(k + 1)), so each sweep moves each axis one step: the
+    documented search (first candidates, then two sweeps keeping the strictly better score)
+    ends at (2, 2), residues -5.3, where a third sweep would still move pitch to -5.4."""
+    from mavquad.stacks import CascadeLimits
+
+    wide = ("P", 0.0, 1e9)
+    limits = CascadeLimits("T", (wide, ("PIT_P", 0.7, 1.0), ("YAW_P", 0.4, 0.5)),
+                           (wide, wide, wide))
+    roll = {"k1": 8.0 / B[0], "k2": 4.0 / B[0]}
+    spec = DesignSpec(AF, desired=(*PAIR, -0.5, -1.0), gamma=-5.0, radius=0.2, fixed=roll,
+                      band_width=0.7, band_margin=0.1, limits=limits,
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    grid = [-5.1 - 0.1 * k for k in range(7)]
+
+    def axis(i: int, d: float, r: float) -> dict[str, float]:  # (s - d)(s - r) over b_i
+        return {f"k{2 * i + 1}": d * r / B[i], f"k{2 * i + 2}": -(d + r) / B[i]}
+
+    def alone(i: int, d: float, r: float, other: dict[str, float]) -> float:
+        held = dataclasses.replace(spec, fixed={**roll, **other})
+        return vertex_half_width(held, {**roll, **other, **axis(i, d, r)})
+
+    wp = [alone(1, -1.0, r, axis(2, -0.5, grid[6])) for r in grid]
+    wy = [alone(2, -0.5, r, axis(1, -1.0, grid[6])) for r in grid]
+    assert wp[0] < wy[0] < wp[1] < wy[1] < wp[2] < wy[2] < wp[3]
+
+    def score(kp: int, ky: int) -> tuple[float, float]:
+        return (round(min(wp[kp], wy[ky]), 3), min(0.1 + 0.1 * min(kp, ky), 0.35))
+
+    def search(sweeps: int) -> list[int]:
+        choice = [0, 0]
+        best = score(*choice)
+        for _ in range(sweeps):
+            for i in range(2):
+                for k in range(7):
+                    trial = list(choice)
+                    trial[i] = k
+                    if score(*trial) > best:
+                        best, choice = score(*trial), trial
+        return choice
+
+    assert search(2) == [2, 2]
+    assert search(3)[0] == 3  # a third sweep would still move pitch
+    ret = design_retention(spec)
+    assert ret.plans[1].retained == (complex(-1.0),)
+    assert ret.plans[2].retained == (complex(-0.5),)
+    assert ret.plans[1].residues[0] == pytest.approx(grid[2], abs=1e-12)
+    assert ret.plans[2].residues[0] == pytest.approx(grid[2], abs=1e-12)
