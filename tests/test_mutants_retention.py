@@ -28,6 +28,7 @@ from mavquad.retention import (
     AXES,
     DesignSpec,
     _assignments,
+    _axis_options,
     design_retention,
     nominal_poles,
     physical_corners,
@@ -886,3 +887,216 @@ def test_flown_judge_keeps_the_hold_margin_from_the_gamma_line() -> None:
     assert -2.0 - ZOH_MARGIN_FLOOR < residue < -2.0
     assert not _box_ok_by_eigenvalues(spec, gains, 0.0, [(B, lam)], margin=ZOH_MARGIN_FLOOR)
     assert vertex_box_ok(spec, gains, {}) is False
+
+
+# -- the exact ties left on 2026-12-16: inputs exact in binary floating point ------------------
+
+def test_a_pole_exactly_1e_12_from_another_is_not_its_copy_nor_its_conjugate() -> None:
+    """d = -1e-12 + i and its conjugate, and e = -2e-12 + i: e - d = -1e-12 exactly (2e-12 is
+    1e-12 doubled), so |e - d| is exactly the 1e-12 below which two poles count as one.
+    Strictly below: d and its conjugate match one for one, and e is the pole without its
+    conjugate (its distance to d's conjugate is 1e-12 + 2i)."""
+    d = complex(-1e-12, 1.0)
+    e = complex(-2e-12, 1.0)
+    assert abs(e - d) == 1e-12
+    with pytest.raises(DesignInputError, match=re.escape(
+            "desired pole -2e-12+1i has no conjugate -2e-12-1i; complex poles come in pairs")):
+        DesignSpec(AF, desired=(d, d.conjugate(), e), gamma=-1.0, radius=1e-13)
+
+
+def test_assignments_pair_each_pole_with_the_one_exactly_its_conjugate() -> None:
+    """d = -1e-12 + i, e = -2e-12 - i and their conjugates, e listed before d's conjugate:
+    e is exactly 1e-12 from d's conjugate (a valid spec with radius 1e-13), so "within 1e-12"
+    must be strict for d to pair with its own conjugate. Each axis then holds whole pairs."""
+    d, e = complex(-1e-12, 1.0), complex(-2e-12, -1.0)
+    assert abs(e - d.conjugate()) == 1e-12
+    spec = DesignSpec(AF, desired=(d, e, d.conjugate(), e.conjugate()), gamma=-1.0,
+                      radius=1e-13)
+    out = _assignments(spec.desired)
+    # two pairs on two of the three axes, in either order: 3 x 2 assignments
+    assert len(out) == 6
+    for a in out:
+        held = [p for p in a if p]
+        assert sorted(len(p) for p in a) == [0, 2, 2]
+        for p in held:
+            assert p[0] == p[1].conjugate()
+
+
+def test_fixed_gains_match_a_pair_at_exactly_the_relative_tolerance() -> None:
+    """-2^-40 +- 2^-20 i: the axis needs b k_rate = 2^-39 and b k_angle = 2^-40 + 2^-80 (b = 1),
+    both exact; adding 1e-9 to either is exact too (every term a multiple of 2^-82), so the
+    mismatch is exactly the tolerance 1e-9 max(1, |c|) = 1e-9: matched (the tolerance is
+    inclusive); twice that is not."""
+    d = complex(-2.0 ** -40, 2.0 ** -20)
+    pair = (d, d.conjugate())
+    c1, c0 = 2.0 ** -39, 2.0 ** -40 + 2.0 ** -80
+    assert (c1 + 1e-9) - c1 == 1e-9
+    assert (c0 + 1e-9) - c0 == 1e-9
+    assert _axis_options("roll", 1.0, c0 + 1e-9, None, pair, (-10.0, -1.0)) == ([()], "")
+    assert _axis_options("roll", 1.0, None, c1 + 1e-9, pair, (-10.0, -1.0)) == ([()], "")
+    assert _axis_options("roll", 1.0, c0 + 2e-9, None, pair, (-10.0, -1.0))[0] == []
+    assert _axis_options("roll", 1.0, None, c1 + 2e-9, pair, (-10.0, -1.0))[0] == []
+
+
+def test_fixed_gains_place_a_real_pole_at_exactly_the_root_tolerance() -> None:
+    """k_angle = 0 and b k_rate = c (b = 1): the roots of s^2 + c s are exactly 0 and -c
+    (np.roots drops the zero constant). Desired d = -1.5e-9 and c = -(d + 1e-9) = 5e-10,
+    every term a multiple of 2^-82: the nearer root -c is exactly 1e-9 = 1e-9 max(1, |d|)
+    from d, which is within the tolerance (inclusive), and the residue is the root 0."""
+    d = -1.5e-9
+    c = -(d + 1e-9)
+    assert (-c) - d == 1e-9
+    assert _axis_options("roll", 1.0, 0.0, c, (complex(d),), (-10.0, -1.0)) == ([(0j,)], "")
+    opts, why = _axis_options("roll", 1.0, 0.0, -(d + 1.1e-9), (complex(d),), (-10.0, -1.0))
+    assert opts == []
+    assert why.endswith("not at desired -1.5e-09")
+
+
+def test_vertex_half_width_stops_as_soon_as_the_bracket_is_within_tol() -> None:
+    """With tol = 1 the first bracket [0, 0.5] already has hi - lo = tol x hi: no bisection,
+    the answer is its lower end 0 (the box is good at width 0 and refused at 0.5, by the
+    judge; the width it accepts is about 0.13 (tol 1e-3), so bisecting would return more)."""
+    spec = DesignSpec(AF, desired=(-3.0,), gamma=-3.0, fixed={"k1": 60 / B[0], "k2": 23 / B[0]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    gains = {**spec.fixed, "k3": 160 / B[1], "k4": 44 / B[1], "k5": 800 / B[2], "k6": 60 / B[2]}
+    free = dict.fromkeys(spec.free_names)
+    assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.0))
+    assert not vertex_box_ok(spec, gains, dict.fromkeys(free, 0.5))
+    assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.125))
+    assert vertex_half_width(spec, gains, tol=1.0) == 0.0
+    assert vertex_half_width(spec, gains, tol=0.5) == 0.125  # [0, .5] -> [0, .25] -> [.125, .25]
+
+
+def test_an_axis_with_two_candidates_is_searched_too() -> None:
+    """The small spec with yaw's angle P held to [2.1, 2.3] (a made-up stack range): yaw
+    retaining -3 with residue r has P_angle = k5 / k6 = 3 |r| / (3 + |r|), which is inside only
+    for r = -7.67 (2.156) and r = -9.25 (2.265) of the band grid (-6.08 gives 2.009, -10.83
+    gives 2.349). Both boxes are equally wide to 0.1 % (the pairs bind, widths by
+    eigenvalues), so the residue margin decides: -9.25, 5 from gamma (capped), over -7.67."""
+    from mavquad.stacks import CascadeLimits
+
+    wide = ("P", 0.0, 1e9)
+    limits = CascadeLimits("T", (wide, wide, ("YAW_P", 2.1, 2.3)), (wide, wide, wide))
+    spec = _small_spec(limits=limits)
+    grid = [-4.5 - i * 9.5 / 6 for i in range(7)]
+    inside = [r for r in grid if 2.1 <= 3 * abs(r) / (3 + abs(r)) <= 2.3]
+    assert inside == pytest.approx([-4.5 - 2 * 9.5 / 6, -9.25])
+    first = plan_axes(spec)[0]
+    assert [p.residues[0].real for p in first[2]] == pytest.approx(inside)
+    pitch = {"k3": 17.0 / B[1], "k4": 8.0 / B[1]}
+    widths = [_width_by_eigenvalues(spec, {**spec.fixed, **pitch, "k5": -3 * r / B[2],
+                                           "k6": (3 - r) / B[2]}) for r in inside]
+    assert round(widths[0], 3) == round(widths[1], 3)
+    ret = design_retention(spec)
+    assert ret.plans[2].retained == (complex(-3.0),)
+    assert ret.plans[2].residues[0] == pytest.approx(-9.25, abs=1e-12)
+    assert ret.gains["k5"] == pytest.approx(-3 * -9.25 / B[2], rel=1e-12)
+
+
+def test_flown_judge_is_strict_at_exactly_the_radius_and_gamma_less_the_hold_margin() -> None:
+    """Continuous control with lag 1/16 s (lambda = 16 exactly) on a unit-b airframe: each
+    axis's continuous equivalent is s^3 + 16 s^2 + 16 k_rate s + 16 k_angle. Roll and pitch
+    (s + 4)(s + 5)(s + 7) = s^3 + 16 s^2 + 83 s + 140; yaw with k_angle = 0 and
+    16 k_rate = 39 is s (s + 3)(s + 13), whose companion matrix has an all-zero column, so
+    LAPACK returns 0, -3 and -13 exactly. Desired d retained by the root 0 (|d| from it):
+    |d| = radius - ZOH_MARGIN_FLOOR exactly is refused, as is the residue -3 at exactly
+    gamma - ZOH_MARGIN_FLOOR (gamma = -2.998); a hair inside either is accepted."""
+    one = dataclasses.replace(AF, ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25, arm_m=0.25)
+    np.testing.assert_array_equal(one.b(), [1.0, 1.0, 1.0])
+    plant = FlownPlant(0.0625, 0.0, 0)
+    assert 1.0 / plant.equivalent_lag_s() == 16.0
+    point = UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0)))
+    gains = {"k1": 140 / 16, "k2": 83 / 16, "k3": 140 / 16, "k4": 83 / 16, "k5": 0.0,
+             "k6": 39 / 16}
+
+    def judge(d: float, gamma: float, radius: float) -> bool:
+        spec = DesignSpec(one, desired=(d,), gamma=gamma, radius=radius, plant=plant,
+                          uncertainty=point)
+        return vertex_box_ok(spec, gains, {})
+
+    on_circle = -(0.01 - ZOH_MARGIN_FLOOR)
+    assert judge(on_circle, -2.0, 0.01) is False
+    assert judge(on_circle, -2.0, 0.0100001) is True
+    assert -2.998 - ZOH_MARGIN_FLOOR == -3.0
+    assert judge(-0.001, -2.998, 0.01) is False
+    assert judge(-0.001, -2.9979, 0.01) is True
+
+
+def test_the_reported_residues_are_the_poles_left_after_each_desired_takes_its_own() -> None:
+    """Desired -10 and -1 +- 5i (gamma -10); yaw held by fixed gains on
+    s^2 + 21 s + 135.25 = (s + 10.5)^2 + 25, residues -10.5 +- 5i. The nominal poles are the
+    three desired ones, yaw's pair and the residue of the axis retaining -10 (on the band,
+    real, at or left of -10.5). The residues reported are the three poles other than the
+    desired ones, each farther than the radius from every desired pole; -10.5 + 5i is nearer
+    to 1 + 5i (the mirror of -1 - 5i) than -10 is, so matching mirrors would report -10."""
+    b = B
+    spec = DesignSpec(AF, desired=(-10.0, complex(-1, 5), complex(-1, -5)), gamma=-10.0,
+                      radius=0.6, fixed={"k5": 135.25 / b[2], "k6": 21.0 / b[2]},
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    yaw = np.roots([1.0, 21.0, 135.25])
+    np.testing.assert_allclose(np.sort_complex(yaw), [-10.5 - 5j, -10.5 + 5j], atol=1e-12)
+    assert abs((1 + 5j) - (-10.5 + 5j)) < abs((1 + 5j) - (-10.0))
+    ret = design_retention(spec)
+    assert ret.residues.size == 3
+    for z in ret.residues:
+        assert min(abs(z - d) for d in spec.desired) > spec.radius
+    for y in yaw:
+        assert min(abs(z - y) for z in ret.residues) < 1e-9
+    real = [z for z in ret.residues if abs(z.imag) < 1e-9]
+    assert len(real) == 1
+    assert real[0].real <= -10.5 + 1e-9
+
+
+def test_the_search_sweeps_the_axes_exactly_twice() -> None:
+    """Roll held on -2 +- 2i; pitch retains -1 and yaw -0.5 (made-up angle-P ranges leave only
+    that assignment), each with a residue r_k = -5.1 - 0.1 k on the band, near enough to the
+    gamma line -5 to bind: each axis's box width W(k) grows with k. Roll's gains are fixed and
+    the axes decoupled (q = 0), so the box of a choice (kp, ky) is as wide as the narrower
+    axis, min(Wp(kp), Wy(ky)), each W judged alone (the other axis fixed). The widths
+    interleave (Wp(k) < Wy(k) < Wp(k + 1)), so each sweep moves each axis one step: the
+    documented search (first candidates, then two sweeps keeping the strictly better score)
+    ends at (2, 2), residues -5.3, where a third sweep would still move pitch to -5.4."""
+    from mavquad.stacks import CascadeLimits
+
+    wide = ("P", 0.0, 1e9)
+    limits = CascadeLimits("T", (wide, ("PIT_P", 0.7, 1.0), ("YAW_P", 0.4, 0.5)),
+                           (wide, wide, wide))
+    roll = {"k1": 8.0 / B[0], "k2": 4.0 / B[0]}
+    spec = DesignSpec(AF, desired=(*PAIR, -0.5, -1.0), gamma=-5.0, radius=0.2, fixed=roll,
+                      band_width=0.7, band_margin=0.1, limits=limits,
+                      uncertainty=UncertaintySet("paper", ((0.0, 0.0), (0.0, 0.0))))
+    grid = [-5.1 - 0.1 * k for k in range(7)]
+
+    def axis(i: int, d: float, r: float) -> dict[str, float]:  # (s - d)(s - r) over b_i
+        return {f"k{2 * i + 1}": d * r / B[i], f"k{2 * i + 2}": -(d + r) / B[i]}
+
+    def alone(i: int, d: float, r: float, other: dict[str, float]) -> float:
+        held = dataclasses.replace(spec, fixed={**roll, **other})
+        return vertex_half_width(held, {**roll, **other, **axis(i, d, r)})
+
+    wp = [alone(1, -1.0, r, axis(2, -0.5, grid[6])) for r in grid]
+    wy = [alone(2, -0.5, r, axis(1, -1.0, grid[6])) for r in grid]
+    assert wp[0] < wy[0] < wp[1] < wy[1] < wp[2] < wy[2] < wp[3]
+
+    def score(kp: int, ky: int) -> tuple[float, float]:
+        return (round(min(wp[kp], wy[ky]), 3), min(0.1 + 0.1 * min(kp, ky), 0.35))
+
+    def search(sweeps: int) -> list[int]:
+        choice = [0, 0]
+        best = score(*choice)
+        for _ in range(sweeps):
+            for i in range(2):
+                for k in range(7):
+                    trial = list(choice)
+                    trial[i] = k
+                    if score(*trial) > best:
+                        best, choice = score(*trial), trial
+        return choice
+
+    assert search(2) == [2, 2]
+    assert search(3)[0] == 3  # a third sweep would still move pitch
+    ret = design_retention(spec)
+    assert ret.plans[1].retained == (complex(-1.0),)
+    assert ret.plans[2].retained == (complex(-0.5),)
+    assert ret.plans[1].residues[0] == pytest.approx(grid[2], abs=1e-12)
+    assert ret.plans[2].residues[0] == pytest.approx(grid[2], abs=1e-12)
