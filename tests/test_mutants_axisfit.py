@@ -308,3 +308,79 @@ def test_sigma_noise_and_snr_are_honest_on_noisy_flights_of_known_truth() -> Non
             assert f.snr == pytest.approx(want_snr, rel=0.15)
     for k in truth:
         assert 0.5 < np.sqrt(np.mean(np.square(z[k]))) < 1.6, k
+
+
+def _bartlett(r: np.ndarray) -> float:
+    """The autocorrelation factor 1 + 2 sum (1 - k / 26) rho_k over min(25, n / 4) lags."""
+    c = r - r.mean()
+    acf = np.correlate(c, c, "full")[c.size - 1:] / (c @ c)
+    lags = min(25, c.size // 4)
+    return max(1.0, 1 + 2 * sum((1 - k / 26) * acf[k] for k in range(1, lags + 1)))
+
+
+@pytest.fixture(scope="module")
+def coloured_fit() -> tuple[AxisFit, np.ndarray, dict[str, np.ndarray]]:
+    """A known-input flight with known inputs on the angle and the rate, AR(1) noise on the
+    angle (coloured) and white noise on the rate, fitted once."""
+    rng = np.random.default_rng(41)
+    n = 400
+    u = np.repeat(rng.choice([-1.0, 1.0], n // 4), 4) * 1e-4
+    kin = 0.01 * np.cos(np.arange(n) * 0.05)
+    accel = 0.3 * np.sin(np.arange(n) * 0.031)
+    clean = _flight(0.02, 3000.0, u, d=0.05, kin=kin, accel=accel, x0=(0.05, 0.1, 0.0))
+    ar = np.zeros(n)
+    e = rng.standard_normal(n) * 1e-4
+    for k in range(1, n):
+        ar[k] = 0.8 * ar[k - 1] + e[k]
+    y = clean + np.column_stack([ar, 0.03 * rng.standard_normal(n)])
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 kin_rate_rad_s=kin, accel_rad_s2=accel)
+    return f, y, {"u": u, "kin": kin, "accel": accel}
+
+
+def _predict(f: AxisFit, values: np.ndarray, sig: dict[str, np.ndarray]) -> np.ndarray:
+    v = dict(zip(f.names, values, strict=True))
+    return _flight(v["tau_s"], v["beta"], sig["u"], d=v["d"], kin=sig["kin"],
+                   accel=sig["accel"], x0=(v["theta0"], v["omega0"], v["a0"]))
+
+
+def test_covariance_is_gauss_newton_on_a_jacobian_taken_another_way(
+        coloured_fit: tuple[AxisFit, np.ndarray, dict[str, np.ndarray]]) -> None:
+    """cov = s^2 x inflation x (J^T J)^-1 with J the weighted outputs' derivatives in the
+    physical parameters (tau itself, not log tau), by central differences of the exact ZOH
+    recursion (expm) *including* the known inputs, s^2 = RSS / (2n - p), the inflation the
+    larger of the two channels' Bartlett sums (here the coloured angle's), and the SNR the
+    fitted rate's RMS over the rate noise. Everything at the fit's own values and weights."""
+    f, y, sig = coloured_fit
+    vals = f.values.copy()
+    w = 1.0 / np.array(f.noise)
+    pred = _predict(f, vals, sig)
+    r = y - pred
+    cols = []
+    for i, v in enumerate(vals):
+        h = 1e-6 * max(abs(v), 1e-3)
+        up, dn = vals.copy(), vals.copy()
+        up[i] += h
+        dn[i] -= h
+        cols.append(((_predict(f, up, sig) - _predict(f, dn, sig)) * w).ravel() / (2 * h))
+    jac = np.column_stack(cols)
+    ew = (r * w).ravel()
+    p = vals.size
+    s2 = float(ew @ ew) / (ew.size - p)
+    infl_angle, infl_rate = _bartlett(r[:, 0]), _bartlett(r[:, 1])
+    assert infl_angle > 3.0  # the AR(1) angle noise is coloured
+    assert infl_rate < 1.3  # the rate's is white
+    assert f.inflation == pytest.approx(max(infl_angle, infl_rate), rel=1e-6)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)  # (J^T J)^-1 = V S^-2 V^T
+    cov = s2 * f.inflation * (vt.T / sv ** 2) @ vt
+    # J^T J has a condition number near 1e12 (beta ~ 3e3 against a0 ~ 1e-3), so the fit's
+    # normal equations carry ~1e-4 of rounding: 1e-3 on sigma (s^2 with 2n + p instead of
+    # 2n - p would move it 0.75 %, the lag's difference over 3h instead of 2h 50 %)
+    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1e-3)
+    corr = f.cov / np.sqrt(np.outer(np.diag(f.cov), np.diag(f.cov)))
+    corr_ref = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    np.testing.assert_allclose(corr, corr_ref, atol=1e-3)
+    # the SNR: the fitted (not the measured) rate over the rate noise
+    want_snr = np.sqrt(np.mean(pred[:, 1] ** 2)) / f.noise[1]
+    assert f.snr == pytest.approx(want_snr, rel=1e-6)
+    assert f.snr < 20  # noise large enough that the measured rate's RMS would differ

@@ -245,3 +245,42 @@ def test_a_mapping_missing_a_key_names_it_and_the_default_source() -> None:
     partial = {k: v for k, v in FIELDS.items() if k != "arm_m"}
     with pytest.raises(AirframeError, match=r"^airframe: missing airframe key 'arm_m'$"):
         airframe_from_mapping(partial)
+
+
+def test_nonlinear_response_over_a_short_span_is_the_closed_loop_of_minus_k() -> None:
+    """u = -K x over 0.1 s from a small state: python-control's linear loop A_gyro - B K
+    (to the quadratic terms), far from A_gyro + B K (positive feedback, which over the
+    usual 2-3 s spans diverges until a timeout rather than failing fast)."""
+    from mavquad.response import linear_response, nonlinear_response
+
+    k, t = _k23(), np.linspace(0, 0.1, 11)
+    x0 = 1e-3 * np.array([0.3, 0.1, -0.2, 0.05, 0.1, -0.1])
+    a_gyro, b = linearise(ODD, keep_gyro=True)
+    bd = np.diag(b[[1, 3, 5]])
+    lin = linear_response(k, bd, t, x0, a_gyro)
+    wrong = linear_response(-k, bd, t, x0, a_gyro)
+    non = nonlinear_response(k, ODD, t, x0)
+    scale = np.max(np.abs(x0))
+    assert np.max(np.abs(non.x - lin.x)) < 1e-5 * scale
+    assert np.max(np.abs(wrong.x - lin.x)) > 1e-2 * scale  # the test can tell the sign
+    np.testing.assert_allclose(non.u, -(k @ non.x.T).T, rtol=1e-15, atol=0)
+
+
+def test_a_failed_integration_is_a_one_line_error_with_scipy_s_reason() -> None:
+    """Time points near 1e17 s are 16 s apart in float64: RK45's smallest step (ten times
+    that spacing) is too large for the loop, so scipy's solve_ivp itself reports failure
+    (checked here on the same right-hand side) and nonlinear_response names it."""
+    from scipy.integrate import solve_ivp
+
+    from mavquad.response import nonlinear_response
+
+    k, x0 = _k23(), np.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
+    t = 1e17 + np.array([0.0, 1024.0, 2048.0])
+    af = Airframe.paper()
+    ref = solve_ivp(lambda _t, x: f(x, -k @ x, af), (t[0], t[-1]), x0, t_eval=t,
+                    method="RK45", rtol=1e-9, atol=1e-12)
+    assert not ref.success
+    with pytest.raises(RuntimeError) as err:
+        nonlinear_response(k, af, t, x0)
+    assert str(err.value) == f"nonlinear response integration failed: {ref.message}"
+    assert ref.message == "Required step size is less than spacing between numbers."
