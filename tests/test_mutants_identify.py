@@ -261,3 +261,112 @@ def test_input_blocks_keep_each_axis_to_its_own_inputs() -> None:
     res = identify_poles([x], dt, state_blocks=[(0, 1), (2, 3)], inputs=[u],
                          input_blocks=[(0,), (1,)], horizon_s=0.0, snr=0, reps=2)
     np.testing.assert_allclose(res.poles, [-5.0, -3.0, -2 - 2j, -2 + 2j], atol=1e-6)
+
+
+def test_window_counts_a_sample_exactly_at_the_threshold_as_sunk() -> None:
+    """A state is loud where |x| > snr x level, strictly: the tail's first differences are
+    +-2 over an even count (std exactly 2), so the level is 2 / sqrt 2 and snr 2 makes the
+    threshold exactly 2 x that; a head exactly on it is not loud, one ulp above it is."""
+    level = 2.0 / np.sqrt(2.0)
+    for head, rows in ((2.0 * level, 33), (np.nextafter(2.0 * level, np.inf), 13)):
+        seg = np.concatenate([np.full(13, head), ALT[:20]])[:, None]  # tail: rows 22-32
+        assert _window(seg, 2.0, 5).shape == (rows, 1)
+
+
+def test_identified_poles_are_ordered_by_real_part_to_nine_decimals() -> None:
+    """Block A -2 +- 1i, block B (-2 + 3e-10) +- 3i, identified to 1e-13 from exact
+    free responses: real parts equal to 9 decimals, so the order is by imaginary part
+    alone (B's -3i first); at 10 decimals A would come first."""
+    from mavquad.identify import identify_poles
+
+    def pair(re: float, im: float) -> np.ndarray:
+        return np.array([[0.0, 1.0], [-(re * re + im * im), 2.0 * re]])
+
+    a = np.zeros((4, 4))
+    a[:2, :2], a[2:, 2:] = pair(-2.0, 1.0), pair(-2.0 + 3e-10, 3.0)
+    x = _free(a, np.array([1.0, 0.0, -0.5, 0.3]), 0.01, 300)
+    res = identify_poles(x, 0.01, state_blocks=[(0, 1), (2, 3)], snr=0, reps=2)
+    want = [-2.0 + 3e-10 - 3j, -2.0 - 1j, -2.0 + 1j, -2.0 + 3e-10 + 3j]
+    np.testing.assert_allclose(res.poles, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.poles.real[[0, 3]] + 2.0, [3e-10, 3e-10], atol=1e-12)
+
+
+def test_bootstrap_copies_start_from_each_segment_s_first_sample() -> None:
+    """The simulated copies are the model's response from each segment's first sample:
+    what the segment holds after it does not change sigma (same seed), its first sample
+    does."""
+    from scipy.linalg import expm
+
+    from mavquad.identify import _bootstrap_sigma
+
+    a = np.array([[0.0, 1.0], [-8.0, -4.0]])  # -2 +- 2i
+    f = expm(a * 0.04)  # the 4-step transition at 100 Hz
+    poles = np.array([-2.0 - 2j, -2.0 + 2j])
+    seg = _free(a, np.array([1.0, 0.0]), 0.01, 200)
+    other = seg.copy()
+    other[1:] = np.random.default_rng(2).standard_normal((199, 2))
+    lv = [np.array([1e-3, 1e-3])]
+    base = _bootstrap_sigma(f, poles, [seg], lv, 2, 4, 0.01, 10, 0)
+    np.testing.assert_array_equal(_bootstrap_sigma(f, poles, [other], lv, 2, 4, 0.01, 10, 0),
+                                  base)
+    moved = seg.copy()
+    moved[0] = seg[1]
+    assert not np.allclose(_bootstrap_sigma(f, poles, [moved], lv, 2, 4, 0.01, 10, 0), base,
+                           rtol=1e-6)
+    assert np.all((base > 0) & (base < 0.5))  # 1e-3 noise on a unit response: small
+
+
+def _hand_bootstrap(level: float, seed: int, reps: int = 10) -> tuple[str, float]:
+    """One state x[k+1] = 0.5 x[k] from 1, six samples, lag 1, one step: each copy is
+    0.5^k plus level x the next draws, its IV estimate F = sum(x[k+1] x[k-1]) /
+    sum(x[k] x[k-1]) by hand in IEEE arithmetic: a sum holding an overflowed product is
+    +-inf (or nan), one whose moduli add up below the largest double is finite whatever
+    the order of summation (a seed with a sum in between is not used: "?"). A copy whose F
+    is not finite fails ("F"); F = 0 (an infinite denominator) is the pole log(1e-300) / dt
+    of ``_poles_of``. Returns the pattern and sigma over the copies that fit ("S")."""
+    rng = np.random.default_rng(seed)
+    top = np.finfo(float).max
+    pole = np.log(0.5) / 0.01
+    pattern, errs = "", []
+    for _ in range(reps):
+        x = 0.5 ** np.arange(6.0) + level * rng.standard_normal((6, 1))[:, 0]
+        sums = []
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for prod in (x[2:] * x[:-2], x[1:-1] * x[:-2]):
+                s2 = 2.0 ** -600  # the moduli's sum, scaled by a power of 2 (exact)
+                if np.any(np.isinf(prod)):
+                    sums.append(float(np.sum(prod)))
+                elif np.sum(np.abs(x[2:] * s2 * x[:-2] * s2)) < top * s2 * s2:
+                    sums.append(float(np.sum(prod)))
+                else:
+                    sums.append(np.nan)
+                    pattern += "?"
+            est = sums[0] / sums[1]
+        if not np.isfinite(est):
+            pattern += "F"
+            continue
+        pattern += "S"
+        errs.append(abs(np.log(complex(est if est != 0 else 1e-300)) / 0.01 - pole) ** 2)
+    return pattern, (float(np.sqrt(np.mean(errs))) if len(errs) >= 2 else np.inf)
+
+
+def test_bootstrap_skips_copies_that_fail_to_fit_and_needs_two_that_fit() -> None:
+    """Noise of 1e154 on a 6-sample segment: the IV products (~1e308 x draw x draw)
+    overflow for some draws and not others, so some copies fail to re-identify. They are
+    skipped and the rest give sigma (by hand, seeded as the bootstrap is); with fewer than
+    two fitting (1e160: every product overflows) sigma is inf."""
+    from mavquad.identify import _bootstrap_sigma
+
+    f = np.array([[0.5]])
+    poles = np.array([np.log(0.5) / 0.01 + 0j])
+    seg = 0.5 ** np.arange(6.0)[:, None]
+    for level, seed, pattern in ((1e154, 69, "FSSSSS"), (1e154, 2, "FSSSFS"),
+                                 (1e160, 0, "F" * 6)):
+        got_pattern, want = _hand_bootstrap(level, seed, reps=6)
+        assert got_pattern == pattern  # a first copy that fails, later ones that fit
+        with np.errstate(over="ignore", invalid="ignore"):
+            got = _bootstrap_sigma(f, poles, [seg], [np.array([level])], 1, 1, 0.01, 6, seed)
+        if np.isinf(want):
+            assert got.tolist() == [np.inf]
+        else:
+            assert got[0] == pytest.approx(want, rel=1e-9)
