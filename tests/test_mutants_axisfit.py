@@ -384,3 +384,37 @@ def test_covariance_is_gauss_newton_on_a_jacobian_taken_another_way(
     want_snr = np.sqrt(np.mean(pred[:, 1] ** 2)) / f.noise[1]
     assert f.snr == pytest.approx(want_snr, rel=1e-6)
     assert f.snr < 20  # noise large enough that the measured rate's RMS would differ
+
+
+@pytest.mark.parametrize(("tau_true", "tau_fit"), [(1.0, LAG_BOUNDS_S[1]),
+                                                   (2e-4, LAG_BOUNDS_S[0])])
+def test_a_lag_outside_the_search_range_is_fitted_at_its_bound(tau_true: float,
+                                                             tau_fit: float) -> None:
+    """Noise-free known-input flights whose true lag lies beyond the searched range: the
+    cost falls towards the truth, so the fit ends on the nearer bound (0.3 s or 5e-4 s),
+    not a scan step inside it and not beyond it."""
+    rng = np.random.default_rng(7)
+    u = np.repeat(rng.choice([-1.0, 1.0], 100), 4) * 1e-4
+    y = _flight(tau_true, 3000.0, u, x0=(0.1, 0.0, 0.0))
+    y = y + 1e-9 * rng.standard_normal(y.shape)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.value("tau_s") == pytest.approx(tau_fit, rel=1e-5)
+
+
+def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
+    """A PX4-like loop (g = 120 1/s^2, 18 1/s, tau 30 ms) simulated by hand (expm), noise
+    1e-9, started 15 % off with the default starting lag: every parameter to 1e-7 (what the
+    1e-9 floor allows; the loose optimiser settings stop short of it)."""
+    phi, gam = _zoh(0.03, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(500):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0))
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "theta0": 0.3,
+                 "omega0": 0.2}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-7), k
+    assert f.value("d") == pytest.approx(0.02, rel=2e-6)
