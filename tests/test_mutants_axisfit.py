@@ -418,3 +418,22 @@ def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
                  "omega0": 0.2}.items():
         assert f.value(k) == pytest.approx(v, rel=1e-7), k
     assert f.value("d") == pytest.approx(0.02, rel=2e-6)
+
+
+def test_the_default_starting_lag_is_20_ms() -> None:
+    """A stiff loop (g = 400 1/s^2, 40 1/s, tau 20 ms) simulated by hand: from the default
+    start the lag is found; started at the search's top, 0.3 s, it is not (so the default
+    matters and is not 0.3 s or above)."""
+    phi, gam = _zoh(0.02, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[400.0, 40.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(500):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0))
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-6)
+    assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6)
+    top = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0), tau0_s=0.3)
+    assert abs(top.value("tau_s") / 0.02 - 1) > 0.1

@@ -88,7 +88,7 @@ def test_match_follows_the_reference_greedily_each_taken_once() -> None:
     np.testing.assert_array_equal(_match(ref, new), [-0.99 + 1.01j, -1.01 - 1j, -5.01, -5.2])
 
 
-def _hand_loop(k: np.ndarray, coupled: bool = True
+def _hand_loop(k: np.ndarray, coupled: bool = True, tau: np.ndarray = TAU
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phi, Gamma of the 9-state plant [phi, p, theta, q, psi, r, a_r, a_p, a_y] with lag
     TAU, input gains B and (``coupled``) the gyroscopic q in A; Gamma's columns: the 3
@@ -99,8 +99,8 @@ def _hand_loop(k: np.ndarray, coupled: bool = True
     for i in range(3):
         a[2 * i, 2 * i + 1] = 1.0
         a[2 * i + 1, 6 + i] = B[i]
-        a[6 + i, 6 + i] = -1 / TAU[i]
-        bm[6 + i, i] = 1 / TAU[i]
+        a[6 + i, 6 + i] = -1 / tau[i]
+        bm[6 + i, i] = 1 / tau[i]
         bm[2 * i + 1, 3 + i] = 1.0
         bm[2 * i, 6 + i] = 1.0
     def zoh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,11 +120,11 @@ def _hand_loop(k: np.ndarray, coupled: bool = True
 
 
 def _fly(k: np.ndarray, n: int, x0: np.ndarray, excitation: np.ndarray | None,
-         rigid: bool = True) -> tuple[np.ndarray, np.ndarray]:
+         rigid: bool = True, tau: np.ndarray = TAU) -> tuple[np.ndarray, np.ndarray]:
     """States and commands: u = -K x + excitation, held; the gyroscopic coupling, the rigid
     body's rate products and the Euler-rate excess enter as inputs held over each period
     (what the fit models)."""
-    phi, gam, _ = _hand_loop(k, coupled=False)
+    phi, gam, _ = _hand_loop(k, coupled=False, tau=tau)
     x = np.concatenate([x0, np.zeros(3)])
     xs, us = np.empty((n, 6)), np.empty((n, 3))
     ixx, iyy, izz = INERTIA
@@ -286,3 +286,36 @@ def test_without_inertia_no_rate_products_are_modelled() -> None:
     ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k)
     for p in _hand_loop(k)[2]:
         assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
+
+
+def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> None:
+    """A loop of b k = 100 1/s^2, 20 1/s on every axis with lags of 20 ms, flown by hand:
+    from the default start (20 ms) every lag and gain is found; from a start of 0.3 s
+    (passed in) the least squares stops elsewhere on roll and pitch, and the roll fit is
+    then fit_axis's own from 0.3 s on roll's signals."""
+    from mavquad.axisfit import fit_axis
+
+    tau = np.full(3, 0.02)
+    k = np.zeros((3, 6))
+    for i in range(3):
+        k[i, 2 * i:2 * i + 2] = 100.0 / B[i], 20.0 / B[i]
+    parts = [_fly(k, 400, np.array(x0), None, tau=tau)[0] for x0 in
+             ([0.02, 0.0, -0.02, 0.01, 0.03, 0.0], [-0.01, 0.04, 0.02, -0.03, -0.02, 0.04])]
+    xs = np.vstack(parts) + 1e-10 * np.random.default_rng(8).standard_normal((800, 6))
+    g0 = np.tile([100.0 * 0.85, 20.0 * 0.85], (3, 1))
+    args = dict(mode="state_feedback", gains0=g0, inertia_kg_m2=INERTIA, segment_starts=[400])
+    ident = identify_flown(xs, DT, **args)  # type: ignore[arg-type]
+    for i, f in enumerate(ident.fits):
+        assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5), i
+        assert f.value("g_angle") == pytest.approx(100.0, rel=1e-5), i
+        assert f.value("g_rate") == pytest.approx(20.0, rel=1e-5), i
+    for p in _hand_loop(k, tau=tau)[2]:
+        assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
+    late = identify_flown(xs, DT, tau0_s=0.3, **args)  # type: ignore[arg-type]
+    for i in (0, 1):  # a start roll and pitch do not recover from (yaw does)
+        assert abs(late.fits[i].value("tau_s") / 0.02 - 1) > 1e-3, i
+    ixx, iyy, izz = INERTIA
+    own = fit_axis(xs[:, 0], xs[:, 1], DT, mode="state_feedback", other_rate_rad_s=xs[:, 3],
+                   kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[400], tau0_s=0.3,
+                   accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
+    np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
