@@ -437,3 +437,25 @@ def test_the_default_starting_lag_is_20_ms() -> None:
     assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6)
     top = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0), tau0_s=0.3)
     assert abs(top.value("tau_s") / 0.02 - 1) > 0.1
+
+
+def test_a_channel_weighted_zero_leaves_an_initial_state_to_the_minimum_norm() -> None:
+    """The variable projection with the angle weighted 0 (rate only), known input: the
+    initial angle then never reaches a weighted sample (the open loop's rate does not depend
+    on it), so its column is exactly zero, the segment's R singular, and the initial state
+    comes from least squares: theta0 the minimum-norm 0, the rest the truth, the residual
+    0. (``fit_axis`` itself always weights both channels; only a channel whose second
+    differences overflow would give a zero weight.)"""
+    from mavquad.axisfit import _Problem
+
+    rng = np.random.default_rng(9)
+    u = np.repeat(rng.choice([-1.0, 1.0], 75), 4) * 1e-4
+    y = _flight(0.02, 3000.0, u, d=0.05, x0=(0.1, -0.2, 0.3))
+    prob = _Problem(y, np.array([0.0, 1.0]), 0.004, "known_input", u, None, None, None,
+                    bounds=[(0, 300)])
+    lin, res, names = prob.solve(np.array([np.log(0.02)]))
+    assert names == ["beta", "d", "theta0", "omega0", "a0"]
+    assert lin.shape == (5,)
+    np.testing.assert_allclose(lin, [3000.0, 0.05, 0.0, -0.2, 0.3], rtol=1e-8, atol=1e-12)
+    assert res.shape == (600,)
+    assert np.max(np.abs(res)) < 1e-10
