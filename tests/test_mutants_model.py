@@ -15,6 +15,7 @@ import pytest
 from mavquad.airframe import Airframe
 from mavquad.errors import DesignInputError, ShapeError
 from mavquad.model import UncertaintySet, f, input_matrix, linearise, nominal_a
+from mavquad.response import nonlinear_response  # at collection: python-control's import
 
 #: Three different inertias (kg m^2), so b1, b2, b3 all differ; gyro terms on.
 ODD = Airframe(ixx_kg_m2=2e-5, iyy_kg_m2=3e-5, izz_kg_m2=5e-5, mass_kg=0.03, arm_m=0.04,
@@ -247,22 +248,38 @@ def test_a_mapping_missing_a_key_names_it_and_the_default_source() -> None:
         airframe_from_mapping(partial)
 
 
-def test_nonlinear_response_over_a_short_span_is_the_closed_loop_of_minus_k() -> None:
-    """u = -K x over 0.1 s from a small state: python-control's linear loop A_gyro - B K
-    (to the quadratic terms), far from A_gyro + B K (positive feedback, which over the
-    usual 2-3 s spans diverges until a timeout rather than failing fast)."""
-    from mavquad.response import linear_response, nonlinear_response
+def _hand_k(b: np.ndarray) -> np.ndarray:
+    """Gains placing each axis's linear loop s^2 + 2 zeta w s + w^2 (w = 4, 3, 2 rad/s,
+    zeta 0.8): k = (w^2, 2 zeta w) / b_i (cheap: no import of the paper's design)."""
+    k = np.zeros((3, 6))
+    for i, w in enumerate((4.0, 3.0, 2.0)):
+        k[i, 2 * i:2 * i + 2] = w * w / b[i], 1.6 * w / b[i]
+    return k
 
-    k, t = _k23(), np.linspace(0, 0.1, 11)
+
+def test_nonlinear_response_over_a_short_span_is_the_closed_loop_of_minus_k() -> None:
+    """u = -K x over 0.1 s from a small state: the linear loop A_gyro - B K by scipy's
+    matrix exponential (to the quadratic terms), far from A_gyro + B K (positive feedback,
+    which over the usual 2-3 s spans diverges until a timeout rather than failing fast;
+    this test is cheap so that it runs first)."""
+    from scipy.linalg import expm
+
+    k, t = _hand_k(ODD.b()), np.linspace(0, 0.1, 11)
     x0 = 1e-3 * np.array([0.3, 0.1, -0.2, 0.05, 0.1, -0.1])
-    a_gyro, b = linearise(ODD, keep_gyro=True)
-    bd = np.diag(b[[1, 3, 5]])
-    lin = linear_response(k, bd, t, x0, a_gyro)
-    wrong = linear_response(-k, bd, t, x0, a_gyro)
+    # (2) linearised by hand: the angles integrate the rates, the rates get the Omega_r
+    # terms a2 Omega x4 and a4 Omega x2 and b_i u_i (the products x4 x6 ... are quadratic)
+    c, om, bi = ODD.a_constants(), ODD.omega_r_rad_s, ODD.b()
+    a_gyro = np.zeros((6, 6))
+    a_gyro[0, 1] = a_gyro[2, 3] = a_gyro[4, 5] = 1.0
+    a_gyro[1, 3], a_gyro[3, 1] = c["a2"] * om, c["a4"] * om
+    b = np.zeros((6, 3))
+    b[1, 0], b[3, 1], b[5, 2] = bi
+    lin = np.array([expm((a_gyro - b @ k) * ti) @ x0 for ti in t])
+    wrong = np.array([expm((a_gyro + b @ k) * ti) @ x0 for ti in t])
     non = nonlinear_response(k, ODD, t, x0)
     scale = np.max(np.abs(x0))
-    assert np.max(np.abs(non.x - lin.x)) < 1e-5 * scale
-    assert np.max(np.abs(wrong.x - lin.x)) > 1e-2 * scale  # the test can tell the sign
+    assert np.max(np.abs(non.x - lin)) < 1e-5 * scale
+    assert np.max(np.abs(wrong - lin)) > 1e-2 * scale  # the test can tell the sign
     np.testing.assert_allclose(non.u, -(k @ non.x.T).T, rtol=1e-15, atol=0)
 
 
@@ -272,11 +289,9 @@ def test_a_failed_integration_is_a_one_line_error_with_scipy_s_reason() -> None:
     (checked here on the same right-hand side) and nonlinear_response names it."""
     from scipy.integrate import solve_ivp
 
-    from mavquad.response import nonlinear_response
-
-    k, x0 = _k23(), np.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
-    t = 1e17 + np.array([0.0, 1024.0, 2048.0])
     af = Airframe.paper()
+    k, x0 = _hand_k(af.b()), np.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
+    t = 1e17 + np.array([0.0, 1024.0, 2048.0])
     ref = solve_ivp(lambda _t, x: f(x, -k @ x, af), (t[0], t[-1]), x0, t_eval=t,
                     method="RK45", rtol=1e-9, atol=1e-12)
     assert not ref.success
