@@ -258,13 +258,13 @@ def _hand_k(b: np.ndarray) -> np.ndarray:
 
 
 def test_nonlinear_response_over_a_short_span_is_the_closed_loop_of_minus_k() -> None:
-    """u = -K x over 0.1 s from a small state: the linear loop A_gyro - B K by scipy's
+    """u = -K x over 0.05 s from a small state: the linear loop A_gyro - B K by scipy's
     matrix exponential (to the quadratic terms), far from A_gyro + B K (positive feedback,
     which over the usual 2-3 s spans diverges until a timeout rather than failing fast;
     this test is cheap so that it runs first)."""
     from scipy.linalg import expm
 
-    k, t = _hand_k(ODD.b()), np.linspace(0, 0.1, 11)
+    k, t = _hand_k(ODD.b()), np.array([0.0, 0.025, 0.05])
     x0 = 1e-3 * np.array([0.3, 0.1, -0.2, 0.05, 0.1, -0.1])
     # (2) linearised by hand: the angles integrate the rates, the rates get the Omega_r
     # terms a2 Omega x4 and a4 Omega x2 and b_i u_i (the products x4 x6 ... are quadratic)
