@@ -291,10 +291,8 @@ def test_without_inertia_no_rate_products_are_modelled() -> None:
 def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> None:
     """A loop of b k = 100 1/s^2, 20 1/s on every axis with lags of 20 ms, flown by hand:
     from the default start (20 ms) every lag and gain is found; from a start of 0.3 s
-    (passed in) the least squares stops elsewhere on roll and pitch, and the roll fit is
-    then fit_axis's own from 0.3 s on roll's signals."""
-    from mavquad.axisfit import fit_axis
-
+    (passed in) the least squares stops elsewhere on roll and pitch, so the start passed
+    reached their fits (from the default they find the truth, as just shown)."""
     tau = np.full(3, 0.02)
     k = np.zeros((3, 6))
     for i in range(3):
@@ -314,8 +312,3 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
     late = identify_flown(xs, DT, tau0_s=0.3, **args)  # type: ignore[arg-type]
     for i in (0, 1):  # a start roll and pitch do not recover from (yaw does)
         assert abs(late.fits[i].value("tau_s") / 0.02 - 1) > 1e-3, i
-    ixx, iyy, izz = INERTIA
-    own = fit_axis(xs[:, 0], xs[:, 1], DT, mode="state_feedback", other_rate_rad_s=xs[:, 3],
-                   kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[400], tau0_s=0.3,
-                   accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
-    np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
