@@ -312,3 +312,12 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
     late = identify_flown(xs, DT, tau0_s=0.3, **args)  # type: ignore[arg-type]
     for i in (0, 1):  # a start roll and pitch do not recover from (yaw does)
         assert abs(late.fits[i].value("tau_s") / 0.02 - 1) > 1e-3, i
+    # where the fit ends then depends on the whole start: roll's is fit_axis's own from
+    # (0.3 s, 85, 17) on roll's signals (gains0 row by row, not one gain twice)
+    from mavquad.axisfit import fit_axis
+
+    ixx, iyy, izz = INERTIA
+    own = fit_axis(xs[:, 0], xs[:, 1], DT, mode="state_feedback", other_rate_rad_s=xs[:, 3],
+                   kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[400], tau0_s=0.3,
+                   accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
+    np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
