@@ -316,42 +316,42 @@ def test_bootstrap_copies_start_from_each_segment_s_first_sample() -> None:
     assert np.all((base > 0) & (base < 0.5))  # 1e-3 noise on a unit response: small
 
 
-def _hand_bootstrap(level: float, seed: int, reps: int = 10) -> tuple[str, float]:
+def _hand_bootstrap(level: float, seed: int, reps: int = 6) -> tuple[str, float]:
     """One state x[k+1] = 0.5 x[k] from 1, six samples, lag 1, one step: each copy is
     0.5^k plus level x the next draws, its IV estimate F = sum(x[k+1] x[k-1]) /
-    sum(x[k] x[k-1]) by hand in IEEE arithmetic: a sum holding an overflowed product is
-    +-inf (or nan), one whose moduli add up below the largest double is finite whatever
-    the order of summation (a seed with a sum in between is not used: "?"). A copy whose F
-    is not finite fails ("F"); F = 0 (an infinite denominator) is the pole log(1e-300) / dt
-    of ``_poles_of``. Returns the pattern and sigma over the copies that fit ("S")."""
+    sum(x[k] x[k-1]) by hand. The sums are judged on the products scaled by 2^-1200
+    (exact): a sum whose moduli add up below the largest double is finite in any order of
+    summation (with or without fused multiply-adds); one whose exact value is beyond it
+    overflows in any order. A copy fits ("S") when both sums are finite, fails ("F") when
+    the numerator overflows (inf or nan over anything is not finite); anything else is "?"
+    (such a seed is not used). Returns the pattern and sigma over the fitting copies."""
     rng = np.random.default_rng(seed)
-    top = np.finfo(float).max
+    top, sc = np.finfo(float).max, 2.0 ** -600
     pole = np.log(0.5) / 0.01
     pattern, errs = "", []
     for _ in range(reps):
-        x = 0.5 ** np.arange(6.0) + level * rng.standard_normal((6, 1))[:, 0]
-        sums = []
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            for prod in (x[2:] * x[:-2], x[1:-1] * x[:-2]):
-                s2 = 2.0 ** -600  # the moduli's sum, scaled by a power of 2 (exact)
-                if np.any(np.isinf(prod)):
-                    sums.append(float(np.sum(prod)))
-                elif np.sum(np.abs(x[2:] * s2 * x[:-2] * s2)) < top * s2 * s2:
-                    sums.append(float(np.sum(prod)))
-                else:
-                    sums.append(np.nan)
-                    pattern += "?"
-            est = sums[0] / sums[1]
-        if not np.isfinite(est):
+        x = (0.5 ** np.arange(6.0) + level * rng.standard_normal((6, 1))[:, 0]) * sc
+        kinds = []
+        for prod in (x[2:] * x[:-2], x[1:-1] * x[:-2]):
+            if np.sum(np.abs(prod)) < top * sc * sc:
+                kinds.append("finite")
+            elif abs(np.sum(prod)) > top * sc * sc * (1 + 1e-9):
+                kinds.append("overflow")
+            else:
+                kinds.append("?")
+        if kinds[0] == "overflow":  # +-inf or nan over anything: not finite
             pattern += "F"
-            continue
-        pattern += "S"
-        errs.append(abs(np.log(complex(est if est != 0 else 1e-300)) / 0.01 - pole) ** 2)
+        elif kinds == ["finite", "finite"]:
+            pattern += "S"
+            est = float(np.sum(x[2:] * x[:-2]) / np.sum(x[1:-1] * x[:-2]))
+            errs.append(abs(np.log(complex(est)) / 0.01 - pole) ** 2)
+        else:
+            pattern += "?"
     return pattern, (float(np.sqrt(np.mean(errs))) if len(errs) >= 2 else np.inf)
 
 
 def test_bootstrap_skips_copies_that_fail_to_fit_and_needs_two_that_fit() -> None:
-    """Noise of 1e154 on a 6-sample segment: the IV products (~1e308 x draw x draw)
+    """Noise of 7e153 on a 6-sample segment: the IV products (~5e307 x draw x draw)
     overflow for some draws and not others, so some copies fail to re-identify. They are
     skipped and the rest give sigma (by hand, seeded as the bootstrap is); with fewer than
     two fitting (1e160: every product overflows) sigma is inf."""
@@ -360,9 +360,9 @@ def test_bootstrap_skips_copies_that_fail_to_fit_and_needs_two_that_fit() -> Non
     f = np.array([[0.5]])
     poles = np.array([np.log(0.5) / 0.01 + 0j])
     seg = 0.5 ** np.arange(6.0)[:, None]
-    for level, seed, pattern in ((1e154, 69, "FSSSSS"), (1e154, 2, "FSSSFS"),
+    for level, seed, pattern in ((7e153, 69, "FSSSSS"), (7e153, 4, "FSFSSS"),
                                  (1e160, 0, "F" * 6)):
-        got_pattern, want = _hand_bootstrap(level, seed, reps=6)
+        got_pattern, want = _hand_bootstrap(level, seed)
         assert got_pattern == pattern  # a first copy that fails, later ones that fit
         with np.errstate(over="ignore", invalid="ignore"):
             got = _bootstrap_sigma(f, poles, [seg], [np.array([level])], 1, 1, 0.01, 6, seed)
