@@ -297,11 +297,11 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
     k = np.zeros((3, 6))
     for i in range(3):
         k[i, 2 * i:2 * i + 2] = 100.0 / B[i], 20.0 / B[i]
-    parts = [_fly(k, 400, np.array(x0), None, tau=tau)[0] for x0 in
+    parts = [_fly(k, 250, np.array(x0), None, tau=tau)[0] for x0 in
              ([0.02, 0.0, -0.02, 0.01, 0.03, 0.0], [-0.01, 0.04, 0.02, -0.03, -0.02, 0.04])]
-    xs = np.vstack(parts) + 1e-10 * np.random.default_rng(8).standard_normal((800, 6))
+    xs = np.vstack(parts) + 1e-10 * np.random.default_rng(8).standard_normal((500, 6))
     g0 = np.tile([100.0 * 0.85, 20.0 * 0.85], (3, 1))
-    args = dict(mode="state_feedback", gains0=g0, inertia_kg_m2=INERTIA, segment_starts=[400])
+    args = dict(mode="state_feedback", gains0=g0, inertia_kg_m2=INERTIA, segment_starts=[250])
     ident = identify_flown(xs, DT, **args)  # type: ignore[arg-type]
     for i, f in enumerate(ident.fits):
         assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5), i
@@ -318,6 +318,6 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
 
     ixx, iyy, izz = INERTIA
     own = fit_axis(xs[:, 0], xs[:, 1], DT, mode="state_feedback", other_rate_rad_s=xs[:, 3],
-                   kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[400], tau0_s=0.3,
+                   kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[250], tau0_s=0.3,
                    accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
     np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
