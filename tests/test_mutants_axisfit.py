@@ -308,3 +308,154 @@ def test_sigma_noise_and_snr_are_honest_on_noisy_flights_of_known_truth() -> Non
             assert f.snr == pytest.approx(want_snr, rel=0.15)
     for k in truth:
         assert 0.5 < np.sqrt(np.mean(np.square(z[k]))) < 1.6, k
+
+
+def _bartlett(r: np.ndarray) -> float:
+    """The autocorrelation factor 1 + 2 sum (1 - k / 26) rho_k over min(25, n / 4) lags."""
+    c = r - r.mean()
+    acf = np.correlate(c, c, "full")[c.size - 1:] / (c @ c)
+    lags = min(25, c.size // 4)
+    return max(1.0, 1 + 2 * sum((1 - k / 26) * acf[k] for k in range(1, lags + 1)))
+
+
+@pytest.fixture(scope="module")
+def coloured_fit() -> tuple[AxisFit, np.ndarray, dict[str, np.ndarray]]:
+    """A known-input flight with known inputs on the angle and the rate, AR(1) noise on the
+    angle (coloured) and white noise on the rate, fitted once."""
+    rng = np.random.default_rng(41)
+    n = 400
+    u = np.repeat(rng.choice([-1.0, 1.0], n // 4), 4) * 1e-4
+    kin = 0.01 * np.cos(np.arange(n) * 0.05)
+    accel = 0.3 * np.sin(np.arange(n) * 0.031)
+    clean = _flight(0.02, 3000.0, u, d=0.05, kin=kin, accel=accel, x0=(0.05, 0.1, 0.0))
+    ar = np.zeros(n)
+    e = rng.standard_normal(n) * 1e-4
+    for k in range(1, n):
+        ar[k] = 0.8 * ar[k - 1] + e[k]
+    y = clean + np.column_stack([ar, 0.03 * rng.standard_normal(n)])
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u,
+                 kin_rate_rad_s=kin, accel_rad_s2=accel)
+    return f, y, {"u": u, "kin": kin, "accel": accel}
+
+
+def _predict(f: AxisFit, values: np.ndarray, sig: dict[str, np.ndarray]) -> np.ndarray:
+    v = dict(zip(f.names, values, strict=True))
+    return _flight(v["tau_s"], v["beta"], sig["u"], d=v["d"], kin=sig["kin"],
+                   accel=sig["accel"], x0=(v["theta0"], v["omega0"], v["a0"]))
+
+
+def test_covariance_is_gauss_newton_on_a_jacobian_taken_another_way(
+        coloured_fit: tuple[AxisFit, np.ndarray, dict[str, np.ndarray]]) -> None:
+    """cov = s^2 x inflation x (J^T J)^-1 with J the weighted outputs' derivatives in the
+    physical parameters (tau itself, not log tau), by central differences of the exact ZOH
+    recursion (expm) *including* the known inputs, s^2 = RSS / (2n - p), the inflation the
+    larger of the two channels' Bartlett sums (here the coloured angle's), and the SNR the
+    fitted rate's RMS over the rate noise. Everything at the fit's own values and weights."""
+    f, y, sig = coloured_fit
+    vals = f.values.copy()
+    w = 1.0 / np.array(f.noise)
+    pred = _predict(f, vals, sig)
+    r = y - pred
+    cols = []
+    for i, v in enumerate(vals):
+        h = 1e-6 * max(abs(v), 1e-3)
+        up, dn = vals.copy(), vals.copy()
+        up[i] += h
+        dn[i] -= h
+        cols.append(((_predict(f, up, sig) - _predict(f, dn, sig)) * w).ravel() / (2 * h))
+    jac = np.column_stack(cols)
+    ew = (r * w).ravel()
+    p = vals.size
+    s2 = float(ew @ ew) / (ew.size - p)
+    infl_angle, infl_rate = _bartlett(r[:, 0]), _bartlett(r[:, 1])
+    assert infl_angle > 3.0  # the AR(1) angle noise is coloured
+    assert infl_rate < 1.3  # the rate's is white
+    assert f.inflation == pytest.approx(max(infl_angle, infl_rate), rel=1e-6)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)  # (J^T J)^-1 = V S^-2 V^T
+    cov = s2 * f.inflation * (vt.T / sv ** 2) @ vt
+    # J^T J has a condition number near 1e12 (beta ~ 3e3 against a0 ~ 1e-3), so the fit's
+    # normal equations carry ~1e-4 of rounding: 1e-3 on sigma (s^2 with 2n + p instead of
+    # 2n - p would move it 0.75 %, the lag's difference over 3h instead of 2h 50 %)
+    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1e-3)
+    corr = f.cov / np.sqrt(np.outer(np.diag(f.cov), np.diag(f.cov)))
+    corr_ref = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    np.testing.assert_allclose(corr, corr_ref, atol=1e-3)
+    # the SNR: the fitted (not the measured) rate over the rate noise
+    want_snr = np.sqrt(np.mean(pred[:, 1] ** 2)) / f.noise[1]
+    assert f.snr == pytest.approx(want_snr, rel=1e-6)
+    assert f.snr < 20  # noise large enough that the measured rate's RMS would differ
+
+
+@pytest.mark.parametrize(("tau_true", "tau_fit"), [(1.0, LAG_BOUNDS_S[1]),
+                                                   (2e-4, LAG_BOUNDS_S[0])])
+def test_a_lag_outside_the_search_range_is_fitted_at_its_bound(tau_true: float,
+                                                             tau_fit: float) -> None:
+    """Noise-free known-input flights whose true lag lies beyond the searched range: the
+    cost falls towards the truth, so the fit ends on the nearer bound (0.3 s or 5e-4 s),
+    not a scan step inside it and not beyond it."""
+    rng = np.random.default_rng(7)
+    u = np.repeat(rng.choice([-1.0, 1.0], 100), 4) * 1e-4
+    y = _flight(tau_true, 3000.0, u, x0=(0.1, 0.0, 0.0))
+    y = y + 1e-9 * rng.standard_normal(y.shape)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.value("tau_s") == pytest.approx(tau_fit, rel=1e-5)
+
+
+def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
+    """A PX4-like loop (g = 120 1/s^2, 18 1/s, tau 30 ms) simulated by hand (expm), noise
+    1e-9, started 15 % off with the default starting lag: every parameter to 1e-7 (what the
+    1e-9 floor allows; the loose optimiser settings stop short of it)."""
+    phi, gam = _zoh(0.03, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(500):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0))
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "theta0": 0.3,
+                 "omega0": 0.2}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-7), k
+    assert f.value("d") == pytest.approx(0.02, rel=2e-6)
+
+
+def test_the_default_starting_lag_is_20_ms() -> None:
+    """A stiff loop (g = 400 1/s^2, 40 1/s, tau 20 ms) simulated by hand: from the default
+    start the lag is found; started at the search's top, 0.3 s, it is not (so the default
+    matters and is not 0.3 s or above)."""
+    phi, gam = _zoh(0.02, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[400.0, 40.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(500):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0))
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-6)
+    assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6)
+    top = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0), tau0_s=0.3)
+    assert abs(top.value("tau_s") / 0.02 - 1) > 0.1
+
+
+def test_a_channel_weighted_zero_leaves_an_initial_state_to_the_minimum_norm() -> None:
+    """The variable projection with the angle weighted 0 (rate only), known input: the
+    initial angle then never reaches a weighted sample (the open loop's rate does not depend
+    on it), so its column is exactly zero, the segment's R singular, and the initial state
+    comes from least squares: theta0 the minimum-norm 0, the rest the truth, the residual
+    0. (``fit_axis`` itself always weights both channels; only a channel whose second
+    differences overflow would give a zero weight.)"""
+    from mavquad.axisfit import _Problem
+
+    rng = np.random.default_rng(9)
+    u = np.repeat(rng.choice([-1.0, 1.0], 75), 4) * 1e-4
+    y = _flight(0.02, 3000.0, u, d=0.05, x0=(0.1, -0.2, 0.3))
+    prob = _Problem(y, np.array([0.0, 1.0]), 0.004, "known_input", u, None, None, None,
+                    bounds=[(0, 300)])
+    lin, res, names = prob.solve(np.array([np.log(0.02)]))
+    assert names == ["beta", "d", "theta0", "omega0", "a0"]
+    assert lin.shape == (5,)
+    np.testing.assert_allclose(lin, [3000.0, 0.05, 0.0, -0.2, 0.3], rtol=1e-8, atol=1e-12)
+    assert res.shape == (600,)
+    assert np.max(np.abs(res)) < 1e-10
