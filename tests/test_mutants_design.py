@@ -160,3 +160,286 @@ def test_the_optional_pieces_are_read_when_present() -> None:
     assert spec.fixed == {"k3": 0.5}
     assert spec.convention == "unit_arm"
     assert spec.structure.layout == tuple(tuple(r) for r in layout)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running a design on small specs (0.2-1 s each), so that ``run_design`` and what it calls are
+# reached by fast tests. The airframe has b = l / I = 1 on every axis, so an axis's gains are
+# the coefficients of its quadratic s^2 + k_rate s + k_angle; roll and pitch are held by fixed
+# gains on -2 +- 2i ((s + 2)^2 + 4 = s^2 + 4 s + 8) and -4 +- i (s^2 + 8 s + 17), and yaw
+# retains -6 +- 3i (s^2 + 12 s + 45). Every reference below is computed here: LAPACK's
+# eigenvalues of closed-loop state matrices written out in this file (A(q) with q at the
+# model's positions, a first-order lag per axis on the flown plant), the sampled loop as the
+# matrix exponential of the augmented continuous system (scipy), checked against
+# python-control's ``c2d`` once, and the random members drawn again from numpy's generator
+# with the documented seed and order.
+# ---------------------------------------------------------------------------------------------
+
+import dataclasses  # noqa: E402
+import itertools  # noqa: E402
+import math  # noqa: E402
+
+import control  # noqa: E402
+import scipy.linalg  # noqa: E402
+
+import mavquad  # noqa: E402
+from mavquad.airframe import Airframe  # noqa: E402
+from mavquad.design import (  # noqa: E402
+    DesignResult,
+    SampledCheck,
+    certified_statement_of,
+    certify_design_box,
+    default_spec,
+    design_to_dict,
+    run_design,
+    sampled_check,
+    zoh_margin,
+)
+from mavquad.errors import DesignInputError, InfeasibleDesign  # noqa: E402
+from mavquad.flown import PhysicalSet, axis_options  # noqa: E402
+from mavquad.model import UncertaintySet  # noqa: E402
+from mavquad.plant import FlownPlant  # noqa: E402
+from mavquad.retention import DesignSpec  # noqa: E402
+from mavquad.stacks import STACK_LIMITS  # noqa: E402
+
+ONE = dataclasses.replace(Airframe.paper(), ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25,
+                          arm_m=0.25)
+P1 = (complex(-2, 2), complex(-2, -2))
+P2 = (complex(-4, 1), complex(-4, -1))
+P3 = (complex(-6, 3), complex(-6, -3))
+ROLL_PITCH = {"k1": 8.0, "k2": 4.0, "k3": 17.0, "k4": 8.0}
+NAMES = ("k1", "k2", "k3", "k4", "k5", "k6")
+#: where q1 and q2 enter A (row, column), from the model's documentation: the paper's (26)
+#: puts q1 at phi'' by psi; linearising (2) with the rotor terms puts it at phi'' by theta'
+Q_AT = {"paper": ((1, 4), (3, 1)), "gyro": ((1, 3), (3, 1))}
+
+
+def _k(g: np.ndarray) -> np.ndarray:
+    """K (n, 3, 6) of the decoupled layout (9) from gain rows (n, 6)."""
+    g = np.atleast_2d(g)
+    k = np.zeros((g.shape[0], 3, 6))
+    for i in range(3):
+        k[:, i, 2 * i], k[:, i, 2 * i + 1] = g[:, 2 * i], g[:, 2 * i + 1]
+    return k
+
+
+def _a(model: str, q: np.ndarray) -> np.ndarray:
+    """A(q) (n, 6, 6): three double integrators, q at the model's positions."""
+    q = np.atleast_2d(q)
+    a = np.zeros((q.shape[0], 6, 6))
+    a[:, 0, 1] = a[:, 2, 3] = a[:, 4, 5] = 1.0
+    for j, (r, c) in enumerate(Q_AT[model]):
+        a[:, r, c] += q[:, j]
+    return a
+
+
+def _ideal_poles(model: str, g: np.ndarray, q: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """LAPACK's eigenvalues of A(q) - B K, B = b_i at (2 i + 1, i)."""
+    bm = np.zeros((6, 3))
+    for i in range(3):
+        bm[2 * i + 1, i] = b[i]
+    return np.linalg.eigvals(_a(model, q) - bm @ _k(g))
+
+
+def _lagged(model: str, g: np.ndarray, q: np.ndarray, b: np.ndarray, lag: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The open loop with a first-order lag a' = (u - a) / tau per axis (9 states: x, then
+    a_roll, a_pitch, a_yaw) and K padded to 9 columns: (A, B, K), batched."""
+    n = np.atleast_2d(g).shape[0]
+    b = np.broadcast_to(b, (n, 3))
+    lag = np.broadcast_to(lag, (n, 3))
+    a = np.zeros((n, 9, 9))
+    a[:, :6, :6] = _a(model, np.broadcast_to(q, (n, 2)))
+    bm = np.zeros((n, 9, 3))
+    for i in range(3):
+        a[:, 2 * i + 1, 6 + i] = b[:, i]
+        a[:, 6 + i, 6 + i] = -1.0 / lag[:, i]
+        bm[:, 6 + i, i] = 1.0 / lag[:, i]
+    kk = np.zeros((n, 3, 9))
+    kk[:, :, :6] = _k(g)
+    return a, bm, kk
+
+
+def _exact_poles(model: str, g: np.ndarray, q: np.ndarray, b: np.ndarray, lag: np.ndarray,
+                 period_s: float) -> np.ndarray:
+    """The sampled loop: Phi, Gamma from expm([[A, B], [0, 0]] T) (scipy, batched), u = -K x
+    held over each period; z = eig(Phi - Gamma K), s = log(z) / T."""
+    a, bm, kk = _lagged(model, g, q, b, lag)
+    m = np.zeros((a.shape[0], 12, 12))
+    m[:, :9, :9] = a * period_s
+    m[:, :9, 9:] = bm * period_s
+    e = scipy.linalg.expm(m)
+    z = np.linalg.eigvals(e[:, :9, :9] - e[:, :9, 9:] @ kk)
+    return np.log(z.astype(complex)) / period_s
+
+
+def _equivalent_poles(model: str, g: np.ndarray, q: np.ndarray, b: np.ndarray,
+                      lag: np.ndarray, hold_s: float) -> np.ndarray:
+    """The continuous equivalent: each lag lengthened by ``hold_s`` (T / 2 + d T), A - B K."""
+    a, bm, kk = _lagged(model, g, q, b, np.asarray(lag) + hold_s)
+    return np.linalg.eigvals(a - bm @ kk)
+
+
+def _margins(poles: np.ndarray, desired: tuple[complex, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: the largest distance of a desired pole to the nearest pole not yet taken (in
+    the order given), and the largest real part of the poles left over (-inf if none)."""
+    shift, res = [], []
+    for row in np.atleast_2d(poles):
+        left, worst = list(row), 0.0
+        for d in desired:
+            j = min(range(len(left)), key=lambda m: abs(left[m] - d))
+            worst = max(worst, abs(left[j] - d))
+            left.pop(j)
+        shift.append(worst)
+        res.append(max((z.real for z in left), default=-math.inf))
+    return np.array(shift), np.array(res)
+
+
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Every corner of a box, each degenerate axis once."""
+    axes = [sorted({a, b}) for a, b in zip(lo, hi, strict=True)]
+    return np.array(list(itertools.product(*axes)), dtype=float)
+
+
+def _ideal_spec(**kw: object) -> DesignSpec:
+    args: dict[str, object] = dict(
+        desired=(*P1, *P2, *P3), gamma=-6.0, radius=0.5, fixed=ROLL_PITCH,
+        uncertainty=UncertaintySet("gyro", ((-0.2, 0.2), (-0.1, 0.3))))
+    args.update(kw)
+    return DesignSpec(ONE, **args)  # type: ignore[arg-type]
+
+
+def test_default_spec_is_the_flown_plant_with_the_stated_physical_set() -> None:
+    spec = default_spec(ONE, desired=(*P1, *P3), gamma=-6.0)
+    # by hand: the airframe's 20 ms lag, 250 Hz, no delay; inertia +-1 %, arm exact, the lag
+    # +- 2 ms; the gyroscopic coupling with the paper's bounds (25), |q| <= 0.6
+    assert (spec.plant.lag_s, spec.plant.rate_hz, spec.plant.delay_periods) == (0.02, 250.0, 0)
+    assert spec.physical.inertia_rel == 0.01
+    assert spec.physical.arm_rel == 0.0
+    assert spec.physical.lag_s == pytest.approx((0.018, 0.022), abs=1e-15)
+    assert spec.uncertainty == UncertaintySet("gyro", ((-0.6, 0.6), (-0.6, 0.6)))
+    assert spec.airframe == ONE
+    assert (spec.desired, spec.gamma) == ((*P1, *P3), -6.0)
+    other = default_spec(ONE, lag_s=0.03, rate_hz=400.0, delay_periods=2, inertia_rel=0.05,
+                         arm_rel=0.02, lag_range_s=(0.025, 0.04),
+                         uncertainty=UncertaintySet("paper", ((-0.1, 0.1), (0.0, 0.2))))
+    assert (other.plant.lag_s, other.plant.rate_hz, other.plant.delay_periods) == (0.03, 400.0, 2)
+    assert (other.physical.inertia_rel, other.physical.arm_rel, other.physical.lag_s) == (
+        0.05, 0.02, (0.025, 0.04))
+    assert other.uncertainty == UncertaintySet("paper", ((-0.1, 0.1), (0.0, 0.2)))
+    assert default_spec(ONE, lag_s=0.03).physical.lag_s == pytest.approx((0.028, 0.032),
+                                                                         abs=1e-15)
+    # a lag shorter than the 2 ms spread: the range starts at 0.1 ms, not at or below zero
+    assert default_spec(ONE, lag_s=0.0015).physical.lag_s == pytest.approx((1e-4, 0.0035),
+                                                                           abs=1e-15)
+    assert default_spec(ONE, lag_s=0.0025).physical.lag_s == pytest.approx((0.0005, 0.0045),
+                                                                           abs=1e-15)
+    # no lag: no lag range (the physical set's lag is the plant's)
+    assert default_spec(ONE, lag_s=0.0).physical.lag_s is None
+    assert default_spec(ONE, inertia_rel=0.0).physical.inertia_rel == 0.0  # 0 is not "default"
+    ideal = default_spec(ONE, plant="ideal", desired=(*P1, *P3), gamma=-6.0)
+    assert ideal == DesignSpec(ONE, desired=(*P1, *P3), gamma=-6.0)
+    assert ideal.plant.is_ideal
+    assert ideal.uncertainty == UncertaintySet()  # the paper's model, not the flown default
+    with pytest.raises(DesignInputError) as err:
+        default_spec(ONE, plant="Flown")
+    assert str(err.value) == "unknown plant 'Flown'; use 'flown' or 'ideal'"
+
+
+def test_certified_statement_of_the_paper_plant_names_the_q_bound_and_the_model() -> None:
+    spec = _ideal_spec()
+    # |q| <= the largest bound in magnitude, 0.3 (q2's upper end), by hand
+    assert certified_statement_of(spec) == (
+        "retained poles within 0.5 and residues left of -6 rad/s for every gain in the box "
+        "and |q| <= 0.3 1/s (gyro A(q)), on the paper's plant (7)-(8): no actuator lag, "
+        "continuous control")
+    low = _ideal_spec(uncertainty=UncertaintySet("paper", ((-0.45, 0.1), (-0.2, 0.3))),
+                      radius=0.25, gamma=-6.5)
+    assert certified_statement_of(low) == (
+        "retained poles within 0.25 and residues left of -6.5 rad/s for every gain in the box "
+        "and |q| <= 0.45 1/s (paper A(q)), on the paper's plant (7)-(8): no actuator lag, "
+        "continuous control")
+    flown = default_spec(ONE, desired=(*P1, *P2, *P3), gamma=-6.5, radius=0.25,
+                         uncertainty=UncertaintySet("gyro", ((-0.1, 0.2), (-0.3, 0.1))),
+                         inertia_rel=0.02, lag_range_s=(0.019, 0.021))
+    omega = 0.3 * 0.25 * (1 - 0.02) / ONE.jr_kg_m2  # |Omega_r| <= q I_min / J_r
+    assert certified_statement_of(flown) == (
+        "retained poles within 0.25 and residues left of -6.5 rad/s for every gain in the box "
+        "and every vehicle with inertia within +-2.0%, arm within +-0.0%, actuator lag in "
+        f"[19, 21] ms, |q| <= 0.3 1/s (|Omega_r| <= {omega:.3g} rad/s), 250 Hz zero-order hold")
+
+
+YAW = {**ROLL_PITCH, "k5": 45.0, "k6": 12.0}
+
+
+def _yaw_box(k5: tuple[float, float], k6: tuple[float, float] = (12.0, 12.0)
+             ) -> dict[str, tuple[float, float]]:
+    return {**{n: (v, v) for n, v in ROLL_PITCH.items()}, "k5": k5, "k6": k6}
+
+
+def _worst_shift_on_a_grid(spec: DesignSpec, box: dict[str, tuple[float, float]]) -> float:
+    """LAPACK over a 9 x 9 grid of (k5, k6) times the q box's corners and centre."""
+    qb = np.array(spec.uncertainty.q_bounds)
+    qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
+    rows = [[*(box[n][0] for n in NAMES[:4]), k5, k6, *q]
+            for k5 in np.linspace(*box["k5"], 9) for k6 in np.linspace(*box["k6"], 9)
+            for q in qs]
+    pts = np.array(rows)
+    shift, _ = _margins(_ideal_poles(spec.uncertainty.model, pts[:, :6], pts[:, 6:],
+                                     np.ones(3)), spec.desired)
+    return float(shift.max())
+
+
+def test_certify_design_box_on_the_paper_plant_reads_both_ends_of_each_gain() -> None:
+    spec = _ideal_spec()
+    # by hand: s^2 + 12 s + k5 has roots -6 +- i sqrt(k5 - 36); k5 = 45 (1 - 0.08) = 41.4 puts
+    # them 3 - 2.32 = 0.68 from -6 +- 3i, k5 = 45 x 1.08 = 48.6 0.59 away, k5 = 45 x 1.05 only
+    # 0.35 away: a box is refused when either end breaks the radius, passed when neither does
+    for box, ok in ((_yaw_box((41.4, 45.0)), False), (_yaw_box((45.0, 48.6)), False),
+                    (_yaw_box((45.0, 47.25)), True),
+                    (_yaw_box((44.55, 45.45), (11.88, 12.12)), True)):
+        assert (_worst_shift_on_a_grid(spec, box) < spec.radius) is ok
+        res = certify_design_box(spec, YAW, box)
+        assert res.passed is ok, (box, res.reason)
+        assert res.vertices == 4 * (2 if box["k6"][0] == box["k6"][1] else 4)
+    # the margin tightens nothing on the paper's plant (the hold's error is the flown plant's)
+    tight = _yaw_box((44.55, 45.45), (11.88, 12.12))
+    assert certify_design_box(spec, YAW, tight, margin=0.45).passed
+
+
+def test_certify_design_box_counts_roots_at_q_zero_when_the_q_box_holds_it() -> None:
+    """The nominal member's root count is taken at q = 0 when the q box contains it, else at
+    the box's centre; with fixed roll and pitch gains, q = (1, 1) moves -2 +- 2i by 1.39 (by
+    LAPACK here), so the count fails at that centre but not at q = 0."""
+    point = _yaw_box((45.0, 45.0))
+    g = np.array([[YAW[n] for n in NAMES]])
+    for qb, centre_ok in ((((0.0, 2.0), (0.0, 2.0)), False), (((0.5, 1.5), (0.5, 1.5)), False)):
+        spec = _ideal_spec(uncertainty=UncertaintySet("gyro", qb))
+        shift, _ = _margins(_ideal_poles("gyro", g, np.array([1.0, 1.0]), np.ones(3)),
+                            spec.desired)
+        assert shift[0] > 1.3
+        assert _margins(_ideal_poles("gyro", g, np.zeros(2), np.ones(3)), spec.desired)[0][0] \
+            < 1e-9
+        res = certify_design_box(spec, YAW, point)
+        assert not res.passed
+        if qb[0][0] <= 0.0:  # q = 0 is in the box (on its edge): counted there, so the count
+            # passes and the boundary search runs (and finds no proof)
+            assert res.segments > 0
+            assert not res.reason.startswith("nominal member")
+        else:  # centre (1, 1): the count fails before any boundary segment
+            assert res.segments == 0
+            assert res.reason.startswith("nominal member has 0 roots within 0.5 of desired "
+                                         "pole ")
+    for qb in (((-0.2, 0.0), (-0.1, 0.3)), ((0.0, 0.0), (-0.1, 0.3)), ((-0.2, 0.2), (0.0, 0.3))):
+        spec = _ideal_spec(uncertainty=UncertaintySet("gyro", qb))  # zero held, on edges too
+        assert certify_design_box(spec, YAW, _yaw_box((45.0, 45.0))).passed
+
+
+def test_box_from_widths_is_relative_to_each_gains_magnitude_and_fixed_gains_have_none() -> None:
+    from mavquad.design import _box_from_widths
+
+    spec = _ideal_spec(fixed={"k1": 8.0, "k2": 4.0, "k3": 17.0})
+    gains = {"k1": 8.0, "k2": 4.0, "k3": 17.0, "k4": -8.0, "k5": 45.0, "k6": 12.0}
+    box = _box_from_widths(spec, gains, {"k3": 0.5, "k4": 0.25, "k5": 0.1})
+    assert box == {"k1": (8.0, 8.0), "k2": (4.0, 4.0), "k3": (17.0, 17.0),
+                   "k4": (-10.0, -6.0), "k5": (40.5, 49.5), "k6": (12.0, 12.0)}
