@@ -9,6 +9,7 @@ a design (7-40 s) is left to ``tests/test_design.py``.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 import hashlib
 import json
 from pathlib import Path
@@ -443,3 +444,168 @@ def test_box_from_widths_is_relative_to_each_gains_magnitude_and_fixed_gains_hav
     box = _box_from_widths(spec, gains, {"k3": 0.5, "k4": 0.25, "k5": 0.1})
     assert box == {"k1": (8.0, 8.0), "k2": (4.0, 4.0), "k3": (17.0, 17.0),
                    "k4": (-10.0, -6.0), "k5": (40.5, 49.5), "k6": (12.0, 12.0)}
+
+
+def _margins_np(poles: np.ndarray, desired: tuple[complex, ...]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """``_margins`` vectorised over rows (the same rule, for large batches)."""
+    p = np.array(poles, dtype=complex)
+    rows = np.arange(p.shape[0])
+    free = np.ones(p.shape, dtype=bool)
+    shift = np.zeros(p.shape[0])
+    for d in desired:
+        dist = np.where(free, np.abs(p - d), np.inf)
+        j = np.argmin(dist, axis=1)
+        shift = np.maximum(shift, dist[rows, j])
+        free[rows, j] = False
+    res = np.where(free, p.real, -np.inf).max(axis=1)
+    return shift, res
+
+
+def _ideal_members(spec: DesignSpec, box: dict[str, tuple[float, float]], samples: int,
+                   seed: int) -> np.ndarray:
+    """Every corner of box x q-set, then ``samples`` uniform members drawn by numpy's
+    generator (lo + (hi - lo) u, u from ``default_rng(seed).random``), rows (k1..k6, q1, q2)."""
+    lo = np.array([box[n][0] for n in NAMES] + [b[0] for b in spec.uncertainty.q_bounds])
+    hi = np.array([box[n][1] for n in NAMES] + [b[1] for b in spec.uncertainty.q_bounds])
+    u = np.random.default_rng(seed).random((samples, 8))
+    return np.vstack([_corners(lo, hi), lo + (hi - lo) * u])
+
+
+def _ideal_check(spec: DesignSpec, box: dict[str, tuple[float, float]], samples: int,
+                 seed: int) -> tuple[int, float, float, int]:
+    """(vertices, worst shift, worst residue real part, violations) by LAPACK."""
+    pts = _ideal_members(spec, box, samples, seed)
+    poles = _ideal_poles(spec.uncertainty.model, pts[:, :6], pts[:, 6:], spec.b)
+    shift, res = _margins_np(poles, spec.desired)
+    bad = int(np.sum((shift >= spec.radius) | (res >= spec.gamma)))
+    return pts.shape[0] - samples, float(shift.max()), float(res.max()), bad
+
+
+def _vertex_ok(spec: DesignSpec, gains: dict[str, float], rel: dict[str, float]) -> bool:
+    """The search's judge, by LAPACK: every corner of the relative box of the free gains x
+    (the q box's corners and its centre)."""
+    centre = np.array([gains[n] for n in NAMES])
+    half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
+    qb = np.array(spec.uncertainty.q_bounds)
+    qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
+    gs = _corners(centre - half, centre + half)
+    g = np.repeat(gs, len(qs), axis=0)
+    q = np.tile(qs, (len(gs), 1))
+    shift, res = _margins_np(_ideal_poles(spec.uncertainty.model, g, q, spec.b), spec.desired)
+    return bool(np.all(shift < spec.radius) and np.all(res < spec.gamma))
+
+
+def _widest(ok: Callable[[float], bool], lo: float = 0.0, hi: float = 0.5,
+            tol: float = 1e-7) -> float:
+    if ok(hi):
+        return hi
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+@pytest.fixture(scope="module")
+def ideal() -> tuple[DesignResult, list[str]]:
+    messages: list[str] = []
+    return run_design(_ideal_spec(), samples=300, seed=5, progress=messages.append), messages
+
+
+def _rel_widths(res: DesignResult) -> dict[str, float]:
+    return {n: (hi - lo) / 2 / abs(res.gains[n]) for n, (lo, hi) in res.box.items()}
+
+
+def test_small_design_on_the_paper_plant(ideal: tuple[DesignResult, list[str]]) -> None:
+    res, messages = ideal
+    spec = res.spec
+    # gains: roll and pitch as fixed, yaw s^2 + 12 s + 45 (b = 1)
+    assert {n: res.gains[n] for n in ROLL_PITCH} == ROLL_PITCH
+    assert res.gains["k5"] == pytest.approx(45.0, rel=1e-12)
+    assert res.gains["k6"] == pytest.approx(12.0, rel=1e-12)
+    np.testing.assert_allclose(res.k_matrix(), _k(np.array([YAW[n] for n in NAMES]))[0],
+                               rtol=1e-12)
+    assert res.statement == certified_statement_of(spec)
+    assert res.zoh_margin == 0.0
+    # the uniform width the vertex judge accepts (LAPACK), certified as it is
+    w_u = _widest(lambda w: _vertex_ok(spec, YAW, {"k5": w, "k6": w}))
+    assert res.uniform_half_width == pytest.approx(w_u, rel=2e-3)
+    assert res.uniform_half_width <= w_u + 1e-12
+    # each free gain grown in turn (k5 with k6 at the uniform width, then k6), then 90 %
+    rel = _rel_widths(res)
+    assert all(rel[n] == 0.0 for n in ROLL_PITCH)
+    for n in ROLL_PITCH:
+        assert res.box[n] == (ROLL_PITCH[n], ROLL_PITCH[n])
+    grown5 = rel["k5"] / 0.9
+    ref5 = _widest(lambda w: _vertex_ok(spec, YAW, {"k5": w, "k6": res.uniform_half_width}),
+                   lo=res.uniform_half_width)
+    assert ref5 - 5e-5 <= grown5 <= ref5 + 1e-9
+    grown6 = rel["k6"] / 0.9
+    ref6 = _widest(lambda w: _vertex_ok(spec, YAW, {"k5": grown5, "k6": w}),
+                   lo=res.uniform_half_width)
+    assert ref6 - 5e-5 <= grown6 <= ref6 + 1e-9
+    for n in ("k5", "k6"):
+        g, w = res.gains[n], rel[n]
+        assert res.box[n] == pytest.approx((g - w * g, g + w * g), rel=1e-12)
+    # certified, and nothing in it breaks the requirement by LAPACK on a grid
+    assert res.certificate.passed
+    assert res.certificate.segments > 0
+    assert _worst_shift_on_a_grid(spec, res.box) < spec.radius
+    # the sampled check: 2 x 2 gain corners x 2 x 2 q corners, and 300 members of seed 5
+    assert (res.sampled.vertices, res.sampled.random, res.sampled.seed) == (16, 300, 5)
+    nv, worst, worst_res, bad = _ideal_check(spec, res.box, 300, 5)
+    assert nv == 16
+    assert res.sampled.worst_retained_shift == pytest.approx(worst, abs=1e-9)
+    assert res.sampled.worst_residue_real == worst_res == -math.inf  # six retained, no residue
+    assert res.sampled.violations == bad == 0
+    assert messages == [
+        "retention: choosing the axis assignment and residue poles",
+        f"assignment 1/1: uniform half-width {round(res.retention.uniform_half_width, 3):.4%}",
+        f"uniform box certified at +-{res.uniform_half_width:.4%} of each free gain",
+        f"grew k5 to +-{grown5:.4%}",
+        f"grew k6 to +-{grown6:.4%}",
+        f"certificate: passed ({res.certificate.segments} boundary segments)",
+        "sampled check: all vertices and 300 random members of box x q-set"]
+
+
+def test_a_design_without_progress_is_the_same_design(ideal: tuple[DesignResult, list[str]]
+                                                      ) -> None:
+    res, _ = ideal
+    again = run_design(res.spec, samples=300, seed=5)
+    assert again.box == res.box
+    assert again.sampled == res.sampled
+
+
+def test_sampled_check_counts_every_member_that_breaks_the_requirement() -> None:
+    # yaw +-8 %: k5 = 45 (1 -+ 0.08) alone puts a root 0.68 / 0.59 from -6 +- 3i (by hand)
+    spec = _ideal_spec()
+    box = _yaw_box((41.4, 48.6), (11.04, 12.96))
+    got = sampled_check(spec, box, samples=400, seed=3)
+    nv, worst, worst_res, bad = _ideal_check(spec, box, 400, 3)
+    assert (got.vertices, got.random, got.seed) == (nv, 400, 3) == (16, 400, 3)
+    assert got.worst_retained_shift == pytest.approx(worst, abs=1e-9)
+    assert 0 < bad < 416
+    assert got.violations == bad
+    # residues: only -2 +- 2i retained (gamma -3.5); pitch (s + 3.7)(s + 5) = s^2 + 8.7 s + 18.5,
+    # yaw (s + 4)(s + 6); pitch's rate gain -10 % moves -3.7 right of gamma in some members
+    res_spec = DesignSpec(ONE, desired=P1, gamma=-3.5, radius=0.5, fixed={"k1": 8.0, "k2": 4.0},
+                          uncertainty=UncertaintySet("gyro", ((-0.1, 0.1), (-0.1, 0.1))))
+    rbox = {"k1": (8.0, 8.0), "k2": (4.0, 4.0), "k3": (18.5, 18.5), "k4": (7.83, 9.57),
+            "k5": (24.0, 24.0), "k6": (10.0, 10.0)}
+    got = sampled_check(res_spec, rbox, samples=200, seed=0)
+    nv, worst, worst_res, bad = _ideal_check(res_spec, rbox, 200, 0)
+    assert got.worst_residue_real == pytest.approx(worst_res, abs=1e-9)
+    assert worst_res > -3.5
+    assert got.worst_retained_shift == pytest.approx(worst, abs=1e-9)
+    assert 0 < bad < 200 + nv
+    assert got.violations == bad
+    assert got.to_dict() == {"vertices": nv, "random": 200, "seed": 0,
+                             "worst_retained_shift": got.worst_retained_shift,
+                             "worst_residue_real": got.worst_residue_real, "violations": bad}
+    # the defaults: 100,000 members of seed 0, in chunks (two here): the counts add up
+    many = sampled_check(res_spec, rbox)
+    nv, worst, worst_res, bad = _ideal_check(res_spec, rbox, 100_000, 0)
+    assert (many.random, many.seed, many.vertices) == (100_000, 0, nv)
+    assert many.violations == bad
+    assert many.worst_residue_real == pytest.approx(worst_res, abs=1e-9)
+    assert many.worst_retained_shift == pytest.approx(worst, abs=1e-9)
