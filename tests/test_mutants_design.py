@@ -609,3 +609,177 @@ def test_sampled_check_counts_every_member_that_breaks_the_requirement() -> None
     assert many.violations == bad
     assert many.worst_residue_real == pytest.approx(worst_res, abs=1e-9)
     assert many.worst_retained_shift == pytest.approx(worst, abs=1e-9)
+
+
+def test_the_growth_stops_at_its_cap_of_half_each_gain() -> None:
+    # yaw retains nothing: its residues go on the band [-34, -4.5] of a 30-wide band, far
+    # enough that +-50 % of both yaw gains keeps them left of -4 and out of every disk
+    spec = DesignSpec(ONE, desired=(*P1, *P2), gamma=-4.0, radius=0.5, fixed=ROLL_PITCH,
+                      band_width=30.0,
+                      uncertainty=UncertaintySet("gyro", ((-0.1, 0.1), (-0.1, 0.1))))
+    messages: list[str] = []
+    res = run_design(spec, samples=50, progress=messages.append)
+    assert _vertex_ok(spec, res.gains, {"k5": 0.5, "k6": 0.5})  # LAPACK: the cap is met
+    assert res.uniform_half_width == 0.5
+    rel = _rel_widths(res)
+    assert rel["k5"] == pytest.approx(0.45, rel=1e-12)  # the cap, backed off to 90 %
+    assert rel["k6"] == pytest.approx(0.45, rel=1e-12)
+    assert messages[3:5] == ["grew k5 to +-50.0000%", "grew k6 to +-50.0000%"]
+    assert res.certificate.passed
+    assert len(res.retention.residues) == 2
+    assert res.sampled.worst_residue_real == pytest.approx(
+        _ideal_check(spec, res.box, 50, 0)[2], abs=1e-9)
+    assert res.sampled.worst_residue_real < -4.0
+
+
+def test_no_certifiable_box_is_refused_in_one_line() -> None:
+    # q in [2, 3]^2 moves -2 +- 2i out of its disk even at the nominal gains (q = 0 retains)
+    spec = _ideal_spec(uncertainty=UncertaintySet("gyro", ((2.0, 3.0), (2.0, 3.0))))
+    g = np.array([[YAW[n] for n in NAMES]])
+    assert _margins(_ideal_poles("gyro", g, np.array([2.0, 2.0]), np.ones(3)),
+                    spec.desired)[0][0] > 0.5
+    with pytest.raises(InfeasibleDesign) as err:
+        run_design(spec, samples=10)
+    assert str(err.value) == ("the nominal design retains the poles but no box of positive "
+                              "width could be certified around it")
+
+
+# ----- the flown plant: 20 ms lag, 250 Hz hold, physical set, q -------------------------------
+
+T_S = 0.004
+FLOWN_Q = UncertaintySet("gyro", ((-0.1, 0.1), (-0.1, 0.1)))
+
+
+def _flown_fixed() -> dict[str, float]:
+    """Roll and pitch gains that hold -2 +- 2i and -4 +- i on the sampled loop (checked in
+    the test against the matrix exponential)."""
+    grid = np.linspace(-6.5, -16.0, 7)
+    (r1,), _ = axis_options(1.0, FlownPlant(), None, None, P1, grid)
+    (r2,), _ = axis_options(1.0, FlownPlant(), None, None, P2, grid)
+    return {"k1": r1[0], "k2": r1[1], "k3": r2[0], "k4": r2[1]}
+
+
+def _flown_spec(**kw: object) -> DesignSpec:
+    args: dict[str, object] = dict(desired=(*P1, *P2, *P3), gamma=-6.0, radius=0.5,
+                                   fixed=_flown_fixed(), uncertainty=FLOWN_Q,
+                                   inertia_rel=0.002, lag_range_s=(0.0195, 0.0205))
+    args.update(kw)
+    return default_spec(ONE, **args)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def flown() -> tuple[DesignResult, list[str]]:
+    messages: list[str] = []
+    return run_design(_flown_spec(), samples=100, seed=2, progress=messages.append), messages
+
+
+def _flown_members(spec: DesignSpec, box: dict[str, tuple[float, float]], samples: int,
+                   seed: int) -> tuple[np.ndarray, ...]:
+    """Vertices: every corner of gains x q, at the nominal vehicle and at the four joint
+    corners (b low / high x lag low / high); then ``samples`` members drawn by numpy in the
+    documented order (gains, q, b, lag, each uniform)."""
+    glo = np.array([box[n][0] for n in NAMES])
+    ghi = np.array([box[n][1] for n in NAMES])
+    qb = np.array(spec.uncertainty.q_bounds)
+    gv = _corners(np.r_[glo, qb[:, 0]], np.r_[ghi, qb[:, 1]])
+    inertia = spec.physical.inertia_rel
+    b_lo, b_hi = np.full(3, 1.0 / (1 + inertia)), np.full(3, 1.0 / (1 - inertia))  # b = l / I
+    lag_lo, lag_hi = spec.physical.lag_s
+    corners = [(np.ones(3), 0.02), (b_lo, lag_lo), (b_lo, lag_hi), (b_hi, lag_lo),
+               (b_hi, lag_hi)]
+    g = np.vstack([gv[:, :6]] * 5)
+    q = np.vstack([gv[:, 6:]] * 5)
+    b = np.vstack([np.tile(c[0], (len(gv), 1)) for c in corners])
+    lag = np.vstack([np.full((len(gv), 3), c[1]) for c in corners])
+    rng = np.random.default_rng(seed)
+    g = np.vstack([g, rng.uniform(glo, ghi, (samples, 6))])
+    q = np.vstack([q, rng.uniform(qb[:, 0], qb[:, 1], (samples, 2))])
+    b = np.vstack([b, rng.uniform(b_lo, b_hi, (samples, 3))])
+    lag = np.vstack([lag, rng.uniform(lag_lo, lag_hi, (samples, 3))])
+    return g, q, b, lag, 5 * len(gv)
+
+
+def test_the_sampled_loop_reference_is_python_controls() -> None:
+    """The matrix-exponential reference used below, against python-control's c2d of the
+    same 9-state plant for one member with q."""
+    g = np.array([7.3, 3.8, 14.0, 7.0, 45.0, 12.0])
+    q, b, lag = np.array([0.1, -0.1]), np.array([1.0, 0.99, 1.01]), np.array([0.02, 0.0195,
+                                                                              0.0205])
+    a, bm, kk = _lagged("gyro", g[None], q, b, lag)
+    sysd = control.c2d(control.ss(a[0], bm[0], np.eye(9), 0), T_S, "zoh")
+    ref = np.log(np.linalg.eigvals(sysd.A - sysd.B @ kk[0]).astype(complex)) / T_S
+    got = _exact_poles("gyro", g[None], q, b, lag, T_S)[0]
+    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(ref), atol=1e-8)
+
+
+def test_small_design_on_the_flown_plant(flown: tuple[DesignResult, list[str]]) -> None:
+    res, messages = flown
+    spec = res.spec
+    fixed = _flown_fixed()
+    g = np.array([[res.gains[n] for n in NAMES]])
+    # every desired pole held on the exact sampled loop of the nominal vehicle
+    nominal = _exact_poles("gyro", g, np.zeros(2), np.ones(3), np.full(3, 0.02), T_S)[0]
+    for d in spec.desired:
+        assert np.min(np.abs(nominal - d)) < 1e-6
+    assert {n: res.gains[n] for n in fixed} == fixed
+    # the uniform width judged on the continuous equivalent (lag + T / 2) at the nominal
+    # vehicle and the four joint corners, radius and gamma less the 2 mrad/s floor, by LAPACK
+    floor = 2e-3
+
+    def judged(rel: dict[str, float]) -> bool:
+        centre = g[0]
+        half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
+        qb = np.array(spec.uncertainty.q_bounds)
+        qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
+        gs = _corners(centre - half, centre + half)
+        rows_g = np.repeat(gs, len(qs), axis=0)
+        rows_q = np.tile(qs, (len(gs), 1))
+        for b, lag in ((1.0, 0.02), (1 / 1.002, 0.0205), (1 / 1.002, 0.0195),
+                       (1 / 0.998, 0.0205), (1 / 0.998, 0.0195)):
+            poles = _equivalent_poles("gyro", rows_g, rows_q, np.full(3, b), np.full(3, lag),
+                                      T_S / 2)
+            shift, resid = _margins_np(poles, spec.desired)
+            if not (np.all(shift < spec.radius - floor) and np.all(resid < spec.gamma - floor)):
+                return False
+        return True
+
+    w_u = _widest(lambda w: judged({"k5": w, "k6": w}), tol=1e-6)
+    assert res.uniform_half_width == pytest.approx(w_u, rel=2e-3)
+    # the hold's margin: 1.5 x the largest distance between a pole of the exact loop near
+    # the requirement and the nearest pole of the continuous equivalent, over the members
+    # (vertices and 2000 of seed 1) of the box, the grown box backed off to 90 %
+    rel = _rel_widths(res)
+    assert rel["k5"] == pytest.approx(rel["k6"], rel=1e-9)
+    grown = {n: rel[n] / 0.9 for n in ("k5", "k6")}
+    # neither gain grows past the uniform width (the pair binds both), by LAPACK
+    for n in ("k5", "k6"):
+        assert not judged({"k5": w_u, "k6": w_u, n: w_u + 2e-4})
+        assert grown[n] == pytest.approx(res.uniform_half_width, abs=5e-5)
+    mg, mq, mb, ml, _ = _flown_members(spec, res.box, 2000, 1)
+    exact = _exact_poles("gyro", mg, mq, mb, ml, T_S)
+    equiv = _equivalent_poles("gyro", mg, mq, mb, ml, T_S / 2)
+    des = np.array(spec.desired)
+    near = (np.min(np.abs(exact[:, :, None] - des), axis=2) < 3 * spec.radius) \
+        | (exact.real > spec.gamma - 1.0)
+    dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
+    margin = max(floor, 1.5 * float(np.max(np.where(near, dist, 0.0))))
+    assert res.zoh_margin == pytest.approx(margin, rel=1e-6)
+    assert res.zoh_margin > 0.02
+    assert res.certificate.passed
+    # the sampled check: 4 gain x q corners ... 16, at 5 physical corners; 100 of seed 2
+    assert (res.sampled.vertices, res.sampled.random, res.sampled.seed) == (80, 100, 2)
+    sg, sq, sb, sl, nv = _flown_members(spec, res.box, 100, 2)
+    assert nv == 80
+    shift, resid = _margins_np(_exact_poles("gyro", sg, sq, sb, sl, T_S), spec.desired)
+    assert res.sampled.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
+    assert res.sampled.worst_residue_real == pytest.approx(float(resid.max()), abs=1e-7)
+    assert res.sampled.violations == int(np.sum((shift >= 0.5) | (resid >= -6.0))) == 0
+    assert messages[1].startswith("assignment 1/1: uniform half-width ")  # retention's
+    assert messages[:1] + messages[2:] == [
+        "retention: choosing the axis assignment and residue poles",
+        f"uniform box judged at +-{res.uniform_half_width:.4%} of each free gain",
+        f"grew k5 to +-{grown['k5']:.4%}",
+        f"grew k6 to +-{grown['k6']:.4%}",
+        f"continuous equivalent vs exact sampled loop: margin {res.zoh_margin:.4f} rad/s",
+        f"certificate: passed ({res.certificate.segments} boundary segments)",
+        "sampled check: all vertices and 100 random members of box x q-set"]
