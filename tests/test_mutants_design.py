@@ -2,24 +2,52 @@
 mutate MODULE=mavquad/design.py``): reading a design document back (every typed piece
 against the JSON as the json module reads it), each refusal and its message, the hash as
 its definition states it (SHA-256 of the canonical JSON), the old schema's defaults and
-note. The document is the repository's reference design, ``logs/design-px4.json``; running
-a design (7-40 s) is left to ``tests/test_design.py``.
+note. The document is the repository's reference design, ``logs/design-px4.json``.
+
+Then running a design: ``run_design`` and what it calls (``certify_design_box``,
+``sampled_check``, ``zoh_margin``, the flown members, ``design_to_dict``, ``default_spec``)
+on small specs that design in 0.2-1 s (b = 1 on every axis, roll and pitch held by fixed
+gains, yaw free); every reference computed here (see the section's comment below).
 """
 
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+import dataclasses
 import hashlib
+import itertools
 import json
+import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import control
 import numpy as np
 import pytest
+import scipy.linalg
 
-from mavquad.design import design_from_dict, design_hash, schema_note
-from mavquad.errors import DesignFileError
+import mavquad
+from mavquad.airframe import Airframe
+from mavquad.design import (
+    DesignResult,
+    certified_statement_of,
+    certify_design_box,
+    default_spec,
+    design_from_dict,
+    design_hash,
+    design_to_dict,
+    run_design,
+    sampled_check,
+    schema_note,
+    zoh_margin,
+)
+from mavquad.errors import DesignFileError, DesignInputError, InfeasibleDesign
+from mavquad.flown import PhysicalSet, axis_options
+from mavquad.model import UncertaintySet
+from mavquad.plant import FlownPlant
+from mavquad.retention import DesignSpec
+from mavquad.stacks import STACK_LIMITS
 
 DOC: dict[str, Any] = json.loads(
     (Path(__file__).resolve().parents[1] / "logs" / "design-px4.json").read_text())
@@ -175,33 +203,6 @@ def test_the_optional_pieces_are_read_when_present() -> None:
 # python-control's ``c2d`` once, and the random members drawn again from numpy's generator
 # with the documented seed and order.
 # ---------------------------------------------------------------------------------------------
-
-import dataclasses  # noqa: E402
-import itertools  # noqa: E402
-import math  # noqa: E402
-
-import control  # noqa: E402
-import scipy.linalg  # noqa: E402
-
-import mavquad  # noqa: E402
-from mavquad.airframe import Airframe  # noqa: E402
-from mavquad.design import (  # noqa: E402
-    DesignResult,
-    SampledCheck,
-    certified_statement_of,
-    certify_design_box,
-    default_spec,
-    design_to_dict,
-    run_design,
-    sampled_check,
-    zoh_margin,
-)
-from mavquad.errors import DesignInputError, InfeasibleDesign  # noqa: E402
-from mavquad.flown import PhysicalSet, axis_options  # noqa: E402
-from mavquad.model import UncertaintySet  # noqa: E402
-from mavquad.plant import FlownPlant  # noqa: E402
-from mavquad.retention import DesignSpec  # noqa: E402
-from mavquad.stacks import STACK_LIMITS  # noqa: E402
 
 ONE = dataclasses.replace(Airframe.paper(), ixx_kg_m2=0.25, iyy_kg_m2=0.25, izz_kg_m2=0.25,
                           arm_m=0.25)
@@ -414,7 +415,7 @@ def test_certify_design_box_counts_roots_at_q_zero_when_the_q_box_holds_it() -> 
     LAPACK here), so the count fails at that centre but not at q = 0."""
     point = _yaw_box((45.0, 45.0))
     g = np.array([[YAW[n] for n in NAMES]])
-    for qb, centre_ok in ((((0.0, 2.0), (0.0, 2.0)), False), (((0.5, 1.5), (0.5, 1.5)), False)):
+    for qb in (((0.0, 2.0), (0.0, 2.0)), ((0.5, 1.5), (0.5, 1.5))):
         spec = _ideal_spec(uncertainty=UncertaintySet("gyro", qb))
         shift, _ = _margins(_ideal_poles("gyro", g, np.array([1.0, 1.0]), np.ones(3)),
                             spec.desired)
@@ -699,6 +700,29 @@ def _flown_members(spec: DesignSpec, box: dict[str, tuple[float, float]], sample
     return g, q, b, lag, 5 * len(gv)
 
 
+def _flown_judged(spec: DesignSpec, centre: np.ndarray, rel: dict[str, float]) -> bool:
+    """The flown search's judge, by LAPACK: the continuous equivalent (lag + T / 2) at the
+    nominal vehicle and the four joint corners of b = l / I and the lag, over every corner of
+    the relative gain box x (the q corners and centre), radius and gamma less 2 mrad/s."""
+    floor = 2e-3
+    half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
+    qb = np.array(spec.uncertainty.q_bounds)
+    qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
+    gs = _corners(centre - half, centre + half)
+    rows_g = np.repeat(gs, len(qs), axis=0)
+    rows_q = np.tile(qs, (len(gs), 1))
+    i_rel = spec.physical.inertia_rel
+    lo, hi = spec.physical.lag_s
+    for b, lag in ((1.0, spec.plant.lag_s), (1 / (1 + i_rel), hi), (1 / (1 + i_rel), lo),
+                   (1 / (1 - i_rel), hi), (1 / (1 - i_rel), lo)):
+        poles = _equivalent_poles("gyro", rows_g, rows_q, np.full(3, b), np.full(3, lag),
+                                  T_S / 2)
+        shift, resid = _margins_np(poles, spec.desired)
+        if not (np.all(shift < spec.radius - floor) and np.all(resid < spec.gamma - floor)):
+            return False
+    return True
+
+
 def test_the_sampled_loop_reference_is_python_controls() -> None:
     """The matrix-exponential reference used below, against python-control's c2d of the
     same 9-state plant for one member with q."""
@@ -722,26 +746,13 @@ def test_small_design_on_the_flown_plant(flown: tuple[DesignResult, list[str]]) 
     for d in spec.desired:
         assert np.min(np.abs(nominal - d)) < 1e-6
     assert {n: res.gains[n] for n in fixed} == fixed
+    np.testing.assert_allclose(g[0], _nominal_flown(spec), rtol=1e-9)
     # the uniform width judged on the continuous equivalent (lag + T / 2) at the nominal
     # vehicle and the four joint corners, radius and gamma less the 2 mrad/s floor, by LAPACK
     floor = 2e-3
 
     def judged(rel: dict[str, float]) -> bool:
-        centre = g[0]
-        half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
-        qb = np.array(spec.uncertainty.q_bounds)
-        qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
-        gs = _corners(centre - half, centre + half)
-        rows_g = np.repeat(gs, len(qs), axis=0)
-        rows_q = np.tile(qs, (len(gs), 1))
-        for b, lag in ((1.0, 0.02), (1 / 1.002, 0.0205), (1 / 1.002, 0.0195),
-                       (1 / 0.998, 0.0205), (1 / 0.998, 0.0195)):
-            poles = _equivalent_poles("gyro", rows_g, rows_q, np.full(3, b), np.full(3, lag),
-                                      T_S / 2)
-            shift, resid = _margins_np(poles, spec.desired)
-            if not (np.all(shift < spec.radius - floor) and np.all(resid < spec.gamma - floor)):
-                return False
-        return True
+        return _flown_judged(spec, g[0], rel)
 
     w_u = _widest(lambda w: judged({"k5": w, "k6": w}), tol=1e-6)
     assert res.uniform_half_width == pytest.approx(w_u, rel=2e-3)
@@ -783,3 +794,211 @@ def test_small_design_on_the_flown_plant(flown: tuple[DesignResult, list[str]]) 
         f"continuous equivalent vs exact sampled loop: margin {res.zoh_margin:.4f} rad/s",
         f"certificate: passed ({res.certificate.segments} boundary segments)",
         "sampled check: all vertices and 100 random members of box x q-set"]
+
+
+def test_the_flown_design_refuses_when_a_physical_corner_breaks_the_nominal_gains() -> None:
+    # inertia +-10 %: b = 1 / 1.1 at a corner moves the held pairs out of 0.5 - 2 mrad/s
+    spec = _flown_spec(inertia_rel=0.1)
+    assert not _flown_judged(spec, _nominal_flown(spec), {})
+    with pytest.raises(InfeasibleDesign) as err:
+        run_design(spec, samples=10)
+    assert str(err.value) == (
+        "the nominal gains retain the poles on the flown plant, but a corner of the physical "
+        "set (inertia, arm, lag) with q moves a retained pole out of the radius or a residue "
+        "across gamma: shrink the uncertainty")
+
+
+def _nominal_flown(spec: DesignSpec) -> np.ndarray:
+    """Gains holding -6 +- 3i on yaw's sampled loop: det(z I - Phi + Gamma k) = 0 at
+    z = exp(p T) is linear in (k_angle, k_rate) (Gamma k has rank one): two real equations,
+    solved here with the matrix exponential of yaw's 3-state plant."""
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -50.0]])
+    m = np.zeros((4, 4))
+    m[:3, :3], m[2, 3] = a * T_S, 50.0 * T_S
+    e = scipy.linalg.expm(m)
+    phi, gam = e[:3, :3], e[:3, 3:]
+    z = np.exp(P3[0] * T_S)
+
+    def char(k: np.ndarray) -> complex:
+        return complex(np.linalg.det(z * np.eye(3) - phi + gam @ np.array([[k[0], k[1], 0.0]])))
+
+    c0 = char(np.zeros(2))
+    ca, cr = char(np.array([1.0, 0.0])) - c0, char(np.array([0.0, 1.0])) - c0
+    ka, kr = np.linalg.solve(np.array([[ca.real, cr.real], [ca.imag, cr.imag]]),
+                             -np.array([c0.real, c0.imag]))
+    return np.array([spec.fixed[n] for n in NAMES[:4]] + [ka, kr])
+
+
+def _pairs(poles: object) -> list[list[float]]:
+    return [[float(np.real(z)), float(np.imag(z))] for z in np.ravel(np.asarray(poles))]
+
+
+@pytest.mark.parametrize("which", ["ideal", "flown"])
+def test_design_document_holds_what_was_designed(which: str,
+                                                 request: pytest.FixtureRequest) -> None:
+    res, _ = request.getfixturevalue(which)
+    spec = res.spec
+    doc = design_to_dict(res)
+    assert json.loads(json.dumps(doc)) == doc  # plain JSON types throughout
+    assert doc["schema"] == "mavquad.design/2"
+    assert doc["tool_version"] == mavquad.__version__
+    assert doc["airframe"] == ONE.to_dict()
+    assert doc["b_convention"] == "arm_over_inertia"
+    assert doc["b"] == [1.0, 1.0, 1.0]
+    assert doc["structure"] == [["k1", "k2", None, None, None, None],
+                                [None, None, "k3", "k4", None, None],
+                                [None, None, None, None, "k5", "k6"]]
+    g = [res.gains[n] for n in NAMES]
+    assert doc["K"] == [[g[0], g[1], 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, g[2], g[3], 0.0, 0.0],
+                        [0.0, 0.0, 0.0, 0.0, g[4], g[5]]]
+    assert doc["gains"] == dict(zip(NAMES, g, strict=True))
+    assert doc["fixed"] == dict(spec.fixed)
+    assert doc["box"] == {n: [lo, hi] for n, (lo, hi) in res.box.items()}
+    assert doc["desired_poles"] == [[-2.0, 2.0], [-2.0, -2.0], [-4.0, 1.0], [-4.0, -1.0],
+                                    [-6.0, 3.0], [-6.0, -3.0]]
+    if which == "ideal":  # LAPACK's poles of A - B K at q = 0
+        want = _ideal_poles("gyro", np.array([g]), np.zeros(2), np.ones(3))[0]
+        assert doc["residue_poles"] == []
+        assert doc["plant"] == {"model": "ideal", "lag_s": 0.0, "rate_hz": 0.0,
+                                "delay_periods": 0, "equivalent_lag_s": 0.0}
+        assert doc["physical"] == {"inertia_rel": 0.0, "arm_rel": 0.0, "lag_s": None}
+        assert doc["uncertainty"]["q_bounds"] == [[-0.2, 0.2], [-0.1, 0.3]]
+    else:  # the exact sampled loop: the six held poles and three lag poles
+        want = _exact_poles("gyro", np.array([g]), np.zeros(2), np.ones(3), np.full(3, 0.02),
+                            T_S)[0]
+        assert len(doc["residue_poles"]) == 3
+        assert all(re < -30 for re, _ in doc["residue_poles"])
+        assert doc["plant"] == {"model": "flown", "lag_s": 0.02, "rate_hz": 250.0,
+                                "delay_periods": 0, "equivalent_lag_s": 0.022}
+        assert doc["physical"] == {"inertia_rel": 0.002, "arm_rel": 0.0,
+                                   "lag_s": [0.0195, 0.0205]}
+        assert doc["uncertainty"]["q_bounds"] == [[-0.1, 0.1], [-0.1, 0.1]]
+    got = sorted(doc["poles"])
+    ref = sorted(_pairs(want))
+    np.testing.assert_allclose(np.array(got), np.array(ref), atol=1e-6)
+    assert doc["uncertainty"]["model"] == "gyro"
+    assert doc["retention_error"] == res.retention.retention_error < 1e-6
+    assert [a["axis"] for a in doc["axes"]] == ["roll", "pitch", "yaw"]
+    assert sorted(doc["axes"][2]["retained"]) == [[-6.0, -3.0], [-6.0, 3.0]]
+    assert sorted(doc["axes"][0]["retained"]) == [[-2.0, -2.0], [-2.0, 2.0]]
+    assert (doc["gamma"], doc["radius"]) == (-6.0, 0.5)
+    assert doc["residue_band"] == [-16.0, -6.5]  # gamma - 10, gamma - 0.5
+    assert doc["stack_limits"] is None
+    assert doc["certified"] == certified_statement_of(spec)
+    assert doc["objective"] == res.retention.objective
+    cert = doc["certificate"]
+    assert cert["passed"] is True
+    assert cert["segments"] == res.certificate.segments
+    assert cert["uniform_half_width"] == res.uniform_half_width
+    assert cert["zoh_margin"] == res.zoh_margin
+    assert cert["sampled"] == dataclasses.asdict(res.sampled)
+    # the document reads back as the spec it was made from
+    back = design_from_dict(json.loads(json.dumps(doc)))
+    assert back.spec() == dataclasses.replace(spec, band_width=10.0, band_margin=0.5)
+    assert back.box == res.box
+    # a stack's ranges are named by the stack
+    limited = dataclasses.replace(res, spec=dataclasses.replace(spec,
+                                                                limits=STACK_LIMITS["px4"]))
+    assert design_to_dict(limited)["stack_limits"] == STACK_LIMITS["px4"].stack
+
+
+def _zoh_reference(spec: DesignSpec, box: dict[str, tuple[float, float]], samples: int,
+                   seed: int) -> tuple[float, float]:
+    """(1.5 x the largest exact-vs-equivalent distance of the poles near the requirement,
+    the same over every pole), over the members drawn as documented; the margin is the first
+    or the 2 mrad/s floor, whichever is larger."""
+    mg, mq, mb, ml, _ = _flown_members(spec, box, samples, seed)
+    exact = _exact_poles("gyro", mg, mq, mb, ml, spec.plant.period_s)
+    hold = spec.plant.period_s * (0.5 + spec.plant.delay_periods)
+    equiv = _equivalent_poles("gyro", mg, mq, mb, ml, hold)
+    des = np.array(spec.desired)
+    near = (np.min(np.abs(exact[:, :, None] - des), axis=2) < 3 * spec.radius) \
+        | (exact.real > spec.gamma - 1.0)
+    dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
+    return 1.5 * float(np.max(np.where(near, dist, 0.0))), 1.5 * float(dist.max())
+
+
+def test_flown_members_are_the_corners_then_the_draws(flown: tuple[DesignResult, list[str]]
+                                                      ) -> None:
+    from mavquad.design import _flown_members as members
+
+    res, _ = flown
+    spec = dataclasses.replace(res.spec, physical=PhysicalSet(0.002, 0.0, (0.0195, 0.0205)))
+    got = members(spec, res.box, 7, np.random.default_rng(4))
+    want = _flown_members(spec, res.box, 7, 4)
+    assert len(got) == 5
+    for a, b in zip(got[:4], want[:4], strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+    assert got[4].tolist() == [want[4]] == [80]
+
+
+def test_zoh_margin_takes_the_poles_near_the_requirement(flown: tuple[DesignResult, list[str]]
+                                                         ) -> None:
+    res, _ = flown
+    base = res.spec
+    box = res.box
+    near, every = _zoh_reference(base, box, 30, 3)
+    assert near > 2e-3
+    assert zoh_margin(base, box, samples=30, seed=3) == pytest.approx(near, rel=1e-6)
+    assert every > 3 * near  # the lag poles near -45 differ the most: left out here
+    # the gamma line 0.5 right of the lag poles' least real part takes them in; 1.5 right of
+    # their greatest leaves them out
+    mg, mq, mb, ml, _ = _flown_members(base, box, 30, 3)
+    lag_re = np.sort(_exact_poles("gyro", mg, mq, mb, ml, T_S).real, axis=1)[:, :3]
+    assert lag_re.max() < -30
+    for gamma in (float(lag_re.min()) + 0.5, float(lag_re.max()) + 1.5):
+        spec = dataclasses.replace(base, gamma=gamma)
+        want, _ = _zoh_reference(spec, box, 30, 3)
+        assert zoh_margin(spec, box, samples=30, seed=3) == pytest.approx(want, rel=1e-6)
+    assert _zoh_reference(dataclasses.replace(base, gamma=float(lag_re.min()) + 0.5), box, 30,
+                          3)[0] == pytest.approx(every, rel=1e-9)
+    # a 100 Hz hold, only -2 +- 2i required, radius 0.7: the poles near -4 +- i lie 2.3-2.5
+    # away, outside 3 x 0.7 but inside 4 x 0.7; those near -6 +- 3i 4.1-4.6 away; gamma -2
+    # (gamma - 1 = -3 takes none of them)
+    one = dataclasses.replace(base, desired=P1, gamma=-2.0, radius=0.7,
+                              plant=FlownPlant(0.02, 100.0, 0))
+    mg, mq, mb, ml, _ = _flown_members(one, box, 30, 3)
+    d = np.sort(np.abs(_exact_poles("gyro", mg, mq, mb, ml, 0.01)[:, :, None]
+                       - np.array(P1)).min(axis=2), axis=1)
+    assert 2.1 < d[:, 2:4].min()
+    assert d[:, 2:4].max() < 2.8
+    assert d[:, 4:6].min() > 4.1
+    want, _ = _zoh_reference(one, box, 30, 3)
+    wider, _ = _zoh_reference(dataclasses.replace(one, radius=0.7 * 4 / 3), box, 30, 3)
+    assert wider > 10 * want > 10 * 3e-3  # the poles it would add differ more
+    assert zoh_margin(one, box, samples=30, seed=3) == pytest.approx(want, rel=1e-6)
+    # a 10 kHz hold: the two loops agree to far below the 2 mrad/s floor, which is kept
+    fast = dataclasses.replace(base, plant=FlownPlant(0.02, 10_000.0, 0))
+    tiny, _ = _zoh_reference(fast, box, 30, 3)
+    assert 0 < tiny < 2e-3
+    assert zoh_margin(fast, box, samples=30, seed=3) == 2e-3
+    # the defaults: 2000 members of seed 1 (what the design used)
+    assert zoh_margin(base, box) == pytest.approx(_zoh_reference(base, box, 2000, 1)[0],
+                                                  rel=1e-6)
+    # a delay lengthens the equivalent lag by d T
+    late = dataclasses.replace(base, plant=FlownPlant(0.02, 250.0, 1))
+    assert zoh_margin(late, box, samples=30, seed=3) == pytest.approx(
+        _zoh_reference_delayed(late, box, 30, 3), rel=1e-6)
+
+
+def _zoh_reference_delayed(spec: DesignSpec, box: dict[str, tuple[float, float]],
+                           samples: int, seed: int) -> float:
+    """As ``_zoh_reference`` with one period of delay: the sampled state grows by the three
+    held inputs of the previous period (u_k applied at k + 1)."""
+    mg, mq, mb, ml, _ = _flown_members(spec, box, samples, seed)
+    a, bm, kk = _lagged("gyro", mg, mq, mb, ml)
+    t = spec.plant.period_s
+    m = np.zeros((a.shape[0], 12, 12))
+    m[:, :9, :9], m[:, :9, 9:] = a * t, bm * t
+    e = scipy.linalg.expm(m)
+    big = np.zeros((a.shape[0], 12, 12))
+    big[:, :9, :9], big[:, :9, 9:] = e[:, :9, :9], e[:, :9, 9:]
+    big[:, 9:, :9] = -kk  # the input held next period is -K x now
+    exact = np.log(np.linalg.eigvals(big).astype(complex)) / t
+    equiv = _equivalent_poles("gyro", mg, mq, mb, ml, 1.5 * t)
+    des = np.array(spec.desired)
+    near = (np.min(np.abs(exact[:, :, None] - des), axis=2) < 3 * spec.radius) \
+        | (exact.real > spec.gamma - 1.0)
+    dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
+    return max(2e-3, 1.5 * float(np.max(np.where(near, dist, 0.0))))
