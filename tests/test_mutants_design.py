@@ -1002,3 +1002,114 @@ def _zoh_reference_delayed(spec: DesignSpec, box: dict[str, tuple[float, float]]
         | (exact.real > spec.gamma - 1.0)
     dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
     return max(2e-3, 1.5 * float(np.max(np.where(near, dist, 0.0))))
+
+
+def _bisect(ok: Callable[[float], bool], lo: float, hi: float, steps: int = 14) -> float:
+    """The documented bisection: ``steps`` halvings of [lo, hi], keeping the passing end."""
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def test_each_gain_grows_by_fourteen_halvings_up_to_the_cap(
+        ideal: tuple[DesignResult, list[str]]) -> None:
+    res, _ = ideal
+    spec = res.spec
+    w_u = res.uniform_half_width
+    rel = _rel_widths(res)
+    grown5 = _bisect(lambda w: _vertex_ok(spec, YAW, {"k5": w, "k6": w_u}), w_u, 0.5)
+    grown6 = _bisect(lambda w: _vertex_ok(spec, YAW, {"k5": grown5, "k6": w}), w_u, 0.5)
+    assert rel["k5"] == pytest.approx(0.9 * grown5, rel=1e-9)
+    assert rel["k6"] == pytest.approx(0.9 * grown6, rel=1e-9)
+    assert grown5 > w_u  # k5 did grow, on the LAPACK judge too
+    assert _vertex_ok(spec, YAW, {"k5": grown5, "k6": w_u})
+
+
+def test_certify_design_box_on_the_flown_plant_tightens_by_the_margin(
+        flown: tuple[DesignResult, list[str]]) -> None:
+    res, _ = flown
+    spec, box, gains = res.spec, res.box, res.gains
+    # the continuous equivalent (lag + T / 2) over members of gains x q x b x lag, by LAPACK
+    g, q, b, lag, _ = _flown_members(spec, box, 400, 9)
+    poles = _equivalent_poles("gyro", g, q, b, lag, T_S / 2)
+    shift, resid = _margins_np(poles, spec.desired)
+    worst = float(shift.max())
+    assert certify_design_box(spec, gains, box).passed
+    assert certify_design_box(spec, gains, box, margin=0.02).passed
+    # a margin that brings the radius below what a member reaches: refused
+    margin = spec.radius - worst + 0.01
+    assert not certify_design_box(spec, gains, box, margin=margin).passed
+    # the gamma line 0.01 right of the nominal vehicle's lag pole (q = 0, b = 1, 20 ms):
+    # a margin of 0.02 puts the line left of it, so the nominal count refuses at once
+    nom = _equivalent_poles("gyro", np.array([[gains[n] for n in NAMES]]), np.zeros(2),
+                            np.ones(3), np.full(3, 0.02), T_S / 2)[0]
+    x = float(np.max(nom.real[nom.real < -20]))
+    assert float(resid.min()) < x - 0.5  # the members' lag poles spread further than that
+    near = dataclasses.replace(spec, gamma=x + 0.01)
+    tight = certify_design_box(near, gains, box, margin=0.02)
+    assert not tight.passed
+    assert tight.segments == 0
+    assert tight.reason.startswith("nominal residue pole ")
+    assert tight.reason.endswith(f"is not left of the gamma line {x + 0.01 - 0.02}")
+
+
+def test_the_flown_design_backs_off_until_the_certificate_passes() -> None:
+    spec = _flown_spec(inertia_rel=0.01, lag_range_s=(0.018, 0.022))
+    messages: list[str] = []
+    res = run_design(spec, samples=10, progress=messages.append)
+    centre = np.array([res.gains[n] for n in NAMES])
+    w_u = res.uniform_half_width
+    assert w_u == pytest.approx(_widest(lambda w: _flown_judged(spec, centre,
+                                                                {"k5": w, "k6": w}),
+                                        tol=1e-6), rel=2e-3)
+    grown5 = _bisect(lambda w: _flown_judged(spec, centre, {"k5": w, "k6": w_u}), w_u, 0.5)
+    grown6 = _bisect(lambda w: _flown_judged(spec, centre, {"k5": grown5, "k6": w}), w_u, 0.5)
+    rel = _rel_widths(res)
+
+    def box_at(factor: float) -> dict[str, tuple[float, float]]:
+        return {n: (res.gains[n] - f * res.gains[n], res.gains[n] + f * res.gains[n])
+                for n, f in (("k1", 0.0), ("k2", 0.0), ("k3", 0.0), ("k4", 0.0),
+                             ("k5", 0.9 * factor * grown5), ("k6", 0.9 * factor * grown6))}
+
+    # the hold's margin is taken on the grown box backed off to 90 %, before any shrinking
+    near, _ = _zoh_reference(spec, box_at(1.0), 2000, 1)
+    assert res.zoh_margin == pytest.approx(max(2e-3, near), rel=1e-6)
+    # then 0.9 x, 0.81 x, ... of it until the certificate passes: the first that does
+    m = round(math.log(rel["k5"] / (0.9 * grown5)) / math.log(0.9))
+    assert m >= 1
+    assert rel["k5"] == pytest.approx(0.9 ** (m + 1) * grown5, rel=1e-9)
+    assert rel["k6"] == pytest.approx(0.9 ** (m + 1) * grown6, rel=1e-9)
+    for j in range(m):
+        assert not certify_design_box(spec, res.gains, box_at(0.9 ** j),
+                                      margin=res.zoh_margin).passed
+    assert res.certificate.passed
+    assert messages[-2] == f"certificate: passed ({res.certificate.segments} boundary segments)"
+
+
+def test_the_flown_sampled_check_counts_every_member_that_breaks_the_requirement(
+        flown: tuple[DesignResult, list[str]]) -> None:
+    res, _ = flown
+    spec = res.spec
+    # yaw's gains +-8 %: some members leave the radius (by hand for the b = 1 quadratic, 0.68)
+    box = {n: (v * 0.92, v * 1.08) if n in ("k5", "k6") else (v, v)
+           for n, v in res.gains.items()}
+    got = sampled_check(spec, box, samples=300, seed=8)
+    g, q, b, lag, nv = _flown_members(spec, box, 300, 8)
+    shift, resid = _margins_np(_exact_poles("gyro", g, q, b, lag, T_S), spec.desired)
+    bad = int(np.sum((shift >= spec.radius) | (resid >= spec.gamma)))
+    assert (got.vertices, got.random, got.seed) == (nv, 300, 8) == (80, 300, 8)
+    assert 0 < bad < 380
+    assert got.violations == bad
+    assert got.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
+    assert got.worst_residue_real == pytest.approx(float(resid.max()), abs=1e-7)
+    # the gamma line alone: right of the lag poles of some members only
+    x = float(np.sort(resid)[len(resid) // 2])
+    line = dataclasses.replace(spec, gamma=x)
+    got = sampled_check(line, res.box, samples=300, seed=1)
+    g, q, b, lag, _ = _flown_members(line, res.box, 300, 1)
+    shift, resid = _margins_np(_exact_poles("gyro", g, q, b, lag, T_S), line.desired)
+    assert float(shift.max()) < spec.radius
+    bad = int(np.sum(resid >= x))
+    assert 0 < bad < 380
+    assert got.violations == bad
