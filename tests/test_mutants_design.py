@@ -881,6 +881,9 @@ def test_design_document_holds_what_was_designed(which: str,
     assert [a["axis"] for a in doc["axes"]] == ["roll", "pitch", "yaw"]
     assert sorted(doc["axes"][2]["retained"]) == [[-6.0, -3.0], [-6.0, 3.0]]
     assert sorted(doc["axes"][0]["retained"]) == [[-2.0, -2.0], [-2.0, 2.0]]
+    for axis, plan in zip(doc["axes"], res.retention.plans, strict=True):
+        assert axis["residues"] == _pairs(plan.residues)
+        assert len(axis["residues"]) == (0 if which == "ideal" else 1)  # its lag pole
     assert (doc["gamma"], doc["radius"]) == (-6.0, 0.5)
     assert doc["residue_band"] == [-16.0, -6.5]  # gamma - 10, gamma - 0.5
     assert doc["stack_limits"] is None
