@@ -976,9 +976,7 @@ def test_zoh_margin_takes_the_poles_near_the_requirement(flown: tuple[DesignResu
     tiny, _ = _zoh_reference(fast, box, 30, 3)
     assert 0 < tiny < 2e-3
     assert zoh_margin(fast, box, samples=30, seed=3) == 2e-3
-    # the defaults: 2000 members of seed 1 (what the design used)
-    assert zoh_margin(base, box) == pytest.approx(_zoh_reference(base, box, 2000, 1)[0],
-                                                  rel=1e-6)
+    # (the defaults, 2000 members of seed 1, are what the flown design test checks)
     # a delay lengthens the equivalent lag by d T
     late = dataclasses.replace(base, plant=FlownPlant(0.02, 250.0, 1))
     assert zoh_margin(late, box, samples=30, seed=3) == pytest.approx(
