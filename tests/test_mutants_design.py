@@ -976,7 +976,14 @@ def test_zoh_margin_takes_the_poles_near_the_requirement(flown: tuple[DesignResu
     tiny, _ = _zoh_reference(fast, box, 30, 3)
     assert 0 < tiny < 2e-3
     assert zoh_margin(fast, box, samples=30, seed=3) == 2e-3
-    # (the defaults, 2000 members of seed 1, are what the flown design test checks)
+    # the defaults, 2000 members of seed 1: on the design's box the largest distance sits at
+    # a vertex, so the draws do not show; with radius 0.78 the 3-radius ring (2.34) cuts
+    # through the members' poles near -4 +- i, and the largest distance inside it is an
+    # interior member's (vertices alone 0.03725; 2000 of seed 1 0.038377, of seed 2 0.038389,
+    # 2001 of seed 1 0.038496, measured with this reference)
+    ring = dataclasses.replace(one, radius=0.78)
+    assert zoh_margin(ring, box) == pytest.approx(_zoh_reference(ring, box, 2000, 1)[0],
+                                                  rel=1e-7)
     # a delay lengthens the equivalent lag by d T
     late = dataclasses.replace(base, plant=FlownPlant(0.02, 250.0, 1))
     assert zoh_margin(late, box, samples=30, seed=3) == pytest.approx(
