@@ -20,6 +20,7 @@ from test_mutants_design import (
     P1,
     P2,
     P3,
+    _design_scope,
     _exact_poles,
     _flown_fixed,
     _flown_members,
@@ -107,7 +108,7 @@ def test_audit_paper_audits_the_airframe_given() -> None:
 
 # ----- making, saving and re-checking small designs (0.2-1 s each; see test_mutants_design) --
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=_design_scope)
 def small() -> tuple[DesignResult, list[str]]:
     messages: list[str] = []
     return make_design(spec=_ideal_spec(), samples=300, seed=5,
@@ -141,7 +142,7 @@ def test_make_design_defaults_to_table_one_and_the_documented_sample() -> None:
     assert res.sampled.violations == 0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=_design_scope)
 def flown_made() -> tuple[DesignResult, list[str]]:
     messages: list[str] = []
     return make_design(ONE, samples=20, seed=2, progress=messages.append,

@@ -18,6 +18,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -214,6 +215,14 @@ NAMES = ("k1", "k2", "k3", "k4", "k5", "k6")
 #: where q1 and q2 enter A (row, column), from the model's documentation: the paper's (26)
 #: puts q1 at phi'' by psi; linearising (2) with the rotor terms puts it at phi'' by theta'
 Q_AT = {"paper": ((1, 4), (3, 1)), "gyro": ((1, 3), (3, 1))}
+
+
+def _design_scope(fixture_name: str, config: pytest.Config) -> str:
+    """Module scope, except under mutmut (``MUTANT_UNDER_TEST`` set): mutmut credits a test
+    with the mutated functions it runs, and a design made once in a module fixture would be
+    credited to the first test that asked for it only, so a mutant of ``run_design`` would
+    not be checked by the tests that read the design. Each test makes its own there."""
+    return "function" if os.environ.get("MUTANT_UNDER_TEST") else "module"
 
 
 def _k(g: np.ndarray) -> np.ndarray:
@@ -507,7 +516,7 @@ def _widest(ok: Callable[[float], bool], lo: float = 0.0, hi: float = 0.5,
     return lo
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=_design_scope)
 def ideal() -> tuple[DesignResult, list[str]]:
     messages: list[str] = []
     return run_design(_ideal_spec(), samples=300, seed=5, progress=messages.append), messages
@@ -668,7 +677,7 @@ def _flown_spec(**kw: object) -> DesignSpec:
     return default_spec(ONE, **args)  # type: ignore[arg-type]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=_design_scope)
 def flown() -> tuple[DesignResult, list[str]]:
     messages: list[str] = []
     return run_design(_flown_spec(), samples=100, seed=2, progress=messages.append), messages
