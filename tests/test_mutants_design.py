@@ -943,6 +943,10 @@ def test_flown_members_are_the_corners_then_the_draws(flown: tuple[DesignResult,
         assert a.shape == b.shape
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
     assert got[4].tolist() == [want[4]] == [80]
+    # no lag range in the physical set: every member flies the plant's own 20 ms lag
+    no_range = dataclasses.replace(spec, physical=PhysicalSet(0.002, 0.0, None))
+    got = members(no_range, res.box, 3, np.random.default_rng(4))
+    np.testing.assert_array_equal(got[3], np.full((83, 3), 0.02))
 
 
 def test_zoh_margin_takes_the_poles_near_the_requirement(flown: tuple[DesignResult, list[str]]
@@ -1120,6 +1124,16 @@ def test_the_flown_sampled_check_counts_every_member_that_breaks_the_requirement
     assert got.violations == bad
     assert got.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
     assert got.worst_residue_real == pytest.approx(float(resid.max()), abs=1e-7)
+    # q at +-0.5 with yaw's gains a point: the worst shift is roll's and pitch's, through q
+    wide_q = dataclasses.replace(spec, uncertainty=UncertaintySet("gyro", ((-0.5, 0.5),
+                                                                           (-0.5, 0.5))))
+    point = {n: (v, v) for n, v in res.gains.items()}
+    got = sampled_check(wide_q, point, samples=40, seed=5)
+    g, q, b, lag, _ = _flown_members(wide_q, point, 40, 5)
+    shift, _ = _margins_np(_exact_poles("gyro", g, q, b, lag, T_S), spec.desired)
+    q0, _ = _margins_np(_exact_poles("gyro", g, np.zeros_like(q), b, lag, T_S), spec.desired)
+    assert float(shift.max()) > float(q0.max()) + 0.01  # q matters here
+    assert got.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
     # the gamma line alone: right of the lag poles of some members only
     x = float(np.sort(resid)[len(resid) // 2])
     line = dataclasses.replace(spec, gamma=x)
