@@ -441,6 +441,11 @@ def test_certify_design_box_counts_roots_at_q_zero_when_the_q_box_holds_it() -> 
             assert res.segments == 0
             assert res.reason.startswith("nominal member has 0 roots within 0.5 of desired "
                                          "pole ")
+    # zero on the box's upper edge: counted at q = 0 too (the centre (-1, -1) fails)
+    edge = certify_design_box(_ideal_spec(uncertainty=UncertaintySet(
+        "gyro", ((-2.0, 0.0), (-2.0, 0.0)))), YAW, point)
+    assert edge.segments > 0
+    assert not edge.reason.startswith("nominal member")
     for qb in (((-0.2, 0.0), (-0.1, 0.3)), ((0.0, 0.0), (-0.1, 0.3)), ((-0.2, 0.2), (0.0, 0.3))):
         spec = _ideal_spec(uncertainty=UncertaintySet("gyro", qb))  # zero held, on edges too
         assert certify_design_box(spec, YAW, _yaw_box((45.0, 45.0))).passed
@@ -1144,3 +1149,35 @@ def test_the_flown_sampled_check_counts_every_member_that_breaks_the_requirement
     bad = int(np.sum(resid >= x))
     assert 0 < bad < 380
     assert got.violations == bad
+
+
+def test_certify_design_box_reads_the_spec_s_layout_of_k() -> None:
+    """A layout with each axis's gains the other way round (rate gain first): the same
+    quadratics with the names exchanged certify alike; read with the paper's layout they
+    would put 12 as yaw's angle gain and 45 as its rate gain (s^2 + 45 s + 12, roots far
+    from -6 +- 3i)."""
+    from mavquad.charpoly import GainStructure
+
+    layout = (("k2", "k1", None, None, None, None), (None, None, "k4", "k3", None, None),
+              (None, None, None, None, "k6", "k5"))
+    spec = _ideal_spec(fixed={"k1": 4.0, "k2": 8.0, "k3": 8.0, "k4": 17.0},
+                       structure=GainStructure(layout))
+    gains = {"k1": 4.0, "k2": 8.0, "k3": 8.0, "k4": 17.0, "k5": 12.0, "k6": 45.0}
+    box = {n: (v, v) for n, v in gains.items()} | {"k5": (11.88, 12.12), "k6": (44.55, 45.45)}
+    assert certify_design_box(spec, gains, box).passed
+    # the other reading: roots -44.7 and -0.27, far from -6 +- 3i
+    assert np.min(np.abs(np.roots([1.0, 45.0, 12.0]) - P3[0])) > 6
+
+
+def test_the_flown_certificate_covers_q(flown: tuple[DesignResult, list[str]]) -> None:
+    """q in +-0.5 at the design's nominal gains: LAPACK finds members of the continuous
+    equivalent whose held pole leaves the radius, so the certificate must refuse (the q box
+    enters through the gyroscopic model named in the spec)."""
+    res, _ = flown
+    spec = dataclasses.replace(res.spec, uncertainty=UncertaintySet("gyro", ((-0.5, 0.5),
+                                                                             (-0.5, 0.5))))
+    point = {n: (v, v) for n, v in res.gains.items()}
+    g, q, b, lag, _ = _flown_members(spec, point, 200, 1)
+    shift, _ = _margins_np(_equivalent_poles("gyro", g, q, b, lag, T_S / 2), spec.desired)
+    assert float(shift.max()) > spec.radius
+    assert not certify_design_box(spec, res.gains, point).passed
