@@ -635,6 +635,7 @@ def test_the_growth_stops_at_its_cap_of_half_each_gain() -> None:
     messages: list[str] = []
     res = run_design(spec, samples=50, progress=messages.append)
     assert _vertex_ok(spec, res.gains, {"k5": 0.5, "k6": 0.5})  # LAPACK: the cap is met
+    assert (res.sampled.random, res.sampled.seed) == (50, 0)  # the default seed
     assert res.uniform_half_width == 0.5
     rel = _rel_widths(res)
     assert rel["k5"] == pytest.approx(0.45, rel=1e-12)  # the cap, backed off to 90 %
@@ -1110,6 +1111,10 @@ def test_the_flown_design_backs_off_until_the_certificate_passes() -> None:
         assert not certify_design_box(spec, res.gains, box_at(0.9 ** j),
                                       margin=res.zoh_margin).passed
     assert res.certificate.passed
+    # the box reported is the one certified with the hold's margin (without it, 0.9 x would
+    # already pass: the margin is what shrinks it further here)
+    assert certify_design_box(spec, res.gains, res.box, margin=res.zoh_margin).passed
+    assert certify_design_box(spec, res.gains, box_at(1.0)).passed
     assert messages[-2] == f"certificate: passed ({res.certificate.segments} boundary segments)"
 
 
