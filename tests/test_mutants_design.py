@@ -1100,8 +1100,9 @@ def test_the_flown_design_backs_off_until_the_certificate_passes() -> None:
                              ("k5", 0.9 * factor * grown5), ("k6", 0.9 * factor * grown6))}
 
     # the hold's margin is taken on the grown box backed off to 90 %, before any shrinking
-    near, _ = _zoh_reference(spec, box_at(1.0), 2000, 1)
-    assert res.zoh_margin == pytest.approx(max(2e-3, near), rel=1e-6)
+    # (zoh_margin's own value is checked against the references in the tests above)
+    assert res.zoh_margin == pytest.approx(zoh_margin(spec, box_at(1.0)), rel=1e-9)
+    assert abs(res.zoh_margin - zoh_margin(spec, res.box)) > 1e-4
     # then 0.9 x, 0.81 x, ... of it until the certificate passes: the first that does
     m = round(math.log(rel["k5"] / (0.9 * grown5)) / math.log(0.9))
     assert m >= 1
