@@ -165,11 +165,14 @@ def _zoh(a: NDArray[np.float64], bm: NDArray[np.float64], t_s: float
          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     from scipy.linalg import expm
 
+    from ._blas import one_blas_thread
+
     n, s, m = bm.shape
     aug = np.zeros((n, s + m, s + m))
     aug[:, :s, :s] = a * t_s
     aug[:, :s, s:] = bm * t_s
-    e = expm(aug)
+    with one_blas_thread():  # one small product per member: threads only pass it around
+        e = expm(aug)
     return e[:, :s, :s], e[:, :s, s:]
 
 
