@@ -97,7 +97,7 @@ MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py 
 	mavquad/axisfit.py mavquad/flownid.py mavquad/identify.py mavquad/model.py \
 	mavquad/airframe.py mavquad/response.py mavquad/stacks.py mavquad/_checks.py \
 	mavquad/design.py mavquad/api.py \
-	sitl_bridge/gains.py
+	sitl_bridge/gains.py mavquad/cli.py
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
 	for m in $(or $(MODULE),$(MUTATE_MODULES)); do \
