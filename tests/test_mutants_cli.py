@@ -21,7 +21,6 @@ import re
 import signal
 import threading
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -93,7 +92,8 @@ def test_parse_desired_reads_i_and_spaces() -> None:
         cli.parse_desired("-3, -2+xi")
     with pytest.raises(DesignInputError) as exc:
         cli.parse_desired("q")
-    assert exc.value.__cause__ is None and exc.value.__suppress_context__
+    assert exc.value.__cause__ is None
+    assert exc.value.__suppress_context__
 
 
 def test_parse_fix_names_the_entry_that_is_wrong() -> None:
@@ -106,7 +106,8 @@ def test_parse_fix_names_the_entry_that_is_wrong() -> None:
     with pytest.raises(DesignInputError,
                        match=r"^--fix value for 'k1' is not a number: ' x'$") as exc:
         cli.parse_fix(" k1 = x")
-    assert exc.value.__cause__ is None and exc.value.__suppress_context__
+    assert exc.value.__cause__ is None
+    assert exc.value.__suppress_context__
     with pytest.raises(DesignInputError, match=r"^--fix value for 'k3' is not a number: "
                                                r"'1=2'$"):
         cli.parse_fix("k3=1=2")
@@ -121,7 +122,8 @@ def test_lag_range_is_lo_colon_hi() -> None:
             cli._lag_range(text)
         assert str(exc.value) == (f"--lag-range {text!r} is not LO:HI in seconds, e.g. "
                                   "0.018:0.022")
-        assert exc.value.__cause__ is None and exc.value.__suppress_context__
+        assert exc.value.__cause__ is None
+        assert exc.value.__suppress_context__
 
 
 def test_desired_may_start_with_a_minus() -> None:
@@ -165,11 +167,13 @@ def test_bad_design_input_is_one_line_exit_2_and_writes_nothing(
 def test_parser_errors_are_one_line_with_a_pointer_to_help(
         capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, err = _exit(["design", "--uncertainty", "wind"], capsys)
-    assert rc == 2 and out == ""
+    assert rc == 2
+    assert out == ""
     assert err == ("mavquad design: error: argument --uncertainty: invalid choice: 'wind' "
                    "(choose from 'paper', 'gyro') (see --help)\n")
     rc, out, err = _exit([], capsys)
-    assert rc == 2 and out == ""
+    assert rc == 2
+    assert out == ""
     assert err == ("mavquad: error: the following arguments are required: command "
                    "(see --help)\n")
     rc, _, err = _exit(["spread"], capsys)
@@ -183,7 +187,9 @@ def test_parser_errors_are_one_line_with_a_pointer_to_help(
     for bad in (["design", "--stack", "betaflight"], ["design", "--plant", "real"],
                 ["plots"], ["fly"]):
         rc, _, err = _exit(bad, capsys)
-        assert rc == 2 and err.count("\n") == 1 and err.endswith(" (see --help)\n"), err
+        assert rc == 2, err
+        assert err.count("\n") == 1, err
+        assert err.endswith(" (see --help)\n"), err
 
 
 def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
@@ -235,7 +241,9 @@ def test_the_header_names_what_is_designed_and_the_default_model_follows_the_pla
     out = tmp_path / "d.json"
     # the paper's fixed roll gains: infeasible (residue -1.9982 on the flown plant), 0.1 s
     rc, stdout, err = _run([*FLOWN_INFEASIBLE, "-o", str(out)], capsys)
-    assert rc == 2 and stdout == "" and not out.exists()
+    assert rc == 2
+    assert stdout == ""
+    assert not out.exists()
     lines = err.splitlines()
     assert lines[0] == ("mavquad design: paper-table-1, desired -2+2i,-2-2i,-3, gamma -3, "
                         "radius 0.1, uncertainty gyro |q| <= 0.6, plant flown")
@@ -272,7 +280,8 @@ def test_an_airframe_file_is_read(tmp_path: Path, capsys: pytest.CaptureFixture[
     af.write_text("ixx_kg_m2 = -1\n", encoding="utf-8")
     rc, _, err = _run(["audit", "--airframe", str(af)], capsys)
     assert rc == 2
-    assert err.startswith("mavquad audit: error: ") and err.count("\n") == 1
+    assert err.startswith("mavquad audit: error: ")
+    assert err.count("\n") == 1
 
 
 def test_a_file_that_cannot_be_written_exits_1_naming_it(
@@ -280,7 +289,7 @@ def test_a_file_that_cannot_be_written_exits_1_naming_it(
     blocker = tmp_path / "file"
     blocker.write_text("x", encoding="utf-8")
     target = blocker / "audit.json"  # its parent is a file
-    with pytest.raises(OSError) as ref:
+    with pytest.raises(FileExistsError) as ref:
         os.makedirs(blocker)
     rc, stdout, err = _run(["audit", "-o", str(target)], capsys)
     assert rc == 1
@@ -319,7 +328,8 @@ def test_small_design_document_against_lapack(small: tuple[int, str, str, Path])
     assert doc["fixed"] == pytest.approx(FIXED, rel=1e-15)
     np.testing.assert_allclose(np.sort_complex([complex(*p) for p in doc["poles"]]),
                                _axis_poles(want), atol=1e-9)
-    assert doc["gamma"] == -4.0 and doc["radius"] == 0.3
+    assert doc["gamma"] == -4.0
+    assert doc["radius"] == 0.3
     assert doc["uncertainty"]["model"] == "paper"
     assert doc["uncertainty"]["q_bounds"] == [[0.0, 0.0], [0.0, 0.0]]
     assert doc["plant"]["model"] == "ideal"
@@ -332,7 +342,8 @@ def test_small_design_document_against_lapack(small: tuple[int, str, str, Path])
     for n in FIXED:
         assert doc["box"][n] == [doc["gains"][n]] * 2
     (lo5, hi5), (lo6, hi6) = doc["box"]["k5"], doc["box"]["k6"]
-    assert lo5 < YAW["k5"] < hi5 and lo6 < YAW["k6"] < hi6
+    assert lo5 < YAW["k5"] < hi5
+    assert lo6 < YAW["k6"] < hi6
     for k5, k6 in itertools.product((lo5, hi5), (lo6, hi6)):
         yaw = np.linalg.eigvals(np.array([[0.0, 1.0], [-B[2] * k5, -B[2] * k6]]))
         assert min(abs(yaw + 3.0)) < 0.3
@@ -358,7 +369,8 @@ def test_small_design_prints_table_poles_and_checks(small: tuple[int, str, str, 
         assert len(lines[2 + i]) == 5 + 14 * 3 + 11 + (8 if n in FIXED else 0)
     poles = _axis_poles({**FIXED, **YAW})
     printed = re.findall(r"(-?\d+\.\d{4})([+-]\d+\.\d{4})i", lines[8])
-    assert lines[8].startswith("poles: ") and len(printed) == 6
+    assert lines[8].startswith("poles: ")
+    assert len(printed) == 6
     got = np.sort_complex([complex(float(a), float(b)) for a, b in printed])
     np.testing.assert_allclose(got, poles, atol=6e-5)
     assert re.fullmatch(r"certificate: PASSED \(\d+ boundary segments, 4 vertices\)", lines[9])
@@ -378,7 +390,8 @@ def test_small_design_prints_table_poles_and_checks(small: tuple[int, str, str, 
     head = err.splitlines()
     assert head[0] == ("mavquad design: paper-table-1, desired -2+2i,-2-2i,-4+1i,-4-1i,-3, "
                        "gamma -4, radius 0.3, uncertainty paper |q| <= 0, plant ideal")
-    assert all(h.startswith("  ") for h in head[1:]) and len(head) > 3
+    assert all(h.startswith("  ") for h in head[1:])
+    assert len(head) > 3
 
 
 def test_design_writes_design_json_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -406,7 +419,8 @@ def test_a_design_that_fails_its_check_exits_1(small: tuple[int, str, str, Path]
     rc, out, _ = _run(["spread", "--design", str(p), "--samples", "2", "--json"], capsys)
     assert rc == 1
     res = json.loads(out)
-    assert res["violations"] >= 4 and res["radius"] == 0.01
+    assert res["violations"] >= 4
+    assert res["radius"] == 0.01
 
 
 # --- spread, plots, audit -----------------------------------------------------------------
@@ -415,12 +429,15 @@ def test_spread_of_the_small_design(small: tuple[int, str, str, Path],
                                     capsys: pytest.CaptureFixture[str]) -> None:
     path = small[3]
     rc, out, err = _run(["spread", "--design", str(path), "--samples", "2", "--json"], capsys)
-    assert rc == 0 and err == ""
+    assert rc == 0
+    assert err == ""
     res = json.loads(out)
     assert set(res) == {"members", "worst_retained_shift", "worst_residue_real", "violations",
                         "radius", "gamma", "seconds"}
     assert res["members"] == 2**2 * 1 * 1 + 2  # 4 vertices (2 free gains, q = 0) + 2
-    assert res["radius"] == 0.3 and res["gamma"] == -4.0 and res["violations"] == 0
+    assert res["radius"] == 0.3
+    assert res["gamma"] == -4.0
+    assert res["violations"] == 0
     assert 0.0 <= res["seconds"] < 60
     doc = json.loads(path.read_text(encoding="utf-8"))
     (lo5, hi5), (lo6, hi6) = doc["box"]["k5"], doc["box"]["k6"]
@@ -452,7 +469,8 @@ def test_plots_writes_the_five_figures(small: tuple[int, str, str, Path], tmp_pa
 
     rc, out, err = _run(["plots", "--design", str(small[3]), "--out", str(tmp_path / "f")],
                         capsys)
-    assert rc == 0 and err == ""
+    assert rc == 0
+    assert err == ""
     assert out.splitlines() == [f"wrote {tmp_path / 'f' / name}" for name in FIGURES]
     for name in FIGURES:
         assert (tmp_path / "f" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -462,14 +480,16 @@ def test_bad_design_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[s
     missing = tmp_path / "none.json"
     for cmd in ("spread", "plots"):
         rc, out, err = _run([cmd, "--design", str(missing)], capsys)
-        assert rc == 2 and out == ""
+        assert rc == 2
+        assert out == ""
         assert err == (f"mavquad {cmd}: error: {missing}: cannot read design: "
                        f"{os.strerror(2)}\n")
 
 
 def test_audit_json_table_and_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, err = _run(["audit", "--json"], capsys)
-    assert rc == 0 and err == ""
+    assert rc == 0
+    assert err == ""
     doc = json.loads(out)
     assert doc["tool_version"] == importlib.metadata.version("mavquad")
     claims = {c["id"]: c for c in doc["claims"]}
