@@ -156,8 +156,10 @@ def test_desired_may_start_with_a_minus() -> None:
 ])
 def test_bad_design_input_is_one_line_exit_2_and_writes_nothing(
         args: list[str], line: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The paper's fixed roll gains come first (the case's own --fix overrides them): if the
+    bad value were ignored, the design would still stop within 0.1 s, on another message."""
     out = tmp_path / "d.json"
-    rc, stdout, stderr = _run(["design", *args, "-o", str(out)], capsys)
+    rc, stdout, stderr = _run([*FLOWN_INFEASIBLE, *args, "-o", str(out)], capsys)
     assert rc == 2
     assert stdout == ""
     assert stderr.splitlines()[-1] == f"mavquad design: error: {line}"
@@ -268,6 +270,19 @@ def test_the_header_names_what_is_designed_and_the_default_model_follows_the_pla
     assert not out.exists()
 
 
+def test_a_stack_keeps_the_gains_in_its_ranges(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    # on (7)-(8) the pair -2 +- 2i needs s^2 + 4 s + 8: k_angle = 8 / b, k_rate = 4 / b, so
+    # the cascade's angle P = k_angle / k_rate = 2 1/s, below ArduPilot's documented 3
+    out = tmp_path / "d.json"
+    rc, _, err = _run(["design", "--plant", "ideal", "--stack", "ardupilot", "-o", str(out)],
+                      capsys)
+    assert rc == 2
+    assert not out.exists()
+    assert ("roll axis retaining -2-2i, -2+2i: needs ATC_ANG_RLL_P = 2 1/s, outside "
+            "ArduPilot's documented [3, 12]") in err.splitlines()[-1]
+
+
 def test_an_airframe_file_is_read(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     af = tmp_path / "af.toml"
     af.write_text('name = "tiny"\nixx_kg_m2 = 6.12233e-5\niyy_kg_m2 = 6.12233e-5\n'
@@ -321,7 +336,9 @@ def test_an_interrupt_exits_130(tmp_path: Path, capsys: pytest.CaptureFixture[st
 def test_small_design_document_against_lapack(small: tuple[int, str, str, Path]) -> None:
     rc, _, _, path = small
     assert rc == 0
-    doc = json.loads(path.read_text(encoding="utf-8"))
+    text = path.read_text(encoding="utf-8")
+    doc = json.loads(text)
+    assert text == json.dumps(doc, indent=2) + "\n"
     want = {**FIXED, **YAW}
     for n, v in want.items():
         assert doc["gains"][n] == pytest.approx(v, rel=1e-9), n
@@ -394,6 +411,44 @@ def test_small_design_prints_table_poles_and_checks(small: tuple[int, str, str, 
     assert len(head) > 3
 
 
+# five of the six gains of the repository's flown design (logs/design-px4.json) fixed: the
+# flown plant with every CLI default designs in about 1.3 s (only k6 is searched)
+PX4_FIVE = ("k1=0.01860407558575003,k2=0.0038727325029452816,k3=0.0066743407139172985,"
+            "k4=0.0029550605937923814,k5=0.0025214739036385227")
+
+
+def test_flown_design_uses_the_documented_defaults(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """The defaults `--help` states: the airframe's 20 ms lag, 250 Hz hold, no delay, inertia
+    within 1 %, no arm range, lag +- 2 ms, the gyroscopic q within 0.6."""
+    out = tmp_path / "f.json"
+    rc, stdout, _ = _run(["design", "--fix", PX4_FIVE, "--samples", "1", "-o", str(out)],
+                         capsys)
+    assert rc == 0
+    doc = json.loads(out.read_text(encoding="utf-8"))
+    assert Airframe.paper().actuator_tau_s == 0.02
+    assert doc["plant"] == {"model": "flown", "lag_s": 0.02, "rate_hz": 250.0,
+                            "delay_periods": 0, "equivalent_lag_s": pytest.approx(0.022)}
+    assert doc["physical"]["inertia_rel"] == 0.01
+    assert doc["physical"]["arm_rel"] == 0.0
+    assert doc["physical"]["lag_s"] == pytest.approx([0.018, 0.022], abs=1e-15)
+    assert doc["uncertainty"]["model"] == "gyro"
+    assert doc["uncertainty"]["q_bounds"] == [[-0.6, 0.6], [-0.6, 0.6]]
+    assert doc["stack_limits"] is None
+    assert doc["gamma"] == -3.0
+    assert doc["radius"] == 0.1
+    assert [complex(*p) for p in doc["desired_poles"]] == [-2 + 2j, -2 - 2j, -3]
+    for item in PX4_FIVE.split(","):
+        n, v = item.split("=")
+        assert doc["gains"][n] == float(v)
+    # vertices: 2 (k6, the one free gain) x 4 q corners x 5 physical corners (the nominal
+    # vehicle and the 4 joint corners of inertia and lag)
+    assert doc["certificate"]["vertices"] == 2 * 4 * 5
+    assert doc["certificate"]["sampled"]["random"] == 1
+    assert "250 Hz zero-order hold" in stdout
+    assert "delay" not in stdout
+
+
 def test_design_writes_design_json_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                               capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.chdir(tmp_path)
@@ -448,12 +503,35 @@ def test_spread_of_the_small_design(small: tuple[int, str, str, Path],
     # the residue: yaw's pole that is not -3 (roll's and pitch's poles are all retained)
     resid = max(max(v.real[abs(v + 3.0) > 0.3]) for v in verts)
     assert resid - 1e-9 <= res["worst_residue_real"] < -4.0
+    assert out == json.dumps(res, indent=2) + "\n"
     rc, text, _ = _run(["spread", "--design", str(path), "--samples", "2"], capsys)
     assert rc == 0
     assert re.fullmatch(
         rf"spread over box x q-set \(paper\): 6 members in \d+\.\d\d s; worst retained shift "
         rf"{res['worst_retained_shift']:.4f} \(radius 0\.3\); worst residue real part "
         rf"{res['worst_residue_real']:.4f} \(gamma -4\); violations 0\n", text), text
+
+
+def test_spread_seed(small: tuple[int, str, str, Path], tmp_path: Path,
+                     capsys: pytest.CaptureFixture[str]) -> None:
+    """With the radius cut to 0.15 (the vertices shift by 0.27, the centre by 0), some random
+    members violate and some do not, so the count depends on which members are drawn: the
+    default seed 1 draws what --seed 1 draws, --seed 2 others."""
+    doc = json.loads(small[3].read_text(encoding="utf-8"))
+    doc["radius"] = 0.15
+    p = tmp_path / "mid.json"
+    p.write_text(json.dumps(doc), encoding="utf-8")
+
+    def violations(*extra: str) -> int:
+        rc, out, _ = _run(["spread", "--design", str(p), "--samples", "200", "--json", *extra],
+                          capsys)
+        assert rc == 1
+        return int(json.loads(out)["violations"])
+
+    default, one, two = violations(), violations("--seed", "1"), violations("--seed", "2")
+    assert 4 < default < 204  # the 4 vertices and some of the 200
+    assert default == one
+    assert default != two
 
 
 def test_spread_default_samples(small: tuple[int, str, str, Path],
