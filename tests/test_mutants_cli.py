@@ -152,6 +152,9 @@ def test_desired_may_start_with_a_minus() -> None:
     (["--radius", "-1"], "radius must be positive, got -1.0"),
     (["--gamma", "nan"], "gamma line must be finite, got nan"),
     (["--fix", "k1=x"], "--fix value for 'k1' is not a number: 'x'"),
+    # (ignored, --fix would leave the stack's infeasible design, 0.5 s, to say something else)
+    (["--stack", "ardupilot", "--fix", "k9=0.1"],
+     "unknown gain 'k9' in --fix; gains are k1, k2, k3, k4, k5, k6"),
     (["--desired", "-2+xi"], "desired pole '-2+xi' is not a number like -2+2i"),
 ])
 def test_bad_design_input_is_one_line_exit_2_and_writes_nothing(
