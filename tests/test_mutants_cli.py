@@ -336,7 +336,7 @@ def test_an_interrupt_exits_130(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 # --- a design, its document and what is printed --------------------------------------------
 
-def test_small_design_document_against_lapack(small: tuple[int, str, str, Path]) -> None:
+def test_small_design_document_against_lapack_and_what_is_printed(small: tuple[int, str, str, Path]) -> None:
     rc, _, _, path = small
     assert rc == 0
     text = path.read_text(encoding="utf-8")
@@ -368,12 +368,9 @@ def test_small_design_document_against_lapack(small: tuple[int, str, str, Path])
         yaw = np.linalg.eigvals(np.array([[0.0, 1.0], [-B[2] * k5, -B[2] * k6]]))
         assert min(abs(yaw + 3.0)) < 0.3
         assert max(yaw.real[abs(yaw + 3.0) > 0.3]) < -4.0
-
-
-def test_small_design_prints_table_poles_and_checks(small: tuple[int, str, str, Path]) -> None:
-    rc, out, err, path = small
-    assert rc == 0
-    doc = json.loads(path.read_text(encoding="utf-8"))
+    # what is printed (in this test: mutmut credits the fixture's calls to the first test
+    # that uses it, so the output is checked where the design is made)
+    _, out, err, _ = small
     lines = out.splitlines()
     assert re.fullmatch(rf"design written to {re.escape(str(path))} in \d+\.\d s", lines[0])
     assert lines[1] == "gain        nominal        box lo        box hi  half-width"
