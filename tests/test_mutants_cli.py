@@ -336,7 +336,8 @@ def test_an_interrupt_exits_130(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 # --- a design, its document and what is printed --------------------------------------------
 
-def test_small_design_document_against_lapack_and_what_is_printed(small: tuple[int, str, str, Path]) -> None:
+def test_small_design_document_against_lapack_and_what_is_printed(
+        small: tuple[int, str, str, Path]) -> None:
     rc, _, _, path = small
     assert rc == 0
     text = path.read_text(encoding="utf-8")
