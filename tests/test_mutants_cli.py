@@ -20,6 +20,7 @@ import os
 import re
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,7 @@ SMALL = ["design", "--desired", "-2+2i,-2-2i,-4+1i,-4-1i,-3", "--gamma", "-4", "
          "0.3", "--fix", FIX_ARG, "--plant", "ideal", "--q-bound", "0"]
 # yaw: (s + 3)(s + 14) = s^2 + 17 s + 42, the residue at the far end of the band [-14, -4.5]
 YAW = {"k5": 42.0 / B[2], "k6": 17.0 / B[2]}
+SMALL_WALL_S: list[float] = []  # the small design's wall time, measured by the fixture
 FLOWN_INFEASIBLE = ["design", "--fix", "k1=0.005,k2=0.003"]  # fails in 0.1 s (test_cli.py)
 
 
@@ -73,8 +75,10 @@ def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, str, Path
 
     path = tmp_path_factory.mktemp("cli") / "sub" / "small.json"  # parent made
     out, err = io.StringIO(), io.StringIO()
+    t0 = time.perf_counter()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = cli.main([*SMALL, "-o", str(path)])
+    SMALL_WALL_S.append(time.perf_counter() - t0)
     return rc, out.getvalue(), err.getvalue(), path
 
 
@@ -373,7 +377,9 @@ def test_small_design_document_against_lapack_and_what_is_printed(
     # that uses it, so the output is checked where the design is made)
     _, out, err, _ = small
     lines = out.splitlines()
-    assert re.fullmatch(rf"design written to {re.escape(str(path))} in \d+\.\d s", lines[0])
+    m = re.fullmatch(rf"design written to {re.escape(str(path))} in (\d+\.\d) s", lines[0])
+    assert m, lines[0]
+    assert float(m.group(1)) <= SMALL_WALL_S[-1] + 0.05  # at most what the test's clock saw
     assert lines[1] == "gain        nominal        box lo        box hi  half-width"
     for i, n in enumerate(("k1", "k2", "k3", "k4", "k5", "k6")):
         g = {**FIXED, **YAW}[n]
@@ -387,7 +393,7 @@ def test_small_design_document_against_lapack_and_what_is_printed(
         assert len(lines[2 + i]) == 5 + 14 * 3 + 11 + (8 if n in FIXED else 0)
     poles = _axis_poles({**FIXED, **YAW})
     printed = re.findall(r"(-?\d+\.\d{4})([+-]\d+\.\d{4})i", lines[8])
-    assert lines[8].startswith("poles: ")
+    assert lines[8] == "poles: " + ", ".join(f"{p[0]:.4f}{p[1]:+.4f}i" for p in doc["poles"])
     assert len(printed) == 6
     got = np.sort_complex([complex(float(a), float(b)) for a, b in printed])
     np.testing.assert_allclose(got, poles, atol=6e-5)
