@@ -208,7 +208,7 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, _ = _exit(["--help"], capsys)
     assert rc == 0
     assert out.startswith("usage: mavquad ")
-    assert "Robust quadrotor attitude design by pole retention" in out
+    assert "\n\nRobust quadrotor attitude design by pole retention\n\n" in out
     for line in ("design a certified robust box of gains",
                  "recompute every numerical claim of the paper",
                  "pole spread of a design over its box x q-set",
