@@ -189,6 +189,11 @@ def test_parser_errors_are_one_line_with_a_pointer_to_help(
     assert rc == 2
     assert err == ("mavquad spread: error: the following arguments are required: --design "
                    "(see --help)\n")
+    for opt in ("--gamma", "--radius"):
+        rc, _, err = _exit(["design", opt, "abc"], capsys)
+        assert rc == 2
+        assert err == (f"mavquad design: error: argument {opt}: invalid float value: 'abc' "
+                       "(see --help)\n")
     rc, _, err = _exit(["design", "--delay-periods", "0.5"], capsys)
     assert rc == 2
     assert err == ("mavquad design: error: argument --delay-periods: invalid int value: "
@@ -213,7 +218,7 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
                  "recompute every numerical claim of the paper",
                  "pole spread of a design over its box x q-set",
                  "write Figs. 3-7 style PNGs for a design"):
-        assert line in out
+        assert _words(line, out), line
     rc, out, _ = _exit(["design", "--help"], capsys)
     assert rc == 0
     text = " ".join(out.split())  # argparse wraps the help
@@ -237,12 +242,17 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
                    "random members in the sampled check (>= 1e5 recommended)",
                    "seed of the sampled check", "design document to write",
                    "{paper,gyro}", "{flown,ideal}", "{px4,ardupilot}"):
-        assert phrase in text, phrase
+        assert _words(phrase, text), phrase
     rc, out, _ = _exit(["audit", "--help"], capsys)
     text = " ".join(out.split())
     for phrase in ("airframe TOML (default: Table I)", "print JSON instead of the table",
                    "also write the JSON to this file"):
-        assert phrase in text, phrase
+        assert _words(phrase, text), phrase
+
+
+def _words(phrase: str, text: str) -> bool:
+    """``phrase`` in ``text`` as whole words (not inside a longer word)."""
+    return re.search(rf"(^|\s){re.escape(phrase)}(\s|$)", text) is not None
 
 
 def test_the_header_names_what_is_designed_and_the_default_model_follows_the_plant(
