@@ -97,7 +97,7 @@ MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py 
 	mavquad/axisfit.py mavquad/flownid.py mavquad/identify.py mavquad/model.py \
 	mavquad/airframe.py mavquad/response.py mavquad/stacks.py mavquad/_checks.py \
 	mavquad/design.py mavquad/api.py mavquad/audit.py mavquad/plots.py mavquad/errors.py \
-	mavquad/__init__.py \
+	mavquad/__init__.py mavquad/cli.py \
 	sitl_bridge/gains.py
 mutate: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
