@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -275,6 +276,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MavquadError as exc:
         print(f"mavquad {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:
         print(f"mavquad {args.command}: error: {exc.filename or ''}: {exc.strerror}",
               file=sys.stderr)

@@ -108,6 +108,18 @@ def test_audit_json(tmp_path: Path) -> None:
         assert set(c) == {"id", "where", "claim", "computed", "holds", "detail"}
 
 
+def test_a_reader_that_goes_away_is_not_an_error(tmp_path: Path) -> None:
+    """`mavquad audit | head -1`: the reader closes the pipe; no error line, exit 141."""
+    with subprocess.Popen([sys.executable, "-m", "mavquad.cli", "audit"], cwd=tmp_path,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+        assert proc.stdout is not None
+        assert proc.stderr is not None
+        proc.stdout.close()  # before anything is written: every write meets a closed pipe
+        err = proc.stderr.read().decode()
+        assert proc.wait(timeout=120) == 141, err
+    assert err == ""
+
+
 def _assert_drawn(png: Path) -> None:
     """A PNG that decodes, of a figure's size, with data drawn on it: coloured pixels (the
     frame, ticks and text are black or grey on white; poles and lines are in colour)."""
