@@ -19,6 +19,7 @@ import json
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -558,17 +559,30 @@ def test_spread_default_samples(small: tuple[int, str, str, Path],
     assert json.loads(out)["members"] == 4 + 100_000
 
 
+@pytest.mark.parametrize("given", [True, False], ids=["out_given", "default_out"])
 def test_plots_writes_the_five_figures(small: tuple[int, str, str, Path], tmp_path: Path,
-                                       capsys: pytest.CaptureFixture[str]) -> None:
+                                       capsys: pytest.CaptureFixture[str],
+                                       monkeypatch: pytest.MonkeyPatch, given: bool) -> None:
     from mavquad.plots import FIGURES
 
-    rc, out, err = _run(["plots", "--design", str(small[3]), "--out", str(tmp_path / "f")],
-                        capsys)
+    monkeypatch.chdir(tmp_path)  # without --out the figures go to ./out
+    folder = tmp_path / "f" if given else Path("out")
+    rc, out, err = _run(["plots", "--design", str(small[3]),
+                         *(["--out", str(folder)] if given else [])], capsys)
     assert rc == 0
     assert err == ""
-    assert out.splitlines() == [f"wrote {tmp_path / 'f' / name}" for name in FIGURES]
+    assert out.splitlines() == [f"wrote {folder / name}" for name in FIGURES]
     for name in FIGURES:
-        assert (tmp_path / "f" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (tmp_path / folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_main_reads_the_command_line(monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """``main()`` with no list reads ``sys.argv[1:]`` (as the console script calls it)."""
+    monkeypatch.setattr(sys, "argv", ["mavquad", "audit", "--json"])
+    assert cli.main() == 0
+    assert {c["id"] for c in json.loads(capsys.readouterr().out)["claims"]} >= {
+        "kharitonov_box_eq16", "fixed_gains_eq20"}
 
 
 def test_bad_design_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
