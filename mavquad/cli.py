@@ -115,7 +115,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     sampled = cert["sampled"]
     print(f"certificate: {'PASSED' if cert['passed'] else 'FAILED ' + cert['reason']} "
           f"({cert['segments']} boundary segments, {cert['vertices']} vertices)")
-    print(f"certified: {doc['certified']}")
+    if cert["passed"]:
+        print(f"certified: {doc['certified']}")
+    else:
+        print(f"not certified: the certificate failed, so the box is not guaranteed to keep "
+              f"{doc['certified']}")
     print(f"sampled check: {sampled['vertices']} vertices + {sampled['random']} random members: "
           f"worst retained shift {sampled['worst_retained_shift']:.4f} (radius {spec.radius:g}), "
           f"worst residue real part {sampled['worst_residue_real']:.4f} (gamma {spec.gamma:g}), "

@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -310,6 +310,10 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
         factor *= _BACK_OFF
         box = _box_from_widths(spec, gains, {n: factor * w for n, w in widths.items()})
         cert = certify_design_box(spec, gains, box, margin=margin)
+    if not cert.passed and margin >= spec.radius:  # the tightened disks are empty
+        cert = replace(cert, reason=f"the hold margin {margin:.4g} rad/s (the continuous "
+                       f"equivalent against the exact sampled loop) is not below the radius "
+                       f"{spec.radius:g}: no box can be certified for these poles on this plant")
     say(f"certificate: {'passed' if cert.passed else 'FAILED: ' + cert.reason} "
         f"({cert.segments} boundary segments)")
     say(f"sampled check: all vertices and {samples} random members of box x q-set")
