@@ -127,8 +127,7 @@ class Recorder:
         self.clock_ns = clock_ns
         self.flush_interval_ns = int(flush_interval_s * 1e9)
         self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._w = Writer(self._fh, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library=f"sitl-bridge {__version__}")
+        self._w = self._open_writer()
         self._channels: dict[str, int] = {}
         self._last_flush_ns = clock_ns()
         self.count = 0
@@ -172,6 +171,12 @@ class Recorder:
         self.count += 1
         if log_ns - self._last_flush_ns >= self.flush_interval_ns:
             self._flush()
+
+    def _open_writer(self) -> Any:
+        """The MCAP writer on ``self._fh``, started (a subclass may write with another)."""
+        w = Writer(self._fh, compression=CompressionType.ZSTD)
+        w.start(profile="", library=f"sitl-bridge {__version__}")
+        return w
 
     def _flush(self) -> None:
         self._w.flush()

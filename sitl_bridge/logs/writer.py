@@ -13,7 +13,6 @@ keeps the ``mcap`` writer (``publish_times=True``).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -125,26 +124,17 @@ class ImportRecorder(Recorder):
         #: topic -> its :data:`LogFn`, once registered.
         self._logs: dict[str, LogFn] = {}
         self._sdk: McapSdkWriter | None = None
-        if publish_times:
-            super().__init__(path, design_doc=design_doc, metadata=metadata,
-                             flush_interval_s=_NEVER_S)
-            return
-        # Recorder.__init__, with the SDK's writer in place of mcap's
-        self.path = Path(path)
-        self.clock_ns = time.time_ns
-        self.flush_interval_ns = int(_NEVER_S * 1e9)
-        self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._publish_times = publish_times
+        super().__init__(path, design_doc=design_doc, metadata=metadata,
+                         flush_interval_s=_NEVER_S)
+
+    def _open_writer(self) -> Any:
+        """The ``mcap`` writer with ``publish_times``, else the Foxglove SDK's."""
+        if self._publish_times:
+            return super()._open_writer()
         self._sdk = McapSdkWriter(self._fh)
-        self._w = self._sdk  # type: ignore[assignment]
         self._sdk.start()
-        self._channels: dict[str, int] = {}
-        self._last_flush_ns = self.clock_ns()
-        self.count = 0
-        self.closed = False
-        if design_doc is not None:
-            self._attach_design(design_doc)
-        if metadata:
-            self._sdk.add_metadata("mavquad.flight", {k: str(v) for k, v in metadata.items()})
+        return self._sdk
 
     def declare(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> None:
         """Say which schema ``topic`` has (the channel is registered on its first row)."""
