@@ -401,18 +401,24 @@ def test_a_lag_outside_the_search_range_is_fitted_at_its_bound(tau_true: float,
     assert f.value("tau_s") == pytest.approx(tau_fit, rel=1e-5)
 
 
-def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
-    """A PX4-like loop (g = 120 1/s^2, 18 1/s, tau 30 ms) simulated by hand (expm), noise
-    1e-9, started 15 % off with the default starting lag: every parameter to 1e-7 (what the
-    1e-9 floor allows; the loose optimiser settings stop short of it)."""
-    phi, gam = _zoh(0.03, 0.004)
-    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
+def _stiff_loop(tau_s: float, g_angle: float, g_rate: float) -> np.ndarray:
+    """500 samples at 250 Hz of a state-feedback loop simulated by hand (expm), from
+    (0.3, 0.2) with d = 0.02, plus 1e-9 noise: angle and rate columns."""
+    phi, gam = _zoh(tau_s, 0.004)
+    acl = phi - gam[:, :1] @ np.array([[g_angle, g_rate, 0.0]])
     x = np.array([0.3, 0.2, 0.0])
     ys = []
     for _ in range(500):
         ys.append(x[:2].copy())
         x = acl @ x + gam[:, 1] * 0.02
-    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    return np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+
+
+def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
+    """A PX4-like loop (g = 120 1/s^2, 18 1/s, tau 30 ms) simulated by hand (expm), noise
+    1e-9, started 15 % off with the default starting lag: every parameter to 1e-7 (what the
+    1e-9 floor allows; the loose optimiser settings stop short of it)."""
+    y = _stiff_loop(0.03, 120.0, 18.0)
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0))
     for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "theta0": 0.3,
                  "omega0": 0.2}.items():
@@ -424,14 +430,7 @@ def test_the_default_starting_lag_is_20_ms() -> None:
     """A stiff loop (g = 400 1/s^2, 40 1/s, tau 20 ms) simulated by hand: from the default
     start the lag is found; started at the search's top, 0.3 s, it is not (so the default
     matters and is not 0.3 s or above)."""
-    phi, gam = _zoh(0.02, 0.004)
-    acl = phi - gam[:, :1] @ np.array([[400.0, 40.0, 0.0]])
-    x = np.array([0.3, 0.2, 0.0])
-    ys = []
-    for _ in range(500):
-        ys.append(x[:2].copy())
-        x = acl @ x + gam[:, 1] * 0.02
-    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    y = _stiff_loop(0.02, 400.0, 40.0)
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0))
     assert f.value("tau_s") == pytest.approx(0.02, rel=1e-6)
     assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6)
