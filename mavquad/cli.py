@@ -104,12 +104,19 @@ def _cmd_design(args: argparse.Namespace) -> int:
     doc = design_to_dict(res)
     _write_atomic(Path(args.output), json.dumps(doc, indent=2) + "\n")
     print(f"design written to {args.output} in {time.perf_counter() - t0:.1f} s")
+    return _print_design(doc)
+
+
+def _print_design(doc: dict[str, Any]) -> int:
+    """Print a design document's gains, box, poles, certificate and sampled check; the exit
+    code: 0 when the certificate passed and the sampled check found no violation, else 1."""
     print(f"{'gain':<5}{'nominal':>14}{'box lo':>14}{'box hi':>14}{'half-width':>12}")
     for n, g in doc["gains"].items():
         lo, hi = doc["box"][n]
-        rel = (hi - lo) / (2 * abs(g)) if g else 0.0
-        tag = " (fixed)" if n in spec.fixed else ""
-        print(f"{n:<5}{g:>14.6g}{lo:>14.6g}{hi:>14.6g}{rel:>11.2%}{tag}")
+        # relative to the nominal gain: undefined for a nominal of 0
+        rel = f"{(hi - lo) / (2 * abs(g)):>11.2%}" if g else f"{'n/a':>11}"
+        tag = " (fixed)" if n in doc["fixed"] else ""
+        print(f"{n:<5}{g:>14.6g}{lo:>14.6g}{hi:>14.6g}{rel}{tag}")
     print("poles: " + ", ".join(f"{p[0]:.4f}{p[1]:+.4f}i" for p in doc["poles"]))
     cert = doc["certificate"]
     sampled = cert["sampled"]
@@ -121,8 +128,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print(f"not certified: the certificate failed, so the box is not guaranteed to keep "
               f"{doc['certified']}")
     print(f"sampled check: {sampled['vertices']} vertices + {sampled['random']} random members: "
-          f"worst retained shift {sampled['worst_retained_shift']:.4f} (radius {spec.radius:g}), "
-          f"worst residue real part {sampled['worst_residue_real']:.4f} (gamma {spec.gamma:g}), "
+          f"worst retained shift {sampled['worst_retained_shift']:.4f} (radius {doc['radius']:g}), "
+          f"worst residue real part {sampled['worst_residue_real']:.4f} (gamma {doc['gamma']:g}), "
           f"violations {sampled['violations']}")
     return EXIT_OK if cert["passed"] and sampled["violations"] == 0 else EXIT_RUNTIME
 
@@ -284,8 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except OSError as exc:
-        print(f"mavquad {args.command}: error: {exc.filename or ''}: {exc.strerror}",
-              file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""  # a full disk names no file
+        print(f"mavquad {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_RUNTIME
     except KeyboardInterrupt:
         print(f"mavquad {args.command}: interrupted", file=sys.stderr)

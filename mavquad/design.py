@@ -68,6 +68,8 @@ _BISECT_STEPS = 14
 #: The reported box is this fraction of the widest box the vertex judge accepts: a stated
 #: safety margin that also keeps the certificate's boundary refinement short.
 _BACK_OFF = 0.9
+#: Further back-offs tried when the certificate refuses the backed-off box: 0.9^66 < 1e-3.
+_BACK_OFF_TRIES = 66
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,7 @@ def certify_design_box(spec: DesignSpec, gains: Mapping[str, float],
     names = [str(g) for g in poly.gains]
     return certify_box(poly, [box[n][0] for n in names], [box[n][1] for n in names],
                        nominal=[gains[n] for n in names], desired=spec.desired,
-                       radius=spec.radius, gamma=spec.gamma,
+                       radius=spec.radius - margin, gamma=spec.gamma - margin,
                        q_bounds=_q_array(spec.uncertainty), q_nominal=np.zeros(2)
                        if _contains_zero(spec.uncertainty) else None)
 
@@ -211,11 +213,13 @@ def _flown_members(spec: DesignSpec, box: Mapping[str, tuple[float, float]], sam
 
 
 def _sampled_check_flown(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
-                         samples: int, seed: int) -> SampledCheck:
+                         samples: int, seed: int, chunk: int = 20_000) -> SampledCheck:
+    """:func:`sampled_check` on the flown plant, the members in chunks of about ``chunk``
+    (the exact loop's matrices of 20,000 members take about 100 MB)."""
     st = spec.structure
     g, q, b, lag, nv = _flown_members(spec, box, samples, np.random.default_rng(seed))
     worst_shift, worst_res, bad = 0.0, -np.inf, 0
-    for idx in np.array_split(np.arange(g.shape[0]), max(1, g.shape[0] // 20_000)):
+    for idx in np.array_split(np.arange(g.shape[0]), max(1, g.shape[0] // chunk)):
         poles = member_poles(st.layout, st.names, g[idx], q[idx], b[idx], None,
                              spec.uncertainty.model, plant=spec.plant, lag_s=lag[idx],
                              exact=True)
@@ -246,6 +250,57 @@ def zoh_margin(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
     return max(ZOH_MARGIN_FLOOR, 1.5 * worst)
 
 
+def _certified_uniform_width(spec: DesignSpec, gains: Mapping[str, float],
+                            judged: float) -> float:
+    """The uniform relative half-width of the free gains that the certificate passes.
+
+    ``judged`` (the width the vertex judge accepts) when the certificate passes it, else
+    the largest passing width of a bisection of [0, judged] in :data:`_BISECT_STEPS` halvings
+    (to ``judged / 2**14``; 0.0 when none passes).
+    """
+    free = spec.free_names
+
+    def passes(w: float) -> bool:
+        return certify_design_box(spec, gains,
+                                  _box_from_widths(spec, gains, dict.fromkeys(free, w))).passed
+
+    if passes(judged):
+        return judged
+    lo_w, hi_w = 0.0, judged
+    for _ in range(_BISECT_STEPS):
+        mid = 0.5 * (lo_w + hi_w)
+        lo_w, hi_w = (mid, hi_w) if passes(mid) else (lo_w, mid)
+    return lo_w
+
+
+def _back_off_and_certify(spec: DesignSpec, gains: Mapping[str, float],
+                         widths: Mapping[str, float], margin: float = 0.0
+                         ) -> tuple[dict[str, tuple[float, float]], CertificateResult]:
+    """Certify the box of relative half-widths ``widths``, shrinking it by :data:`_BACK_OFF`
+    until the certificate (disks tightened by ``margin``, rad/s) passes, at most
+    :data:`_BACK_OFF_TRIES` times (down to 0.9^66 < 1e-3 of ``widths``).
+
+    Returns the box and its certificate: the first box that passed, or the last one tried
+    with the failed certificate. When ``margin`` is not below the spec's radius the tightened
+    disks are empty, no box can pass, and the box is returned unshrunk with that reason.
+    """
+    box = _box_from_widths(spec, gains, widths)
+    cert = certify_design_box(spec, gains, box, margin=margin)
+    if not cert.passed and margin >= spec.radius:
+        return box, replace(cert, reason=(
+            f"the hold margin {margin:.4g} rad/s (the continuous equivalent against the exact "
+            f"sampled loop) is not below the radius {spec.radius:g}: no box can be certified "
+            f"for these poles on this plant"))
+    factor = 1.0
+    for _ in range(_BACK_OFF_TRIES):
+        if cert.passed:
+            break
+        factor *= _BACK_OFF
+        box = _box_from_widths(spec, gains, {n: factor * w for n, w in widths.items()})
+        cert = certify_design_box(spec, gains, box, margin=margin)
+    return box, cert
+
+
 def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 0,
                progress: Callable[[str], None] | None = None) -> DesignResult:
     """Design, certify and check a robust box of gains for ``spec``.
@@ -271,16 +326,8 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
                 "the nominal gains retain the poles on the flown plant, but a corner of the "
                 "physical set (inertia, arm, lag) with q moves a retained pole out of the "
                 "radius or a residue across gamma: shrink the uncertainty")
-    cert = None if flown else certify_design_box(
-        spec, gains, _box_from_widths(spec, gains, dict.fromkeys(free, w_u)))
-    if cert is not None and not cert.passed:
-        lo_w, hi_w = 0.0, w_u
-        for _ in range(_BISECT_STEPS):
-            mid = 0.5 * (lo_w + hi_w)
-            c = certify_design_box(spec, gains, _box_from_widths(spec, gains,
-                                                                 dict.fromkeys(free, mid)))
-            lo_w, hi_w = (mid, hi_w) if c.passed else (lo_w, mid)
-        w_u = lo_w
+    else:
+        w_u = _certified_uniform_width(spec, gains, w_u)
     if w_u <= 0:
         raise InfeasibleDesign("the nominal design retains the poles but no box of positive "
                                "width could be certified around it")
@@ -304,16 +351,7 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
     margin = zoh_margin(spec, box) if flown else 0.0
     if flown:
         say(f"continuous equivalent vs exact sampled loop: margin {margin:.4f} rad/s")
-    cert = certify_design_box(spec, gains, box, margin=margin)
-    factor = 1.0
-    while not cert.passed and factor > 1e-3:
-        factor *= _BACK_OFF
-        box = _box_from_widths(spec, gains, {n: factor * w for n, w in widths.items()})
-        cert = certify_design_box(spec, gains, box, margin=margin)
-    if not cert.passed and margin >= spec.radius:  # the tightened disks are empty
-        cert = replace(cert, reason=f"the hold margin {margin:.4g} rad/s (the continuous "
-                       f"equivalent against the exact sampled loop) is not below the radius "
-                       f"{spec.radius:g}: no box can be certified for these poles on this plant")
+    box, cert = _back_off_and_certify(spec, gains, widths, margin)
     say(f"certificate: {'passed' if cert.passed else 'FAILED: ' + cert.reason} "
         f"({cert.segments} boundary segments)")
     say(f"sampled check: all vertices and {samples} random members of box x q-set")

@@ -444,9 +444,16 @@ def physical_corners(spec: DesignSpec) -> list[tuple[NDArray[np.float64], NDArra
     return [nominal] + [(bb[:, i], lb[:, j]) for i in (0, 1) for j in (0, 1)]
 
 
+#: More halvings than any bisection of doubles needs before its bracket stalls.
+_MAX_HALVINGS = 1100
+
+
 def vertex_half_width(spec: DesignSpec, gains: Mapping[str, float], *, upper: float = 0.5,
                       tol: float = 1e-3) -> float:
-    """Largest uniform relative half-width (to ``tol``) that :func:`vertex_box_ok` accepts."""
+    """Largest uniform relative half-width that :func:`vertex_box_ok` accepts: ``upper`` if it
+    accepts that, 0.0 if it refuses the nominal gains, else the lower end of a bisection of
+    [0, ``upper``] stopped when the bracket is within ``tol`` of its upper end (relative; with
+    ``tol = 0``, when it is one float wide)."""
     free = spec.free_names
 
     def ok(w: float) -> bool:
@@ -457,8 +464,14 @@ def vertex_half_width(spec: DesignSpec, gains: Mapping[str, float], *, upper: fl
     lo, hi = 0.0, upper
     if ok(hi):
         return hi
-    while hi - lo > tol * hi:
+    # a double's bracket stalls (its midpoint is one of its ends) within about 1075 halvings
+    # of [0, upper], so the bound is never what stops a bisection: only a broken one
+    for _ in range(_MAX_HALVINGS):
+        if hi - lo <= tol * hi:
+            break
         mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):  # one float wide: no tighter bracket exists (tol = 0)
+            break
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return lo
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -97,26 +96,6 @@ def test_infeasible_design_exits_2_naming_axis_and_pole(tmp_path: Path, plant: s
     assert root in out.stderr
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "d.json").exists()
-
-
-def test_a_design_whose_certificate_fails_says_so_and_claims_nothing(tmp_path: Path) -> None:
-    # k1 = 1 fixed puts roll's poles near -3.4 +- 119i, where a 250 Hz hold moves them by
-    # tens of rad/s from the continuous equivalent: more than the 0.1 radius, so the disks
-    # tightened by that margin are empty and no box can be certified
-    out = run("design", "--fix", "k1=1", "--samples", "0", "-o", "d.json", cwd=tmp_path)
-    assert out.returncode == 1, out.stderr
-    lines = out.stdout.splitlines()
-    [cert] = [ln for ln in lines if ln.startswith("certificate: ")]
-    m = re.match(r"certificate: FAILED the hold margin ([0-9.]+) rad/s .* is not below the "
-                 r"radius 0\.1: no box can be certified", cert)
-    assert m, cert
-    assert float(m[1]) >= 0.1
-    assert not [ln for ln in lines if ln.startswith("certified: ")]
-    [claim] = [ln for ln in lines if ln.startswith("not certified: ")]
-    assert "not guaranteed to keep retained poles within 0.1" in claim
-    doc = json.loads((tmp_path / "d.json").read_text())
-    assert doc["certificate"]["passed"] is False
-    assert doc["certificate"]["reason"] in cert
 
 
 def test_audit_json(tmp_path: Path) -> None:

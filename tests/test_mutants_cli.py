@@ -630,3 +630,98 @@ def test_audit_json_table_and_file(tmp_path: Path, capsys: pytest.CaptureFixture
     assert json.loads(target.read_text(encoding="utf-8")) == doc
     assert out.splitlines()[-1] == f"audit written to {target}"
     assert out.splitlines()[0] == rows[0]
+
+
+# --- the design report (``_print_design``) on documents no fast design gives ---------------
+
+def _report(doc: dict, capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    rc = cli._print_design(doc)
+    cap = capsys.readouterr()
+    assert cap.err == ""
+    return rc, cap.out.splitlines()
+
+
+def test_a_failed_certificate_is_reported_as_failed_and_exits_1(
+        small: tuple[int, str, str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """The small design's document with its certificate marked failed (the sampled check
+    clean): the report says FAILED with the reason, claims nothing, and exits 1; the same
+    document certified but with a sampled violation exits 1 as well, and clean exits 0."""
+    doc = json.loads(small[3].read_text(encoding="utf-8"))
+    cert = doc["certificate"]
+    assert cert["passed"] is True
+    assert cert["sampled"]["violations"] == 0
+    assert _report(doc, capsys)[0] == 0
+    failed = {**doc, "certificate": {**cert, "passed": False, "reason": "K2 fails at k5"}}
+    rc, lines = _report(failed, capsys)
+    assert rc == 1
+    assert lines[8] == (f"certificate: FAILED K2 fails at k5 ({cert['segments']} boundary "
+                        f"segments, {cert['vertices']} vertices)")
+    assert lines[9] == ("not certified: the certificate failed, so the box is not guaranteed "
+                        "to keep " + doc["certified"])
+    assert not [ln for ln in lines if ln.startswith("certified")]
+    violated = {**doc, "certificate": {**cert, "sampled": {**cert["sampled"], "violations": 2}}}
+    rc, lines = _report(violated, capsys)
+    assert rc == 1
+    assert lines[9] == "certified: " + doc["certified"]
+    assert lines[10].endswith("violations 2")
+
+
+def test_a_nominal_gain_of_zero_has_no_relative_half_width(
+        small: tuple[int, str, str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """The half-width column is relative to the nominal gain; at a nominal of 0 it is
+    undefined and printed as n/a (the other rows unchanged: (hi - lo) / 2 |g|)."""
+    doc = json.loads(small[3].read_text(encoding="utf-8"))
+    doc["gains"]["k5"] = 0.0
+    doc["box"]["k5"] = [-0.001, 0.001]
+    rc, lines = _report(doc, capsys)
+    assert rc == 0
+    assert lines[5] == f"k5   {0.0:>14.6g}{-0.001:>14.6g}{0.001:>14.6g}        n/a"
+    lo, hi = doc["box"]["k6"]
+    assert lines[6].split()[4] == f"{100 * (hi - lo) / (2 * doc['gains']['k6']):.2f}%"
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (Linux)")
+def test_a_full_disk_on_stdout_is_one_line_exit_1(monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """`mavquad audit > /dev/full`: the write fails with ENOSPC, an OSError naming no file:
+    the error line gives the reason alone (no empty file name before it)."""
+    import errno
+    import io
+
+    # unbuffered: every write reaches the device (and fails), nothing is left for close()
+    with io.TextIOWrapper(open("/dev/full", "wb", buffering=0), encoding="utf-8",
+                          write_through=True) as full:
+        monkeypatch.setattr(sys, "stdout", full)
+        rc = cli.main(["audit"])
+        monkeypatch.undo()
+    assert rc == 1
+    assert capsys.readouterr().err == f"mavquad audit: error: {os.strerror(errno.ENOSPC)}\n"
+
+
+def test_a_design_whose_certificate_fails_says_so_and_claims_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """k1 = 1 fixed puts roll's poles near -3.4 +- 119i, where a 250 Hz hold moves them by
+    tens of rad/s from the continuous equivalent: more than the 0.1 radius, so the disks
+    tightened by that margin are empty and no box can be certified (4-5 s: the one failing
+    design found; it reaches `run_design`'s FAILED progress line too)."""
+    path = tmp_path / "d.json"
+    rc, out, err = _run(["design", "--fix", "k1=1", "--samples", "0", "-o", str(path)], capsys)
+    assert rc == 1, err
+    lines = out.splitlines()
+    [cert] = [ln for ln in lines if ln.startswith("certificate: ")]
+    m = re.match(r"certificate: FAILED (the hold margin ([0-9.]+) rad/s \(the continuous "
+                 r"equivalent against the exact sampled loop\) is not below the radius 0\.1: "
+                 r"no box can be certified for these poles on this plant) \(\d+ boundary "
+                 r"segments, \d+ vertices\)$", cert)
+    assert m, cert
+    assert float(m[2]) >= 0.1
+    assert not [ln for ln in lines if ln.startswith("certified: ")]
+    [claim] = [ln for ln in lines if ln.startswith("not certified: ")]
+    assert "not guaranteed to keep retained poles within 0.1" in claim
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    assert doc["certificate"]["passed"] is False
+    assert doc["certificate"]["reason"] == m[1]
+    # the progress line of run_design says the same, after "FAILED: "
+    [said] = [ln for ln in err.splitlines() if ln.startswith("  certificate: ")]
+    assert re.fullmatch(r"  certificate: FAILED: " + re.escape(m[1]) + r" \(\d+ boundary "
+                        r"segments\)", said), said

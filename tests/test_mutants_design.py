@@ -31,7 +31,12 @@ import scipy.linalg
 import mavquad
 from mavquad.airframe import Airframe
 from mavquad.design import (
+    _BACK_OFF,
+    _BACK_OFF_TRIES,
     DesignResult,
+    _back_off_and_certify,
+    _certified_uniform_width,
+    _sampled_check_flown,
     certified_statement_of,
     certify_design_box,
     default_spec,
@@ -413,9 +418,6 @@ def test_certify_design_box_on_the_paper_plant_reads_both_ends_of_each_gain() ->
         res = certify_design_box(spec, YAW, box)
         assert res.passed is ok, (box, res.reason)
         assert res.vertices == 4 * (2 if box["k6"][0] == box["k6"][1] else 4)
-    # the margin tightens nothing on the paper's plant (the hold's error is the flown plant's)
-    tight = _yaw_box((44.55, 45.45), (11.88, 12.12))
-    assert certify_design_box(spec, YAW, tight, margin=0.45).passed
 
 
 def test_certify_design_box_counts_roots_at_q_zero_when_the_q_box_holds_it() -> None:
@@ -624,6 +626,68 @@ def test_sampled_check_counts_every_member_that_breaks_the_requirement() -> None
     assert many.violations == bad
     assert many.worst_residue_real == pytest.approx(worst_res, abs=1e-9)
     assert many.worst_retained_shift == pytest.approx(worst, abs=1e-9)
+
+
+def _uniform(w: float) -> dict[str, tuple[float, float]]:
+    """The yaw box of relative half-width w on both gains (45 and 12 are exact), roll and
+    pitch fixed."""
+    return _yaw_box((45.0 - w * 45.0, 45.0 + w * 45.0), (12.0 - w * 12.0, 12.0 + w * 12.0))
+
+
+def test_the_uniform_width_is_bisected_to_the_largest_certified_one() -> None:
+    """A judged width the certificate refuses is bisected over [0, judged] in 14 halvings;
+    one it passes is kept. LAPACK shows 0.3 breaks the radius and the result keeps it."""
+    spec = _ideal_spec()
+    assert _worst_shift_on_a_grid(spec, _uniform(0.3)) > spec.radius
+    w = _certified_uniform_width(spec, YAW, 0.3)
+    lo, hi = 0.0, 0.3  # the documented bisection, the certificate as its oracle
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if certify_design_box(spec, YAW, _uniform(mid)).passed else (lo, mid)
+    assert w == lo
+    assert 0.01 < w < 0.3
+    assert not certify_design_box(spec, YAW, _uniform(hi)).passed
+    assert _worst_shift_on_a_grid(spec, _uniform(w)) < spec.radius
+    assert _certified_uniform_width(spec, YAW, 0.01) == 0.01
+
+
+def test_the_paper_plant_certificate_tightens_by_the_margin() -> None:
+    """A member of the box shifts -6 + 3i by s (LAPACK); with the disks tightened below s the
+    certificate must refuse the box, with no margin it passes."""
+    spec = _ideal_spec()
+    box = _uniform(0.01)
+    s = _worst_shift_on_a_grid(spec, box)
+    assert 0.0 < s < spec.radius
+    assert certify_design_box(spec, YAW, box).passed
+    assert not certify_design_box(spec, YAW, box, margin=spec.radius - 0.5 * s).passed
+
+
+def test_the_back_off_stops_after_66_tries_and_at_an_empty_disk() -> None:
+    spec = _ideal_spec()
+    widths = {"k5": 0.01, "k6": 0.01}
+    box, cert = _back_off_and_certify(spec, YAW, widths)
+    assert cert.passed
+    assert box == _uniform(0.01)
+    # disks of radius 5e-10: LAPACK finds every shrunk box's members farther than that, so
+    # none passes; the last box tried is 0.9^66 of the widths (0.9^66 < 1e-3 < 0.9^65)
+    assert (_BACK_OFF, _BACK_OFF_TRIES) == (0.9, 66)
+    assert 0.9 ** 66 < 1e-3 < 0.9 ** 65
+    margin = spec.radius * (1 - 1e-9)
+    box, cert = _back_off_and_certify(spec, YAW, widths, margin)
+    assert not cert.passed
+    factor = 1.0
+    for _ in range(66):
+        factor *= 0.9
+    assert box == _uniform(factor * 0.01)
+    assert _worst_shift_on_a_grid(spec, box) > spec.radius - margin
+    # a margin not below the radius: the disks are empty, the box comes back unshrunk with
+    # the reason (no certification is tried beyond the first)
+    box, cert = _back_off_and_certify(spec, YAW, widths, 0.5)
+    assert not cert.passed
+    assert box == _uniform(0.01)
+    assert cert.reason == ("the hold margin 0.5 rad/s (the continuous equivalent against the "
+                           "exact sampled loop) is not below the radius 0.5: no box can be "
+                           "certified for these poles on this plant")
 
 
 def test_the_growth_stops_at_its_cap_of_half_each_gain() -> None:
@@ -1135,6 +1199,11 @@ def test_the_flown_sampled_check_counts_every_member_that_breaks_the_requirement
     assert got.violations == bad
     assert got.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
     assert got.worst_residue_real == pytest.approx(float(resid.max()), abs=1e-7)
+    # in chunks of about 25 members (15 chunks): the counts add up the same
+    chunked = _sampled_check_flown(spec, box, samples=300, seed=8, chunk=25)
+    assert chunked.violations == bad
+    assert chunked.worst_retained_shift == pytest.approx(float(shift.max()), abs=1e-7)
+    assert chunked.worst_residue_real == pytest.approx(float(resid.max()), abs=1e-7)
     # q at +-0.5 with yaw's gains a point: the worst shift is roll's and pitch's, through q
     wide_q = dataclasses.replace(spec, uncertainty=UncertaintySet("gyro", ((-0.5, 0.5),
                                                                            (-0.5, 0.5))))

@@ -965,6 +965,12 @@ def test_vertex_half_width_stops_as_soon_as_the_bracket_is_within_tol() -> None:
     assert vertex_box_ok(spec, gains, dict.fromkeys(free, 0.125))
     assert vertex_half_width(spec, gains, tol=1.0) == 0.0
     assert vertex_half_width(spec, gains, tol=0.5) == 0.125  # [0, .5] -> [0, .25] -> [.125, .25]
+    # tol = 0: the bracket stops when it is one float wide (it would halve forever otherwise)
+    w = vertex_half_width(spec, gains, tol=0.0)
+    w3 = vertex_half_width(spec, gains)
+    assert vertex_box_ok(spec, gains, dict.fromkeys(free, w))
+    assert w3 <= w <= w3 * (1 + 1e-3) / (1 - 1e-3)
+    assert 0.125 <= w < 0.25
 
 
 def test_an_axis_with_two_candidates_is_searched_too() -> None:
