@@ -80,10 +80,11 @@ class PhysicalSet:
 
     def b_bounds(self, airframe: Airframe, convention: BConvention) -> NDArray[np.float64]:
         """Box on (b1, b2, b3) covering the inertia and arm ranges, shape (3, 2), 1/(kg m)."""
+        # b scales with the true arm in both conventions: u is a differential thrust, or a
+        # torque that the mixer turns into thrusts with the nominal arm
         b = airframe.b(convention)
-        arm = 1.0 if convention == "unit_arm" else 1.0
-        lo = b * (1 - self.arm_rel * arm) / (1 + self.inertia_rel)
-        hi = b * (1 + self.arm_rel * arm) / (1 - self.inertia_rel)
+        lo = b * (1 - self.arm_rel) / (1 + self.inertia_rel)
+        hi = b * (1 + self.arm_rel) / (1 - self.inertia_rel)
         return np.column_stack([lo, hi])
 
     def lam_bounds(self, plant: FlownPlant) -> NDArray[np.float64]:

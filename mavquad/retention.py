@@ -507,8 +507,9 @@ def design_retention(spec: DesignSpec, progress: Callable[[str], None] | None = 
     """Choose the assignment and residue poles that maximise the vertex-judged box.
 
     Coordinate search: for each feasible assignment, start every axis at its first
-    candidate (residues at the far end of the band), then sweep the axes twice, each time
-    keeping the candidate with the widest uniform box.
+    candidate (residues at the end of the band nearest the gamma line: the candidates run
+    from there outwards), then sweep the axes twice, each time keeping the candidate with
+    the widest uniform box (ties go to the earlier candidate).
     """
     feasible = plan_axes(spec)
     # the residue search judges boxes on the nominal vehicle (cheap); the physical set is

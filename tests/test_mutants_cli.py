@@ -541,13 +541,14 @@ def test_spread_seed(small: tuple[int, str, str, Path], tmp_path: Path,
     p.write_text(json.dumps(doc), encoding="utf-8")
 
     def violations(*extra: str) -> int:
-        rc, out, _ = _run(["spread", "--design", str(p), "--samples", "200", "--json", *extra],
-                          capsys)
+        rc, out, _ = _run(["spread", "--design", str(p), "--samples", "5000", "--json",
+                           *extra], capsys)
         assert rc == 1
         return int(json.loads(out)["violations"])
 
+    # 5,000 members: two different draws give the same count with a chance of about 1 %
     default, one, two = violations(), violations("--seed", "1"), violations("--seed", "2")
-    assert 4 < default < 204  # the 4 vertices and some of the 200
+    assert 4 < default < 5004  # the 4 vertices and some of the 5,000
     assert default == one
     assert default != two
 
@@ -725,3 +726,24 @@ def test_a_design_whose_certificate_fails_says_so_and_claims_nothing(
     [said] = [ln for ln in err.splitlines() if ln.startswith("  certificate: ")]
     assert re.fullmatch(r"  certificate: FAILED: " + re.escape(m[1]) + r" \(\d+ boundary "
                         r"segments\)", said), said
+
+
+def test_a_reader_that_goes_away_ends_quietly_with_141(monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """`mavquad audit | head -1` in process: stdout is a pipe whose reader has closed, so the
+    first write raises BrokenPipeError (Python ignores SIGPIPE). No error line, exit 141
+    (128 + SIGPIPE), and stdout's descriptor now leads to /dev/null, so nothing left in its
+    buffer fails again at exit."""
+    import io
+
+    r, w = os.pipe()
+    os.close(r)
+    with io.TextIOWrapper(open(w, "wb", buffering=0), encoding="utf-8",
+                          write_through=True) as pipe:
+        monkeypatch.setattr(sys, "stdout", pipe)
+        rc = cli.main(["audit"])
+        monkeypatch.undo()
+        assert os.path.samestat(os.fstat(w), os.stat(os.devnull))
+        pipe.write("after: goes to /dev/null\n")
+    assert rc == 141 == 128 + signal.SIGPIPE
+    assert capsys.readouterr().err == ""
