@@ -7,16 +7,25 @@ standard exception the docstrings promise.
 
 from __future__ import annotations
 
+import importlib
 import subprocess
 import sys
+from types import ModuleType
 
 import pytest
 
-import mavquad
 import mavquad.errors as errors  # the submodule itself, not through the lazy __getattr__
 
 
+def _mavquad() -> ModuleType:
+    """The package, imported inside each test: a module-level ``import mavquad`` would put it
+    in this module's namespace, where pytest's doctest collector probes its attributes (a
+    mutant of ``__getattr__`` then stops the collection instead of failing a test)."""
+    return importlib.import_module("mavquad")
+
+
 def test_each_public_name_is_the_object_its_module_defines() -> None:
+    mavquad = _mavquad()
     from mavquad.airframe import Airframe, load_airframe
     from mavquad.api import Spread, audit_paper, load_design, make_design, save_design, spread_check
     from mavquad.audit import Claim
@@ -53,6 +62,7 @@ def test_each_public_name_is_the_object_its_module_defines() -> None:
 @pytest.mark.parametrize("name", ["nope", "ShapeError", "_EXPORTS_"])
 def test_an_unknown_name_is_the_standard_attribute_error(name: str) -> None:
     # ShapeError exists in mavquad.errors but is not exported
+    mavquad = _mavquad()
     with pytest.raises(AttributeError, match=f"^module 'mavquad' has no attribute '{name}'$"):
         getattr(mavquad, name)
 
