@@ -47,14 +47,27 @@ def closed_loop_matrices(a: ArrayLike, b_matrix: ArrayLike, k: ArrayLike) -> NDA
     return aa - np.einsum("ij,...jk->...ik", bm, kk)
 
 
+#: The blocks of each sparsity pattern seen, by its shape and bytes: a design asks for the
+#: same few patterns thousands of times, and scipy's graph search was a fifth of its time.
+_BLOCKS_SEEN: dict[tuple[tuple[int, ...], bytes], tuple[NDArray[np.intp], ...]] = {}
+
+
 def diagonal_blocks(pattern: NDArray[np.bool_]) -> list[NDArray[np.intp]]:
     """Index sets of the strongly connected blocks of a square sparsity pattern."""
-    from scipy.sparse import csr_matrix  # here: scipy.sparse costs 0.1 s to import
-    from scipy.sparse.csgraph import connected_components
+    mask = np.asarray(pattern, dtype=bool)
+    key = (mask.shape, mask.tobytes())
+    blocks = _BLOCKS_SEEN.get(key)
+    if blocks is None:
+        from scipy.sparse import csr_matrix  # here: scipy.sparse costs 0.1 s to import
+        from scipy.sparse.csgraph import connected_components
 
-    n, labels = connected_components(csr_matrix(pattern.astype(np.int8)), directed=True,
-                                     connection="strong")
-    return [np.flatnonzero(labels == i) for i in range(n)]
+        n, labels = connected_components(csr_matrix(mask.astype(np.int8)), directed=True,
+                                         connection="strong")
+        blocks = tuple(np.flatnonzero(labels == i) for i in range(n))
+        for idx in blocks:
+            idx.setflags(write=False)  # shared by every caller
+        _BLOCKS_SEEN[key] = blocks
+    return list(blocks)
 
 
 def _quadratic_roots(c1: NDArray[np.float64], c0: NDArray[np.float64]) -> NDArray[np.complex128]:

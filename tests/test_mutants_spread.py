@@ -482,3 +482,26 @@ def test_quartic_whose_resolvent_root_is_exactly_one_half() -> None:
     assert ok.all()
     want = np.array([0.0, -1.0, 0.5 + 0.5j * np.sqrt(3), 0.5 - 0.5j * np.sqrt(3)])
     assert max(min(abs(g - w) for g in z[0]) for w in want) < 1e-15
+
+
+def test_diagonal_blocks_are_remembered_per_pattern_and_shared_read_only() -> None:
+    """The blocks of a pattern are computed once (a design asks for the same few patterns
+    thousands of times) and handed out read-only; each caller gets its own list; the memo is
+    keyed by the pattern's shape and entries. References by hand: a 2-cycle and a lone state,
+    and the 3 x 3 identity."""
+    from mavquad import spread
+
+    p = np.array([[1, 1, 0], [1, 1, 0], [0, 1, 1]], dtype=bool)  # 0 <-> 1, 1 -> 2
+    first = spread.diagonal_blocks(p)
+    assert sorted(sorted(b.tolist()) for b in first) == [[0, 1], [2]]
+    assert ((3, 3), p.tobytes()) in spread._BLOCKS_SEEN
+    again = spread.diagonal_blocks(p.copy())
+    assert all(a is b for a, b in zip(first, again, strict=True))  # from the memo
+    assert again is not first
+    again.pop()
+    assert len(spread.diagonal_blocks(p)) == 2  # the memo is not the caller's list
+    with pytest.raises(ValueError, match="read-only"):
+        first[0][0] = 5
+    eye = np.eye(3, dtype=bool)
+    assert sorted(sorted(b.tolist()) for b in spread.diagonal_blocks(eye)) == [[0], [1], [2]]
+    assert ((3, 3), eye.tobytes()) in spread._BLOCKS_SEEN
