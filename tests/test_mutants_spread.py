@@ -34,6 +34,14 @@ def _mp_roots(coeffs: np.ndarray) -> np.ndarray:
     return np.array([complex(r) for r in roots])
 
 
+@pytest.fixture(autouse=True)
+def _fresh_block_memo(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each test finds its patterns' blocks itself: the memo of ``diagonal_blocks`` is
+    process-wide, and under mutmut the parent's memo would hand a mutant the original's
+    blocks."""
+    monkeypatch.setattr(spread, "_BLOCKS_SEEN", {})
+
+
 def _match_error(got: np.ndarray, want: np.ndarray) -> float:
     """Largest relative error |got - want| / |want| under the best pairing of the roots."""
     return min(max(abs(g - w) / abs(w) for g, w in zip(perm, want, strict=True))
@@ -502,6 +510,8 @@ def test_diagonal_blocks_are_remembered_per_pattern_and_shared_read_only() -> No
     assert len(spread.diagonal_blocks(p)) == 2  # the memo is not the caller's list
     with pytest.raises(ValueError, match="read-only"):
         first[0][0] = 5
+    # any non-zero entry is structural, as numpy's truth values say (0.5 too)
+    assert [b.tolist() for b in spread.diagonal_blocks(0.5 * p)] == [b.tolist() for b in first]
     eye = np.eye(3, dtype=bool)
     assert sorted(sorted(b.tolist()) for b in spread.diagonal_blocks(eye)) == [[0], [1], [2]]
     assert ((3, 3), eye.tobytes()) in spread._BLOCKS_SEEN

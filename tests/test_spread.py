@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mavquad import spread
 from mavquad.airframe import Airframe
 from mavquad.charpoly import GainStructure
 from mavquad.model import UncertaintySet, input_matrix
@@ -17,6 +18,14 @@ from mavquad.spread import (
 )
 
 TOL = 1e-8  # absolute, rad/s, for well-separated poles of magnitude <= 20
+
+
+@pytest.fixture(autouse=True)
+def _fresh_block_memo(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each test finds its patterns' blocks itself: the memo of ``diagonal_blocks`` is
+    process-wide, and under mutmut the parent's memo would hand a mutant the original's
+    blocks."""
+    monkeypatch.setattr(spread, "_BLOCKS_SEEN", {})
 
 
 def _reference(acl: np.ndarray) -> np.ndarray:
