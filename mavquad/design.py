@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -174,14 +174,28 @@ def sampled_check(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
     pts = np.vstack([box_vertices(lo, hi), box_samples(lo, hi, samples, rng)])
     n_vert = pts.shape[0] - samples
     bmat = input_matrix(spec.b)
-    worst_shift, worst_res, bad = 0.0, -np.inf, 0
+    worst = _Worst()
     for chunk in np.array_split(pts, max(1, pts.shape[0] // 50_000)):
         poles = pole_spread(st, bmat, chunk[:, :6], spec.uncertainty, chunk[:, 6:])
-        shift, res = retention_margins(poles, spec.desired)
-        worst_shift = max(worst_shift, float(shift.max()))
-        worst_res = max(worst_res, float(res.max()))
-        bad += int(np.sum((shift >= spec.radius) | (res >= spec.gamma)))
-    return SampledCheck(n_vert, samples, seed, worst_shift, worst_res, bad)
+        worst.add(*retention_margins(poles, spec.desired), spec.radius, spec.gamma)
+    return SampledCheck(n_vert, samples, seed, worst.shift, worst.residue_real, worst.violations)
+
+
+@dataclass
+class _Worst:
+    """The worst retained shift and residue real part seen so far (rad/s), and how many
+    members broke the requirement: a shift of at least the radius, or a residue at or right
+    of gamma (the disks and the half-plane are open)."""
+
+    shift: float = 0.0
+    residue_real: float = -np.inf
+    violations: int = 0
+
+    def add(self, shift: NDArray[np.float64], residue_real: NDArray[np.float64],
+            radius: float, gamma: float) -> None:
+        self.shift = max(self.shift, float(shift.max()))
+        self.residue_real = max(self.residue_real, float(residue_real.max()))
+        self.violations += int(np.sum((shift >= radius) | (residue_real >= gamma)))
 
 
 def _flown_members(spec: DesignSpec, box: Mapping[str, tuple[float, float]], samples: int,
@@ -218,16 +232,14 @@ def _sampled_check_flown(spec: DesignSpec, box: Mapping[str, tuple[float, float]
     (the exact loop's matrices of 20,000 members take about 100 MB)."""
     st = spec.structure
     g, q, b, lag, nv = _flown_members(spec, box, samples, np.random.default_rng(seed))
-    worst_shift, worst_res, bad = 0.0, -np.inf, 0
+    worst = _Worst()
     for idx in np.array_split(np.arange(g.shape[0]), max(1, g.shape[0] // chunk)):
         poles = member_poles(st.layout, st.names, g[idx], q[idx], b[idx], None,
                              spec.uncertainty.model, plant=spec.plant, lag_s=lag[idx],
                              exact=True)
-        shift, res = retention_margins(poles, spec.desired)
-        worst_shift = max(worst_shift, float(shift.max()))
-        worst_res = max(worst_res, float(res.max()))
-        bad += int(np.sum((shift >= spec.radius) | (res >= spec.gamma)))
-    return SampledCheck(int(nv[0]), samples, seed, worst_shift, worst_res, bad)
+        worst.add(*retention_margins(poles, spec.desired), spec.radius, spec.gamma)
+    return SampledCheck(int(nv[0]), samples, seed, worst.shift, worst.residue_real,
+                        worst.violations)
 
 
 def zoh_margin(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
@@ -242,12 +254,19 @@ def zoh_margin(spec: DesignSpec, box: Mapping[str, tuple[float, float]], *,
                          plant=spec.plant, lag_s=lag, exact=True)
     lam = 1.0 / (lag + spec.plant.equivalent_lag_s(0.0))
     equiv = member_poles(st.layout, st.names, g, q, b, lam, spec.uncertainty.model)
-    des = np.asarray(spec.desired, dtype=complex)
-    near = (np.min(np.abs(exact[:, :, None] - des[None, None, :]), axis=2) < 3 * spec.radius) \
-        | (exact.real > spec.gamma - 1.0)
+    near = _near_the_requirement(exact, spec.desired, spec.radius, spec.gamma)
     dist = np.min(np.abs(exact[:, :, None] - equiv[:, None, :]), axis=2)
     worst = float(np.max(np.where(near, dist, 0.0)))
     return max(ZOH_MARGIN_FLOOR, 1.5 * worst)
+
+
+def _near_the_requirement(poles: NDArray[np.complex128], desired: Sequence[complex],
+                         radius: float, gamma: float) -> NDArray[np.bool_]:
+    """Which poles (m, n) the hold's error matters for: within 3 radii of a desired pole, or
+    right of ``gamma - 1`` (rad/s; both bounds strict)."""
+    des = np.asarray(desired, dtype=complex)
+    dist = np.min(np.abs(poles[:, :, None] - des[None, None, :]), axis=2)
+    return (dist < 3 * radius) | (poles.real > gamma - 1.0)
 
 
 def _certified_uniform_width(spec: DesignSpec, gains: Mapping[str, float],

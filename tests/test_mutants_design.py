@@ -36,7 +36,9 @@ from mavquad.design import (
     DesignResult,
     _back_off_and_certify,
     _certified_uniform_width,
+    _near_the_requirement,
     _sampled_check_flown,
+    _Worst,
     certified_statement_of,
     certify_design_box,
     default_spec,
@@ -660,6 +662,54 @@ def test_the_paper_plant_certificate_tightens_by_the_margin() -> None:
     assert 0.0 < s < spec.radius
     assert certify_design_box(spec, YAW, box).passed
     assert not certify_design_box(spec, YAW, box, margin=spec.radius - 0.5 * s).passed
+
+
+def test_the_paper_plant_certificate_moves_gamma_left_by_the_margin() -> None:
+    """Only -2 +- 2i retained, gamma -3.5: pitch (s + 3.7)(s + 5) leaves a residue at -3.7
+    (by hand, b = 1), left of gamma but right of gamma - 0.3: with a margin of 0.3 the
+    certificate must refuse the box (LAPACK: the residue stays right of -3.8 in it)."""
+    spec = DesignSpec(ONE, desired=P1, gamma=-3.5, radius=0.5, fixed={"k1": 8.0, "k2": 4.0},
+                      uncertainty=UncertaintySet("gyro", ((-0.01, 0.01), (-0.01, 0.01))))
+    gains = {"k1": 8.0, "k2": 4.0, "k3": 18.5, "k4": 8.7, "k5": 24.0, "k6": 10.0}
+    box = {n: (v, v) if n in ("k1", "k2") else (v * 0.999, v * 1.001) for n, v in gains.items()}
+    g = np.array([[box[n][i] for n, i in zip(NAMES, c, strict=True)]
+                  for c in itertools.product((0, 1), repeat=6)])
+    q = np.array(spec.uncertainty.q_bounds)
+    _, resid = _margins_np(_ideal_poles("gyro", np.repeat(g, 4, axis=0),
+                                        np.tile(_corners(q[:, 0], q[:, 1]), (len(g), 1)),
+                                        np.ones(3)), spec.desired)
+    assert -3.8 < resid.min()
+    assert resid.max() < -3.5
+    assert certify_design_box(spec, gains, box).passed
+    assert not certify_design_box(spec, gains, box, margin=0.3).passed
+
+
+def test_a_member_on_the_circle_or_the_line_breaks_the_requirement() -> None:
+    """The disks and the half-plane are open: a shift of exactly the radius, or a residue
+    exactly at gamma, is a violation; the worst values are the maxima over every chunk."""
+    worst = _Worst()
+    worst.add(np.array([0.25, 0.5, 0.125]), np.array([-5.0, -6.0, -4.0]), 0.5, -4.0)
+    assert (worst.shift, worst.residue_real, worst.violations) == (0.5, -4.0, 2)
+    worst.add(np.array([0.375]), np.array([-4.5]), 0.5, -4.0)
+    assert (worst.shift, worst.residue_real, worst.violations) == (0.5, -4.0, 2)
+    assert (_Worst().shift, _Worst().residue_real, _Worst().violations) == (0.0, -math.inf, 0)
+    # on the paper plant: yaw s^2 + 12 s + 48.25 has roots -6 +- 3.5i exactly (the quadratic
+    # formula: sqrt(144 - 193) = 7i), 0.5 from -6 +- 3i: the radius of 0.5 is broken
+    spec = _ideal_spec(uncertainty=UncertaintySet("gyro", ((0.0, 0.0), (0.0, 0.0))))
+    assert spec.radius == 0.5
+    point = _yaw_box((48.25, 48.25))
+    got = sampled_check(spec, point, samples=0)
+    assert (got.worst_retained_shift, got.violations) == (0.5, 1)
+    wider = sampled_check(dataclasses.replace(spec, radius=0.5 + 2**-40), point, samples=0)
+    assert wider.violations == 0
+
+
+def test_the_hold_matters_near_a_desired_pole_or_the_gamma_line_both_strict() -> None:
+    """Within 3 radii of a desired pole (0.75 for 0.25: -2 + 2.75i is exactly 0.75 from
+    -2 + 2i, so not within) or right of gamma - 1 (-2 for gamma -1: -2 itself is not)."""
+    poles = np.array([[-2 + 2.75j, -2 + 2.7j, -2.0 + 0j, -1.99 + 0j, -30 + 0j]])
+    near = _near_the_requirement(poles, (complex(-2, 2), complex(-2, -2)), 0.25, -1.0)
+    assert near.tolist() == [[False, True, False, True, False]]
 
 
 def test_the_back_off_stops_after_66_tries_and_at_an_empty_disk() -> None:
