@@ -69,6 +69,13 @@ class AxisFit:
         Samples fitted.
     snr : float
         Signal-to-noise ratio of the fitted response (RMS over the noise RMS, rate channel).
+    nfev : int
+        Evaluations of the projected cost over both passes of the fit (:func:`fit_axis`,
+        Notes): the lag scan's and Brent's (``known_input``), or the least squares' own, its
+        finite-difference Jacobian not counted (scipy's convention; ``state_feedback``).
+    converged : bool
+        Whether every pass stopped on its tolerance, not on its evaluation budget (100 per
+        least-squares pass, 500 Brent iterations): a fit that did not converge is suspect.
     """
 
     mode: str
@@ -79,6 +86,8 @@ class AxisFit:
     inflation: float
     samples: int
     snr: float
+    nfev: int = 0
+    converged: bool = True
 
     def value(self, name: str) -> float:
         """One fitted value by name."""
@@ -313,6 +322,16 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     ------
     DesignInputError
         Bad shapes or values, or too few samples (fewer than 50).
+
+    Notes
+    -----
+    Two passes: the first weights each channel by its noise level estimated from second
+    differences (their standard deviation over sqrt(6), exact for white noise), the second
+    by the first fit's residual RMS, started from the first's result. In ``known_input``
+    mode each pass evaluates the cost at 15 lags evenly spaced in log over
+    :data:`LAG_BOUNDS_S` and refines between the lowest one's neighbours (the first, when
+    several tie) by bounded Brent to 1e-7 in log tau; in ``state_feedback`` mode it runs
+    :func:`scipy.optimize.least_squares` (trust region, at most 100 evaluations).
     """
     y = np.column_stack([np.asarray(angle_rad, dtype=float).ravel(),
                          np.asarray(rate_rad_s, dtype=float).ravel()])
@@ -336,19 +355,21 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     if cuts[0] < 0 or cuts[-1] > n or any(b - a < 10 for a, b in zip(cuts, cuts[1:], strict=False)):
         raise DesignInputError("segments must lie within the samples, each at least 10 long")
     prob.bounds = list(zip(cuts[:-1], cuts[1:], strict=True))
-    # starting weights from first differences (white noise dominates them at 250 Hz)
+    # starting weights from second differences (white noise dominates them at 250 Hz)
     lvl = np.std(np.diff(y, 2, axis=0), axis=0) / np.sqrt(6.0)
     lvl[lvl <= 0] = 1e-9
     prob.w = 1.0 / lvl
     lo, hi = np.log(LAG_BOUNDS_S[0]), np.log(LAG_BOUNDS_S[1])
-    nl = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi)
+    nl, nfev, converged = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi)
     for _ in range(1):  # re-weight by the residual levels, refit from there
         _, res, _ = prob.solve(nl)
         rr = res.reshape(n, 2) / prob.w[None, :]
         lvl = np.sqrt(np.mean(rr ** 2, axis=0))
         lvl[lvl <= 0] = 1e-12
         prob.w = 1.0 / lvl
-        nl = _optimise(prob, nl[0], None if mode == "known_input" else (nl[1], nl[2]), lo, hi)
+        nl, k, ok = _optimise(prob, nl[0], None if mode == "known_input" else (nl[1], nl[2]),
+                              lo, hi)
+        nfev, converged = nfev + k, converged and ok
     lin, res, lin_names = prob.solve(nl)
     # Gauss-Newton covariance of every parameter; nonlinear columns by central differences
     a, _, _ = prob.basis(nl)
@@ -378,12 +399,14 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     fitted = prob.target().reshape(n, 2) - rr
     sig = fitted / prob.w[None, :]
     snr = float(np.sqrt(np.mean(sig[:, 1] ** 2)) / lvl[1])
-    return AxisFit(mode, names, values, cov, (float(lvl[0]), float(lvl[1])), infl, n, snr)
+    return AxisFit(mode, names, values, cov, (float(lvl[0]), float(lvl[1])), infl, n, snr,
+                   nfev, converged)
 
 
 def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | None,
-              lo: float, hi: float) -> NDArray[np.float64]:
-    """Nonlinear parameters ``[log tau, (g_angle, g_rate)]`` minimising the projected residual."""
+              lo: float, hi: float) -> tuple[NDArray[np.float64], int, bool]:
+    """Nonlinear parameters ``[log tau, (g_angle, g_rate)]`` minimising the projected residual,
+    the cost's evaluations, and whether the optimiser met its tolerance."""
     if prob.mode == "known_input":
         def cost(lt: float) -> float:
             _, r, _ = prob.solve(np.array([lt]))
@@ -395,7 +418,7 @@ def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | Non
         a, b = grid[max(0, j - 1)], grid[min(grid.size - 1, j + 1)]
         best = minimize_scalar(cost, bounds=(a, b), method="bounded",
                                options={"xatol": 1e-7})
-        return np.array([float(best.x)])
+        return np.array([float(best.x)]), grid.size + int(best.nfev), bool(best.success)
     assert gains0 is not None
     x0 = np.array([log_tau0, gains0[0], gains0[1]])
     scale = np.array([1.0, max(abs(gains0[0]), 1e-3), max(abs(gains0[1]), 1e-3)])
@@ -405,4 +428,4 @@ def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | Non
 
     sol = least_squares(fun, x0 / scale, bounds=([lo, -np.inf, -np.inf], [hi, np.inf, np.inf]),
                         x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=100)
-    return np.asarray(sol.x * scale)
+    return np.asarray(sol.x * scale), int(sol.nfev), bool(sol.status > 0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.optimize import minimize_scalar
 
 from mavquad.axisfit import (
     LAG_BOUNDS_S,
@@ -206,6 +207,8 @@ def test_value_and_std_by_name() -> None:
     assert f.value("b") == -2.0
     assert f.std("a") == 2.0
     assert f.std("b") == 0.0  # a negative rounding residue is not a complex sigma
+    assert f.nfev == 0  # the defaults of a fit made by hand
+    assert f.converged
 
 
 def _known_input_data(n: int, seed: int = 21) -> tuple[np.ndarray, np.ndarray]:
@@ -424,6 +427,9 @@ def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
                  "omega0": 0.2}.items():
         assert f.value(k) == pytest.approx(v, rel=1e-7), k
     assert f.value("d") == pytest.approx(0.02, rel=2e-6)
+    # it stopped on a tolerance (the step's), well inside the budget of 100 per pass
+    assert f.converged
+    assert 0 < f.nfev <= 2 * 100
 
 
 def test_the_default_starting_lag_is_20_ms() -> None:
@@ -458,3 +464,34 @@ def test_a_channel_weighted_zero_leaves_an_initial_state_to_the_minimum_norm() -
     np.testing.assert_allclose(lin, [3000.0, 0.05, 0.0, -0.2, 0.3], rtol=1e-8, atol=1e-12)
     assert res.shape == (600,)
     assert np.max(np.abs(res)) < 1e-10
+
+
+def test_a_flight_without_information_on_the_lag_shows_the_documented_scan() -> None:
+    """Angle and rate exactly 0 under a command: every lag fits exactly (all linear
+    parameters 0, residual 0), so the cost is 0.0 at every point of the scan. The documented
+    search then decides alone: of 15 lags evenly spaced in log over the range the first is
+    lowest (the first of ties), Brent refines between it and its right neighbour, 5e-4 s x
+    600^(1/14), and on a constant cost ends at that right end (to its tolerance, 1e-7 in
+    log tau plus sqrt(eps) relative);
+    two passes, each 15 scan evaluations plus Brent's (scipy's bounded Brent on a constant
+    over that cell counts them), and both converged."""
+    u = np.repeat(np.random.default_rng(1).choice([-1.0, 1.0], 50), 4) * 1e-4
+    f = fit_axis(np.zeros(200), np.zeros(200), 0.004, mode="known_input", command=u)
+    lo, hi = np.log(5e-4), np.log(0.3)
+    right = lo + (hi - lo) / 14
+    assert f.value("tau_s") == pytest.approx(5e-4 * 600 ** (1 / 14), rel=1e-6)
+    brent = minimize_scalar(lambda _: 0.0, bounds=(lo, right), method="bounded",
+                            options={"xatol": 1e-7})
+    assert np.exp(brent.x) == pytest.approx(f.value("tau_s"), rel=1e-12)
+    assert f.nfev == 2 * (15 + brent.nfev)
+    assert f.converged
+
+
+def test_a_known_input_fit_reports_its_evaluations() -> None:
+    """A fit that finds its lag: at least the two scans' 30 evaluations plus Brent's (at
+    least one each), converged."""
+    y, u = _known_input_data(300)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5)
+    assert f.nfev >= 2 * (15 + 1)
+    assert f.converged
