@@ -62,7 +62,8 @@ class AxisFit:
     cov : numpy.ndarray
         Their covariance (units squared).
     noise : tuple of float
-        Residual RMS of the angle (rad) and the rate (rad/s).
+        Residual RMS of the angle (rad) and the rate (rad/s) of the first pass's fit: the
+        noise levels the second pass weights by (:func:`fit_axis`, Notes).
     inflation : float
         Factor (>= 1) applied to the covariance for residual autocorrelation.
     samples : int
@@ -326,8 +327,9 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     Notes
     -----
     Two passes: the first weights each channel by its noise level estimated from second
-    differences (their standard deviation over sqrt(6), exact for white noise), the second
-    by the first fit's residual RMS, started from the first's result. In ``known_input``
+    differences (their standard deviation over sqrt(6), exact for white noise; 1e-9 for a
+    channel whose second differences are all equal: taken as noise-free), the second by the
+    first fit's residual RMS, started from the first's result. In ``known_input``
     mode each pass evaluates the cost at 15 lags evenly spaced in log over
     :data:`LAG_BOUNDS_S` and refines between the lowest one's neighbours (the first, when
     several tie) by bounded Brent to 1e-7 in log tau; in ``state_feedback`` mode it runs

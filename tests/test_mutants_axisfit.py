@@ -495,3 +495,78 @@ def test_a_known_input_fit_reports_its_evaluations() -> None:
     assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5)
     assert f.nfev >= 2 * (15 + 1)
     assert f.converged
+
+
+def _unit_responses(tau_s: float, u: np.ndarray, dt: float = 0.004) -> np.ndarray:
+    """(n, 2, 5): theta, omega of the exact ZOH recursion (expm) driven by beta = 1 (the
+    command u), d = 1, and from each initial state theta0, omega0, a0 = 1 alone."""
+    phi, gam = _zoh(tau_s, dt)
+    x = np.zeros((3, 5))
+    x[:, 2:] = np.eye(3)
+    drive = np.zeros((3, 5))
+    out = np.empty((u.size, 2, 5))
+    for k in range(u.size):
+        out[k] = x[:2]
+        drive[:, 0], drive[:, 1] = gam[:, 0] * u[k], gam[:, 1]
+        x = phi @ x + drive
+    return out
+
+
+def _first_pass_noise(y: np.ndarray, u: np.ndarray, tau_lo_s: float, tau_hi_s: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The documented first pass computed another way: weights 1 / level with the level
+    std(second differences) / sqrt(6) per channel (1e-9 where that is 0), the weighted least
+    squares over (beta, d, theta0, omega0, a0) by LAPACK on responses of the exact ZOH
+    recursion, the lag by bounded Brent over (tau_lo_s, tau_hi_s). Returns the residual
+    RMS per channel (unweighted) and the weights."""
+    lvl = np.std(np.diff(y, 2, axis=0), axis=0) / np.sqrt(6.0)
+    w = 1 / np.where(lvl > 0, lvl, 1e-9)
+
+    def residual(log_tau: float) -> np.ndarray:
+        a = (_unit_responses(np.exp(log_tau), u) * w[None, :, None]).reshape(-1, 5)
+        b = (y * w).ravel()
+        return b - a @ np.linalg.lstsq(a, b, rcond=None)[0]
+
+    best = minimize_scalar(lambda lt: float(residual(lt) @ residual(lt)),
+                           bounds=(np.log(tau_lo_s), np.log(tau_hi_s)), method="bounded",
+                           options={"xatol": 1e-10})
+    r = residual(best.x).reshape(-1, 2) / w
+    return np.sqrt(np.mean(r ** 2, axis=0)), w
+
+
+def _clean_angle_noisy_rate(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.choice([-1.0, 1.0], 100), 3) * 1e-4
+    clean = _flight(0.02, 3000.0, u, d=0.05, x0=(0.05, 0.1, 0.0))
+    return clean + rng.standard_normal(clean.shape) * [1e-5, 2e-3], u
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_the_noise_reported_is_the_first_pass_residual_under_second_difference_weights(
+        seed: int) -> None:
+    """A clean angle (1e-5 rad) beside a noisy rate (2e-3 rad/s), as from an estimator and
+    a raw gyro: the angle's first differences are mostly signal, its second mostly noise.
+    The reported noise levels, weighted by the first pass's weights, must give the minimal
+    weighted cost of the first pass (stationary there, so insensitive to where each search
+    stopped: 1e-10 of it apart); each level itself to 1e-5 (it moves to first order with
+    the lag: 1e-7 apart)."""
+    y, u = _clean_angle_noisy_rate(seed)
+    want, w = _first_pass_noise(y, u, 0.01, 0.05)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    got = np.array(f.noise)
+    assert np.sum((got * w) ** 2) == pytest.approx(np.sum((want * w) ** 2), rel=1e-8)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_a_channel_without_measurable_noise_is_weighted_at_the_1e_9_floor() -> None:
+    """The angle logged as zeros beside a noisy rate: the angle's second differences are all
+    0, so its level is floored at 1e-9 rad and the first pass follows the angle (its
+    residual ~3e-12 rad, the rate's ~0.1 rad/s, far above the rate's 2e-3 of noise: such a
+    channel is trusted, not ignored). The lag falls to the range's bottom, searched so."""
+    y, u = _clean_angle_noisy_rate(1)
+    y[:, 0] = 0.0
+    want, _ = _first_pass_noise(y, u, *LAG_BOUNDS_S)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert want[0] < 1e-10
+    assert want[1] > 0.05
+    np.testing.assert_allclose(f.noise, want, rtol=1e-5)
