@@ -570,3 +570,53 @@ def test_a_channel_without_measurable_noise_is_weighted_at_the_1e_9_floor() -> N
     assert want[0] < 1e-10
     assert want[1] > 0.05
     np.testing.assert_allclose(f.noise, want, rtol=1e-5)
+
+
+def _closed_loop(values: np.ndarray, n: int, dt: float = 0.004) -> np.ndarray:
+    """theta, omega of c = -(g_a theta + g_r omega) by the exact ZOH recursion (expm), from
+    values = (tau, g_angle, g_rate, d, theta0, omega0, a0)."""
+    tau, ga, gr, d, th0, om0, a0 = values
+    phi, gam = _zoh(tau, dt)
+    acl = phi - gam[:, :1] @ np.array([[ga, gr, 0.0]])
+    x = np.array([th0, om0, a0])
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = x[:2]
+        x = acl @ x + gam[:, 1] * d
+    return out
+
+
+def test_state_feedback_covariance_of_a_stiff_loop_is_gauss_newton_on_physical_parameters(
+        ) -> None:
+    """A stiff loop (g = 2000 1/s^2, 90 1/s, tau 15 ms: a racing quad's roll) with white
+    noise (1e-4 rad, 2e-3 rad/s): sigma of every parameter against s^2 x inflation x
+    (J^T J)^-1 with J by central differences (steps 1e-6 relative) of the closed loop
+    stepped by hand (expm) in the physical parameters, at the fit's values and weights.
+    The normal equations are well conditioned here (J's condition number ~3e5): the two
+    agree to 3e-7; a Jacobian step of 1e-5 / |x| (rounding-bound at g = 2000: 5e-9) moves
+    the sigmas up to 2e-2."""
+    truth = np.array([0.015, 2000.0, 90.0, 0.02, 0.3, 0.2, 0.0])
+    y = _closed_loop(truth, 500) + np.random.default_rng(3).standard_normal((500, 2)) * [
+        1e-4, 2e-3]
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(1800.0, 99.0))
+    assert f.names == ("tau_s", "g_angle", "g_rate", "d", "theta0", "omega0", "a0")
+    assert f.converged
+    vals = f.values
+    w = 1.0 / np.array(f.noise)
+    r = y - _closed_loop(vals, 500)
+    cols = []
+    for i, v in enumerate(vals):
+        h = 1e-6 * max(abs(v), 1e-3)
+        up, dn = vals.copy(), vals.copy()
+        up[i] += h
+        dn[i] -= h
+        cols.append(((_closed_loop(up, 500) - _closed_loop(dn, 500)) * w).ravel() / (2 * h))
+    jac = np.column_stack(cols)
+    ew = (r * w).ravel()
+    s2 = float(ew @ ew) / (ew.size - vals.size)
+    infl = max(_bartlett(r[:, 0]), _bartlett(r[:, 1]))
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    assert sv[0] / sv[-1] < 1e7
+    cov = s2 * infl * (vt.T / sv ** 2) @ vt
+    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1.5e-4)
+    assert np.all(np.abs(vals[:3] / truth[:3] - 1) < 5 * np.sqrt(np.diag(f.cov))[:3] / truth[:3])
