@@ -321,3 +321,87 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
                    kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[250], tau0_s=0.3,
                    accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
     np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
+
+
+def _yaw_poles(tau: float, k_angle: float, k_rate: float) -> np.ndarray:
+    """Poles of the sampled yaw loop alone (no coupling), lag tau, input gain B[2]."""
+    a = np.array([[0, 1, 0], [0, 0, B[2]], [0, 0, -1 / tau]])
+    aug = np.zeros((4, 4))
+    aug[:3, :3], aug[2, 3] = a * DT, DT / tau
+    e = expm(aug)
+    z = np.linalg.eigvals(e[:3, :3] - e[:3, 3:] @ np.array([[k_angle, k_rate, 0.0]]))
+    return np.sort_complex(np.log(z.astype(complex)) / DT)
+
+
+def test_pole_sigma_near_a_double_pole_uses_a_small_enough_lag_step() -> None:
+    """Yaw's rate gain set so that its two fast poles meet (a double real pole) at a lag
+    2e-6 s below the flown 30 ms: near such a branch point p ~ p_c + c sqrt(tau - tau_c),
+    so a central difference of step h misses dp/dtau by (h / 2e-6)^2 / 8. The delta
+    method's step for the lag, 1e-6 x 30 ms, gives 3e-5; a step floored at 1e-6 s would
+    give 3e-2 (measured: 2.8e-5 and 3.7e-2). Reference: the eigenvalue derivatives
+    w^H dM v / (w^H v) (left and right eigenvectors by LAPACK) of the hand-built sampled
+    loop M, dM from scipy's Frechet derivative of expm, over the fits' own covariances;
+    every pole's sigma to 1e-3."""
+    from scipy.linalg import expm_frechet
+    from scipy.optimize import brentq
+
+    k_angle = 2.5 ** 2 / B[2]
+    tau_c = TAU[2] - 2e-6
+
+    def split(k_rate: float) -> float:  # > 0: the fast pair complex; < 0: two real poles
+        p = _yaw_poles(tau_c, k_angle, k_rate)[:2]
+        return float(abs(p[0].imag)) if p[0].imag != 0 else -float(abs(p[0] - p[1]))
+
+    k = _gains()
+    k[2, 4] = k_angle
+    k[2, 5] = brentq(split, 7.5 / B[2], 8.75 / B[2], xtol=1e-16, rtol=1e-15)
+    rng = np.random.default_rng(4)
+    n = 600
+    exc = np.repeat(rng.choice([-1.0, 1.0], (n // 5, 3)), 5, axis=0) * 2e-4
+    xs, us = _fly(k, n, np.array([0.1, -0.2, -0.1, 0.3, 0.05, 0.2]), exc)
+    xs = xs + 1e-9 * rng.standard_normal(xs.shape)
+    ident = identify_flown(xs, DT, mode="known_input", command=us, k_applied=k,
+                           inertia_kg_m2=INERTIA)
+    fits = ident.fits
+    theta = np.array([fits[i].value(nm) for i in range(3) for nm in ("tau_s", "beta")]
+                     + [fits[0].value("q"), fits[1].value("q")])
+    assert 1.9e-6 < theta[4] - tau_c < 2.1e-6  # the fitted lag lands 2e-6 s above
+    cov = np.zeros((8, 8))
+    for i in range(3):
+        ix = [fits[i].names.index(nm) for nm in ("tau_s", "beta")]
+        cov[2 * i:2 * i + 2, 2 * i:2 * i + 2] = fits[i].cov[np.ix_(ix, ix)]
+    cov[6, 6] = fits[0].std("q") ** 2
+    cov[7, 7] = fits[1].std("q") ** 2
+    aug = np.zeros((12, 12))
+    for i in range(3):
+        aug[2 * i, 2 * i + 1] = DT
+        aug[2 * i + 1, 6 + i] = theta[2 * i + 1] * DT
+        aug[6 + i, 6 + i] = -DT / theta[2 * i]
+        aug[6 + i, 9 + i] = DT / theta[2 * i]
+    aug[1, 3], aug[3, 1] = theta[6] * DT, theta[7] * DT
+    kfull = np.hstack([k, np.zeros((3, 3))])
+    e = expm(aug)
+    z, v = np.linalg.eig(e[:9, :9] - e[:9, 9:] @ kfull)
+    w = np.linalg.inv(v)  # its rows are the left eigenvectors, scaled so that w v = I
+    jac = np.zeros((9, 2, 8))
+    for j in range(8):
+        da = np.zeros((12, 12))
+        i = j // 2
+        if j < 6 and j % 2 == 0:  # a lag: d(-1/tau)/dtau = 1/tau^2
+            da[6 + i, 6 + i], da[6 + i, 9 + i] = DT / theta[j] ** 2, -DT / theta[j] ** 2
+        elif j < 6:
+            da[2 * i + 1, 6 + i] = DT
+        else:
+            da[(1, 3) if j == 6 else (3, 1)] = DT
+        de = expm_frechet(aug, da, compute_expm=False)
+        dz = np.einsum("ij,jk,ki->i", w, de[:9, :9] - de[:9, 9:] @ kfull, v)
+        dp = dz / (z * DT)
+        jac[:, 0, j], jac[:, 1, j] = dp.real, dp.imag
+    var = np.einsum("mik,kl,mil->m", jac, cov, jac)
+    p0 = np.log(z.astype(complex)) / DT
+    fast = p0[np.argsort(np.abs(p0 - (-15.96)))[:2]]
+    assert np.all(np.abs(fast.imag) < 0.2)  # the pair about to meet, at -15.96 +- 0.13i
+    for m, p in enumerate(p0):
+        i = int(np.argmin(np.abs(ident.poles - p)))
+        assert abs(ident.poles[i] - p) < 1e-6 * abs(p)
+        assert ident.sigma[i] == pytest.approx(np.sqrt(var[m]), rel=1e-3), p
