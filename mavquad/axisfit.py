@@ -76,7 +76,8 @@ class AxisFit:
         finite-difference Jacobian not counted (scipy's convention; ``state_feedback``).
     converged : bool
         Whether every pass stopped on its tolerance, not on its evaluation budget (100 per
-        least-squares pass, 500 Brent iterations): a fit that did not converge is suspect.
+        least-squares pass by default, 500 Brent iterations): a fit that did not converge
+        is suspect.
     """
 
     mode: str
@@ -286,7 +287,8 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
              mode: FitMode = "state_feedback", command: ArrayLike | None = None,
              other_rate_rad_s: ArrayLike | None = None, kin_rate_rad_s: ArrayLike | None = None,
              accel_rad_s2: ArrayLike | None = None, segment_starts: ArrayLike | None = None,
-             tau0_s: float = 0.02, gains0: tuple[float, float] | None = None) -> AxisFit:
+             tau0_s: float = 0.02, gains0: tuple[float, float] | None = None,
+             max_nfev: int = 100) -> AxisFit:
     """Fit one axis of the flown plant to its measured angle and rate (output error).
 
     Parameters
@@ -314,6 +316,9 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
         Starting actuator lag, s.
     gains0 : (float, float), optional
         Starting loop gains ``(g_angle 1/s^2, g_rate 1/s)`` (``state_feedback`` mode).
+    max_nfev : int
+        Evaluation budget of each least-squares pass (``state_feedback`` mode); a pass that
+        uses it up without meeting a tolerance makes the fit ``converged=False``.
 
     Returns
     -------
@@ -322,7 +327,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     Raises
     ------
     DesignInputError
-        Bad shapes or values, or too few samples (fewer than 50).
+        Bad shapes or values, or too few samples (fewer than 50), or ``max_nfev`` below 1.
 
     Notes
     -----
@@ -333,7 +338,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     mode each pass evaluates the cost at 15 lags evenly spaced in log over
     :data:`LAG_BOUNDS_S` and refines between the lowest one's neighbours (the first, when
     several tie) by bounded Brent to 1e-7 in log tau; in ``state_feedback`` mode it runs
-    :func:`scipy.optimize.least_squares` (trust region, at most 100 evaluations).
+    :func:`scipy.optimize.least_squares` (trust region, at most ``max_nfev`` evaluations).
     """
     y = np.column_stack([np.asarray(angle_rad, dtype=float).ravel(),
                          np.asarray(rate_rad_s, dtype=float).ravel()])
@@ -349,6 +354,8 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
         raise DesignInputError(f"unknown fit mode {mode!r}")
     if mode == "state_feedback" and gains0 is None:
         raise DesignInputError("state_feedback mode needs starting gains")
+    if max_nfev < 1:
+        raise DesignInputError(f"max_nfev must be at least 1, got {max_nfev}")
     prob = _Problem(y, np.ones(2), dt_s, mode, u, _as_vector(other_rate_rad_s, n, "other rate"),
                     _as_vector(kin_rate_rad_s, n, "kinematic rate"),
                     _as_vector(accel_rad_s2, n, "known acceleration"))
@@ -362,7 +369,8 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     lvl[lvl <= 0] = 1e-9
     prob.w = 1.0 / lvl
     lo, hi = np.log(LAG_BOUNDS_S[0]), np.log(LAG_BOUNDS_S[1])
-    nl, nfev, converged = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi)
+    nl, nfev, converged = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi,
+                                    max_nfev)
     for _ in range(1):  # re-weight by the residual levels, refit from there
         _, res, _ = prob.solve(nl)
         rr = res.reshape(n, 2) / prob.w[None, :]
@@ -370,7 +378,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
         lvl[lvl <= 0] = 1e-12
         prob.w = 1.0 / lvl
         nl, k, ok = _optimise(prob, nl[0], None if mode == "known_input" else (nl[1], nl[2]),
-                              lo, hi)
+                              lo, hi, max_nfev)
         nfev, converged = nfev + k, converged and ok
     lin, res, lin_names = prob.solve(nl)
     # Gauss-Newton covariance of every parameter; nonlinear columns by central differences
@@ -406,7 +414,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
 
 
 def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | None,
-              lo: float, hi: float) -> tuple[NDArray[np.float64], int, bool]:
+              lo: float, hi: float, max_nfev: int) -> tuple[NDArray[np.float64], int, bool]:
     """Nonlinear parameters ``[log tau, (g_angle, g_rate)]`` minimising the projected residual,
     the cost's evaluations, and whether the optimiser met its tolerance."""
     if prob.mode == "known_input":
@@ -429,5 +437,5 @@ def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | Non
         return prob.solve(z * scale)[1]
 
     sol = least_squares(fun, x0 / scale, bounds=([lo, -np.inf, -np.inf], [hi, np.inf, np.inf]),
-                        x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=100)
+                        x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=max_nfev)
     return np.asarray(sol.x * scale), int(sol.nfev), bool(sol.status > 0)

@@ -189,6 +189,7 @@ def test_the_lag_search_is_bounded() -> None:
     ({"segment_starts": [95]}, "segments must lie within the samples, each at least 10 long"),
     ({"segment_starts": [-5]}, "segments must lie within the samples, each at least 10 long"),
     ({"segment_starts": [120]}, "segments must lie within the samples, each at least 10 long"),
+    ({"max_nfev": 0}, "max_nfev must be at least 1, got 0"),
 ])
 def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: str) -> None:
     args: dict[str, object] = {"angle_rad": np.zeros(100), "rate_rad_s": np.zeros(100),
@@ -620,3 +621,42 @@ def test_state_feedback_covariance_of_a_stiff_loop_is_gauss_newton_on_physical_p
     cov = s2 * infl * (vt.T / sv ** 2) @ vt
     np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1.5e-4)
     assert np.all(np.abs(vals[:3] / truth[:3] - 1) < 5 * np.sqrt(np.diag(f.cov))[:3] / truth[:3])
+
+
+def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None:
+    """The PX4-like loop (truth 120 1/s^2, 18 1/s, 30 ms) needs about 7 evaluations in its
+    first pass: with a budget of 2 each pass stops on it, exactly (2 + 2 = 4 evaluations),
+    short of the truth, and says so; with 8 from a start 4x too low, the first pass runs
+    out (about 10 needed) and the second, started where it stopped, converges in a few:
+    the truth is reached, but the fit is converged only if every pass is."""
+    y = _stiff_loop(0.03, 120.0, 18.0)
+    short = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=2)
+    assert short.nfev == 4
+    assert not short.converged
+    assert abs(short.value("g_angle") / 120.0 - 1) > 1e-4
+    late = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0), max_nfev=8)
+    assert 8 < late.nfev < 16
+    assert not late.converged
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0}.items():
+        assert late.value(k) == pytest.approx(v, rel=1e-7), k
+    full = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0))
+    assert full.converged
+    assert full.nfev < 2 * 100
+
+
+def test_a_pass_stopped_by_the_gradient_test_is_converged() -> None:
+    """A loop sampled at 50 Hz (dt 0.02 s, 100 samples, no noise): the residual vanishes at
+    the truth, so the first pass ends on the gradient test (scipy's status 1), not on the
+    step's; every parameter to 1e-9 and the fit converged."""
+    phi, gam = _zoh(0.03, 0.02)
+    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(100):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys)
+    f = fit_axis(y[:, 0], y[:, 1], 0.02, gains0=(100.0, 15.0))
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "d": 0.02}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-9), k
+    assert f.converged
