@@ -642,6 +642,18 @@ def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None
     full = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0))
     assert full.converged
     assert full.nfev < 2 * 100
+    one = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=1)  # the least
+    assert one.nfev == 2
+    assert not one.converged
+    assert one.value("g_angle") == 100.0  # one evaluation: the start itself
+
+
+def test_the_default_evaluation_budget_is_100_per_pass() -> None:
+    """The documented default (no flight found needs that many: the contract is the
+    signature's)."""
+    import inspect
+
+    assert inspect.signature(fit_axis).parameters["max_nfev"].default == 100
 
 
 def test_a_pass_stopped_by_the_gradient_test_is_converged() -> None:
