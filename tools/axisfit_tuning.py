@@ -103,9 +103,9 @@ def flights() -> dict[str, dict[str, Any]]:
              "start 4x too low, 1e-9": (0.03, 120, 18, (30, 5), 500, 0.004, 1e-9),
              "small gains 8/4 from 0.5/0.3, 1e-9": (0.02, 8, 4, (0.5, 0.3), 600, 0.004, 1e-9),
              "slow lag 0.2 s, gains 1.5, noisy": (0.2, 1.5, 1.5, (1.4, 1.6), 500, 0.004, 1.0)}
-    for label, (tau, ga, gr, g0, n, dt, noise) in loops.items():
+    for label, (tau, ga, gr, g0, n, dt, level) in loops.items():
         y = _loop(tau, ga, gr, n, dt)
-        scale = np.array([1e-4, 2e-3]) if noise == 1.0 else np.array([noise, noise])
+        scale = np.array([1e-4, 2e-3]) if level == 1.0 else np.array([level, level])
         y = y + np.random.default_rng(3).standard_normal(y.shape) * scale
         out[label] = dict(angle_rad=y[:, 0], rate_rad_s=y[:, 1], dt_s=dt, gains0=g0,
                           tau0_s=tau if tau > 0.1 else 0.02)
