@@ -649,10 +649,20 @@ def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None
 
 
 def test_the_default_evaluation_budget_is_100_per_pass() -> None:
-    """The documented default (no flight found needs that many: the contract is the
-    signature's)."""
+    """An axis in a sustained oscillation (20 rad/s, 0.1 rad: a limit cycle, which this
+    loop model reaches only in a limit, zero damping) fitted from its frequency squared and
+    a small rate gain: the least squares creeps towards that limit and uses up the default
+    budget in both passes, exactly 100 each (so with 1e-9 of noise, or a start 3 % off, or
+    19.5 or 20.5 rad/s, all measured), and says so. The default itself is documented in
+    the signature."""
     import inspect
 
+    t = np.arange(100) * 0.004
+    y = np.column_stack([np.sin(20.0 * t), 20.0 * np.cos(20.0 * t)]) * 0.1
+    y = y + 1e-9 * np.random.default_rng(2).standard_normal(y.shape)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(400.0, 0.1))
+    assert f.nfev == 2 * 100
+    assert not f.converged
     assert inspect.signature(fit_axis).parameters["max_nfev"].default == 100
 
 
