@@ -649,12 +649,13 @@ def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None
 
 
 def test_the_default_evaluation_budget_is_100_per_pass() -> None:
-    """An axis in a sustained oscillation (20 rad/s, 0.1 rad: a limit cycle, which this
-    loop model reaches only in a limit, zero damping) fitted from its frequency squared and
-    a small rate gain: the least squares creeps towards that limit and uses up the default
-    budget in both passes, exactly 100 each (so with 1e-9 of noise, or a start 3 % off, or
-    19.5 or 20.5 rad/s, all measured), and says so. The default itself is documented in
-    the signature."""
+    """An axis in a sustained oscillation (20 rad/s, 0.1 rad) is matched by loops whose
+    lag's phase cancels their rate damping: a family of near-fits along which the cost is
+    nearly flat (searches scaled otherwise end at g_rate 5 or 10 1/s, lags 11 or 23 ms).
+    Started from its frequency squared and a rate gain of 0.1 1/s (each gain is scaled by
+    its start), the least squares crawls along it and uses up the default budget in both
+    passes, exactly 100 each (so with 1e-9 of noise, a start 3 % off, or 19.5 or 20.5
+    rad/s: all 27 measured), and says so. The default is also the signature's."""
     import inspect
 
     t = np.arange(100) * 0.004
