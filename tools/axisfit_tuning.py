@@ -1,7 +1,9 @@
 """How far the surviving optimiser-tuning mutants of ``mavquad/axisfit.py`` move a fit.
 
-``python tools/axisfit_tuning.py`` applies each mutation left by ``make mutate
-MODULE=mavquad/axisfit.py`` (the same text substitution mutmut made) to a copy of the module,
+``python tools/axisfit_tuning.py`` applies each tuning mutation that ``make mutate
+MODULE=mavquad/axisfit.py`` leaves alive (the same text substitution mutmut made: the
+weights doubled, the covariance step's floor 2, the g_angle scale's floor 1.001, ftol and
+gtol off or at scipy's defaults) to a copy of the module,
 fits the flights of ``tests/test_mutants_axisfit.py`` (noise-free, 1e-9 and realistic noise,
 known-input and state-feedback, 250 Hz and 50 Hz, far and slow starts) with the original and
 the mutant, and prints per mutant the largest change over the flights: of any fitted value
@@ -34,15 +36,10 @@ MUTANTS: dict[str, tuple[str, str]] = {
                                         "        prob.w = 2.0 / lvl\n        nl, k"),
     "covariance step max(2, |x|)": ("h = 1e-5 * max(1.0, abs(nl[i]))",
                                     "h = 1e-5 * max(2.0, abs(nl[i]))"),
-    "g_angle scaled by g_rate's start": ("scale = np.array([1.0, max(abs(gains0[0]), 1e-3)",
-                                         "scale = np.array([1.0, max(abs(gains0[1]), 1e-3)"),
     "g_angle scale floor 1.001": ("max(abs(gains0[0]), 1e-3)", "max(abs(gains0[0]), 1.001)"),
-    "g_rate scale floor 1.001": ("max(abs(gains0[1]), 1e-3)", "max(abs(gains0[1]), 1.001)"),
     "ftol=None": ("ftol=1e-10,", "ftol=None,"),
     "ftol scipy's default 1e-8": ("ftol=1e-10, ", ""),
     "gtol=None": ("gtol=1e-8,", "gtol=None,"),
-    "gtol=1.00000001": ("gtol=1e-8,", "gtol=1.00000001,"),
-    "max_nfev default 101": ("max_nfev: int = 100)", "max_nfev: int = 101)"),
 }
 
 
