@@ -152,7 +152,50 @@ def main() -> int:
             f"{show('clean')}\n  noisy flights: of a value in its sigma {show('sigma')}, "
             f"of a sigma {show('std')}, of the noise level {show('noise')}\n  evaluations "
             f"+-{show('nfev')}; converged changed: {', '.join(conv) or 'never'}\n")
+    paths()
     return 0
+
+
+#: Killed only through the search's path, by the oscillation test: shown here for what they do.
+PATH_MUTANTS: dict[str, tuple[str, str]] = {
+    "g_angle scaled by g_rate's start": ("scale = np.array([1.0, max(abs(gains0[0]), 1e-3)",
+                                         "scale = np.array([1.0, max(abs(gains0[1]), 1e-3)"),
+    "g_rate scale floor 1.001": ("max(abs(gains0[1]), 1e-3)", "max(abs(gains0[1]), 1.001)"),
+    "gtol=1.00000001": ("gtol=1e-8,", "gtol=1.00000001,"),
+}
+
+
+def paths() -> None:
+    """The oscillation of ``test_the_default_evaluation_budget_is_100_per_pass`` under the
+    original and the mutants killed through the path; the 50 Hz flight's first pass, where
+    it ends, for the original and the doubled starting weights."""
+    t = np.arange(100) * 0.004
+    y = np.column_stack([np.sin(20.0 * t), 20.0 * np.cos(20.0 * t)]) * 0.1
+    y = y + 1e-9 * np.random.default_rng(2).standard_normal(y.shape)
+    mods = {"original": original, **{k: _mutant(k, *v) for k, v in PATH_MUTANTS.items()}}
+    for name, mod in mods.items():
+        f = mod.fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(400.0, 0.1))
+        lag_ms, g_rate = f.value("tau_s") * 1e3, f.value("g_rate")
+        sys.stdout.write(f"oscillation, {name}: {f.nfev} evaluations, converged {f.converged}, "
+                         f"lag {lag_ms:.1f} ms, g_rate {g_rate:.2f} 1/s, "
+                         f"noise {f.noise[0]:.1e} rad, {f.noise[1]:.1e} rad/s\n")
+    kw = flights()["50 Hz, exact"]
+    pair: dict[str, Any] = {"original": original, "starting weights 2.0 / lvl":
+                            _mutant("w2", *MUTANTS["starting weights 2.0 / lvl"])}
+    for name, mod in pair.items():
+        ends: list[tuple[int, int, float]] = []
+        solver = mod.least_squares
+
+        def spy(*a: Any, _s: Any = solver, _e: Any = ends, **k: Any) -> Any:
+            r = _s(*a, **k)
+            _e.append((int(r.nfev), int(r.status), float(r.optimality)))
+            return r
+
+        mod.least_squares = spy
+        mod.fit_axis(**kw)
+        mod.least_squares = solver
+        sys.stdout.write(f"50 Hz, {name}: first pass {ends[0][0]} evaluations, scipy status "
+                         f"{ends[0][1]}, gradient {ends[0][2]:.1e}\n")
 
 
 if __name__ == "__main__":
