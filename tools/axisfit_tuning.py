@@ -179,6 +179,16 @@ def paths() -> None:
         sys.stdout.write(f"oscillation, {name}: {f.nfev} evaluations, converged {f.converged}, "
                          f"lag {lag_ms:.1f} ms, g_rate {g_rate:.2f} 1/s, "
                          f"noise {f.noise[0]:.1e} rad, {f.noise[1]:.1e} rad/s\n")
+    runs_out = 0
+    for w in (19.5, 20.0, 20.5):  # the oscillation's variants: frequency, rate gain, start
+        tt = np.column_stack([np.sin(w * t), w * np.cos(w * t)]) * 0.1
+        tt = tt + 1e-9 * np.random.default_rng(2).standard_normal(tt.shape)
+        for g_rate0 in (0.05, 0.1, 0.2):
+            for off in (0.97, 1.0, 1.03):
+                f = original.fit_axis(tt[:, 0], tt[:, 1], 0.004, gains0=(400.0 * off, g_rate0))
+                runs_out += f.nfev == 200 and not f.converged
+    sys.stdout.write(f"oscillation variants (19.5/20/20.5 rad/s, g_rate 0.05/0.1/0.2, start "
+                     f"x 0.97/1/1.03): {runs_out} of 27 use up 100 + 100, not converged\n")
     kw = flights()["50 Hz, exact"]
     pair: dict[str, Any] = {"original": original, "starting weights 2.0 / lvl":
                             _mutant("w2", *MUTANTS["starting weights 2.0 / lvl"])}
