@@ -654,8 +654,9 @@ def test_the_default_evaluation_budget_is_100_per_pass() -> None:
     nearly flat (searches scaled otherwise end at g_rate 5 or 10 1/s, lags 11 or 23 ms).
     Started from its frequency squared and a rate gain of 0.1 1/s (each gain is scaled by
     its start), the least squares crawls along it and uses up the default budget in both
-    passes, exactly 100 each (so with 1e-9 of noise, a start 3 % off, or 19.5 or 20.5
-    rad/s: all 27 measured), and says so. The default is also the signature's."""
+    passes, exactly 100 each (so do all 27 variants of 19.5-20.5 rad/s, rate gains
+    0.05-0.2 and starts +-3 % in ``tools/axisfit_tuning.py``), and says so. The default
+    is also the signature's."""
     import inspect
 
     t = np.arange(100) * 0.004
