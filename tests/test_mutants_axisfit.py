@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.optimize import minimize_scalar
 
 from mavquad.axisfit import (
     LAG_BOUNDS_S,
@@ -188,6 +189,7 @@ def test_the_lag_search_is_bounded() -> None:
     ({"segment_starts": [95]}, "segments must lie within the samples, each at least 10 long"),
     ({"segment_starts": [-5]}, "segments must lie within the samples, each at least 10 long"),
     ({"segment_starts": [120]}, "segments must lie within the samples, each at least 10 long"),
+    ({"max_nfev": 0}, "max_nfev must be at least 1, got 0"),
 ])
 def test_bad_input_is_refused_in_one_line(kwargs: dict[str, object], message: str) -> None:
     args: dict[str, object] = {"angle_rad": np.zeros(100), "rate_rad_s": np.zeros(100),
@@ -206,6 +208,8 @@ def test_value_and_std_by_name() -> None:
     assert f.value("b") == -2.0
     assert f.std("a") == 2.0
     assert f.std("b") == 0.0  # a negative rounding residue is not a complex sigma
+    assert f.nfev == 0  # the defaults of a fit made by hand
+    assert f.converged
 
 
 def _known_input_data(n: int, seed: int = 21) -> tuple[np.ndarray, np.ndarray]:
@@ -424,6 +428,9 @@ def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
                  "omega0": 0.2}.items():
         assert f.value(k) == pytest.approx(v, rel=1e-7), k
     assert f.value("d") == pytest.approx(0.02, rel=2e-6)
+    # it stopped on a tolerance (the step's), well inside the budget of 100 per pass
+    assert f.converged
+    assert 0 < f.nfev <= 2 * 100
 
 
 def test_the_default_starting_lag_is_20_ms() -> None:
@@ -458,3 +465,222 @@ def test_a_channel_weighted_zero_leaves_an_initial_state_to_the_minimum_norm() -
     np.testing.assert_allclose(lin, [3000.0, 0.05, 0.0, -0.2, 0.3], rtol=1e-8, atol=1e-12)
     assert res.shape == (600,)
     assert np.max(np.abs(res)) < 1e-10
+
+
+def test_a_flight_without_information_on_the_lag_shows_the_documented_scan() -> None:
+    """Angle and rate exactly 0 under a command: every lag fits exactly (all linear
+    parameters 0, residual 0), so the cost is 0.0 at every point of the scan. The documented
+    search then decides alone: of 15 lags evenly spaced in log over the range the first is
+    lowest (the first of ties), Brent refines between it and its right neighbour, 5e-4 s x
+    600^(1/14), and on a constant cost ends at that right end (to its tolerance, 1e-7 in
+    log tau plus sqrt(eps) relative);
+    two passes, each 15 scan evaluations plus Brent's (scipy's bounded Brent on a constant
+    over that cell counts them), and both converged."""
+    u = np.repeat(np.random.default_rng(1).choice([-1.0, 1.0], 50), 4) * 1e-4
+    f = fit_axis(np.zeros(200), np.zeros(200), 0.004, mode="known_input", command=u)
+    lo, hi = np.log(5e-4), np.log(0.3)
+    right = lo + (hi - lo) / 14
+    assert f.value("tau_s") == pytest.approx(5e-4 * 600 ** (1 / 14), rel=1e-6)
+    brent = minimize_scalar(lambda _: 0.0, bounds=(lo, right), method="bounded",
+                            options={"xatol": 1e-7})
+    assert np.exp(brent.x) == pytest.approx(f.value("tau_s"), rel=1e-12)
+    assert f.nfev == 2 * (15 + brent.nfev)
+    assert f.converged
+
+
+def test_a_known_input_fit_reports_its_evaluations() -> None:
+    """A fit that finds its lag: at least the two scans' 30 evaluations plus Brent's (at
+    least one each), converged."""
+    y, u = _known_input_data(300)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5)
+    assert f.nfev >= 2 * (15 + 1)
+    assert f.converged
+
+
+def _unit_responses(tau_s: float, u: np.ndarray, dt: float = 0.004) -> np.ndarray:
+    """(n, 2, 5): theta, omega of the exact ZOH recursion (expm) driven by beta = 1 (the
+    command u), d = 1, and from each initial state theta0, omega0, a0 = 1 alone."""
+    phi, gam = _zoh(tau_s, dt)
+    x = np.zeros((3, 5))
+    x[:, 2:] = np.eye(3)
+    drive = np.zeros((3, 5))
+    out = np.empty((u.size, 2, 5))
+    for k in range(u.size):
+        out[k] = x[:2]
+        drive[:, 0], drive[:, 1] = gam[:, 0] * u[k], gam[:, 1]
+        x = phi @ x + drive
+    return out
+
+
+def _first_pass_noise(y: np.ndarray, u: np.ndarray, tau_lo_s: float, tau_hi_s: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The documented first pass computed another way: weights 1 / level with the level
+    std(second differences) / sqrt(6) per channel (1e-9 where that is 0), the weighted least
+    squares over (beta, d, theta0, omega0, a0) by LAPACK on responses of the exact ZOH
+    recursion, the lag by bounded Brent over (tau_lo_s, tau_hi_s). Returns the residual
+    RMS per channel (unweighted) and the weights."""
+    lvl = np.std(np.diff(y, 2, axis=0), axis=0) / np.sqrt(6.0)
+    w = 1 / np.where(lvl > 0, lvl, 1e-9)
+
+    def residual(log_tau: float) -> np.ndarray:
+        a = (_unit_responses(np.exp(log_tau), u) * w[None, :, None]).reshape(-1, 5)
+        b = (y * w).ravel()
+        return b - a @ np.linalg.lstsq(a, b, rcond=None)[0]
+
+    best = minimize_scalar(lambda lt: float(residual(lt) @ residual(lt)),
+                           bounds=(np.log(tau_lo_s), np.log(tau_hi_s)), method="bounded",
+                           options={"xatol": 1e-10})
+    r = residual(best.x).reshape(-1, 2) / w
+    return np.sqrt(np.mean(r ** 2, axis=0)), w
+
+
+def _clean_angle_noisy_rate(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.choice([-1.0, 1.0], 100), 3) * 1e-4
+    clean = _flight(0.02, 3000.0, u, d=0.05, x0=(0.05, 0.1, 0.0))
+    return clean + rng.standard_normal(clean.shape) * [1e-5, 2e-3], u
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_the_noise_reported_is_the_first_pass_residual_under_second_difference_weights(
+        seed: int) -> None:
+    """A clean angle (1e-5 rad) beside a noisy rate (2e-3 rad/s), as from an estimator and
+    a raw gyro: the angle's first differences are mostly signal, its second mostly noise.
+    The reported noise levels, weighted by the first pass's weights, must give the minimal
+    weighted cost of the first pass (stationary there, so insensitive to where each search
+    stopped: 1e-10 of it apart); each level itself to 1e-5 (it moves to first order with
+    the lag: 1e-7 apart)."""
+    y, u = _clean_angle_noisy_rate(seed)
+    want, w = _first_pass_noise(y, u, 0.01, 0.05)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    got = np.array(f.noise)
+    assert np.sum((got * w) ** 2) == pytest.approx(np.sum((want * w) ** 2), rel=1e-8)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_a_channel_without_measurable_noise_is_weighted_at_the_1e_9_floor() -> None:
+    """The angle logged as zeros beside a noisy rate: the angle's second differences are all
+    0, so its level is floored at 1e-9 rad and the first pass follows the angle (its
+    residual ~3e-12 rad, the rate's ~0.1 rad/s, far above the rate's 2e-3 of noise: such a
+    channel is trusted, not ignored). The lag falls to the range's bottom, searched so."""
+    y, u = _clean_angle_noisy_rate(1)
+    y[:, 0] = 0.0
+    want, _ = _first_pass_noise(y, u, *LAG_BOUNDS_S)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, mode="known_input", command=u)
+    assert want[0] < 1e-10
+    assert want[1] > 0.05
+    np.testing.assert_allclose(f.noise, want, rtol=1e-5)
+
+
+def _closed_loop(values: np.ndarray, n: int, dt: float = 0.004) -> np.ndarray:
+    """theta, omega of c = -(g_a theta + g_r omega) by the exact ZOH recursion (expm), from
+    values = (tau, g_angle, g_rate, d, theta0, omega0, a0)."""
+    tau, ga, gr, d, th0, om0, a0 = values
+    phi, gam = _zoh(tau, dt)
+    acl = phi - gam[:, :1] @ np.array([[ga, gr, 0.0]])
+    x = np.array([th0, om0, a0])
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = x[:2]
+        x = acl @ x + gam[:, 1] * d
+    return out
+
+
+def test_state_feedback_covariance_of_a_stiff_loop_is_gauss_newton_on_physical_parameters(
+        ) -> None:
+    """A stiff loop (g = 2000 1/s^2, 90 1/s, tau 15 ms: a racing quad's roll) with white
+    noise (1e-4 rad, 2e-3 rad/s): sigma of every parameter against s^2 x inflation x
+    (J^T J)^-1 with J by central differences (steps 1e-6 relative) of the closed loop
+    stepped by hand (expm) in the physical parameters, at the fit's values and weights.
+    The normal equations are well conditioned here (J's condition number ~3e5): the two
+    agree to 3e-7; a Jacobian step of 1e-5 / |x| (rounding-bound at g = 2000: 5e-9) moves
+    the sigmas up to 2e-2."""
+    truth = np.array([0.015, 2000.0, 90.0, 0.02, 0.3, 0.2, 0.0])
+    y = _closed_loop(truth, 500) + np.random.default_rng(3).standard_normal((500, 2)) * [
+        1e-4, 2e-3]
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(1800.0, 99.0))
+    assert f.names == ("tau_s", "g_angle", "g_rate", "d", "theta0", "omega0", "a0")
+    assert f.converged
+    vals = f.values
+    w = 1.0 / np.array(f.noise)
+    r = y - _closed_loop(vals, 500)
+    cols = []
+    for i, v in enumerate(vals):
+        h = 1e-6 * max(abs(v), 1e-3)
+        up, dn = vals.copy(), vals.copy()
+        up[i] += h
+        dn[i] -= h
+        cols.append(((_closed_loop(up, 500) - _closed_loop(dn, 500)) * w).ravel() / (2 * h))
+    jac = np.column_stack(cols)
+    ew = (r * w).ravel()
+    s2 = float(ew @ ew) / (ew.size - vals.size)
+    infl = max(_bartlett(r[:, 0]), _bartlett(r[:, 1]))
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    assert sv[0] / sv[-1] < 1e7
+    cov = s2 * infl * (vt.T / sv ** 2) @ vt
+    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1.5e-4)
+    assert np.all(np.abs(vals[:3] / truth[:3] - 1) < 5 * np.sqrt(np.diag(f.cov))[:3] / truth[:3])
+
+
+def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None:
+    """The PX4-like loop (truth 120 1/s^2, 18 1/s, 30 ms) needs about 7 evaluations in its
+    first pass: with a budget of 2 each pass stops on it, exactly (2 + 2 = 4 evaluations),
+    short of the truth, and says so; with 8 from a start 4x too low, the first pass runs
+    out (about 10 needed) and the second, started where it stopped, converges in a few:
+    the truth is reached, but the fit is converged only if every pass is."""
+    y = _stiff_loop(0.03, 120.0, 18.0)
+    short = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=2)
+    assert short.nfev == 4
+    assert not short.converged
+    assert abs(short.value("g_angle") / 120.0 - 1) > 1e-4
+    late = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0), max_nfev=8)
+    assert 8 < late.nfev < 16
+    assert not late.converged
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0}.items():
+        assert late.value(k) == pytest.approx(v, rel=1e-7), k
+    full = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0))
+    assert full.converged
+    assert full.nfev < 2 * 100
+    one = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=1)  # the least
+    assert one.nfev == 2
+    assert not one.converged
+    assert one.value("g_angle") == 100.0  # one evaluation: the start itself
+
+
+def test_the_default_evaluation_budget_is_100_per_pass() -> None:
+    """An axis in a sustained oscillation (20 rad/s, 0.1 rad) is matched by loops whose
+    lag's phase cancels their rate damping: a family of near-fits along which the cost is
+    nearly flat (searches scaled otherwise end at g_rate 5 or 10 1/s, lags 11 or 23 ms).
+    Started from its frequency squared and a rate gain of 0.1 1/s (each gain is scaled by
+    its start), the least squares crawls along it and uses up the default budget in both
+    passes, exactly 100 each (so do all 27 variants of 19.5-20.5 rad/s, rate gains
+    0.05-0.2 and starts +-3 % in ``tools/axisfit_tuning.py``), and says so. The default
+    is also the signature's."""
+    import inspect
+
+    t = np.arange(100) * 0.004
+    y = np.column_stack([np.sin(20.0 * t), 20.0 * np.cos(20.0 * t)]) * 0.1
+    y = y + 1e-9 * np.random.default_rng(2).standard_normal(y.shape)
+    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(400.0, 0.1))
+    assert f.nfev == 2 * 100
+    assert not f.converged
+    assert inspect.signature(fit_axis).parameters["max_nfev"].default == 100
+
+
+def test_a_pass_stopped_by_the_gradient_test_is_converged() -> None:
+    """A loop sampled at 50 Hz (dt 0.02 s, 100 samples, no noise): the residual vanishes at
+    the truth, so the first pass ends on the gradient test (scipy's status 1), not on the
+    step's; every parameter to 1e-9 and the fit converged."""
+    phi, gam = _zoh(0.03, 0.02)
+    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
+    x = np.array([0.3, 0.2, 0.0])
+    ys = []
+    for _ in range(100):
+        ys.append(x[:2].copy())
+        x = acl @ x + gam[:, 1] * 0.02
+    y = np.array(ys)
+    f = fit_axis(y[:, 0], y[:, 1], 0.02, gains0=(100.0, 15.0))
+    for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "d": 0.02}.items():
+        assert f.value(k) == pytest.approx(v, rel=1e-9), k
+    assert f.converged
