@@ -35,6 +35,20 @@ def _zoh(tau_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     return e[:3, :3], e[:3, 3:]
 
 
+def _closed_loop(values: np.ndarray, n: int, dt: float = 0.004) -> np.ndarray:
+    """theta, omega of c = -(g_a theta + g_r omega) by the exact ZOH recursion (expm), from
+    values = (tau, g_angle, g_rate, d, theta0, omega0, a0)."""
+    tau, ga, gr, d, th0, om0, a0 = values
+    phi, gam = _zoh(tau, dt)
+    acl = phi - gam[:, :1] @ np.array([[ga, gr, 0.0]])
+    x = np.array([th0, om0, a0])
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = x[:2]
+        x = acl @ x + gam[:, 1] * d
+    return out
+
+
 @pytest.mark.parametrize(("tau", "dt"), [(0.02, 0.004), (0.1, 0.01), (0.003, 0.004)])
 def test_axis_transition_is_the_matrix_exponential(tau: float, dt: float) -> None:
     phi, gam = axis_transition(tau, dt)
@@ -150,14 +164,8 @@ def test_segments_share_the_parameters_and_each_has_its_own_initial_state() -> N
 
 def test_state_feedback_fit_from_a_hand_simulated_loop() -> None:
     """c = -(g_a theta + g_r omega) with g = (8, 4): the loop simulated by hand (expm)."""
-    phi, gam = _zoh(0.02, 0.004)
-    acl = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])
-    x = np.array([0.3, 0.2, 0.0])
-    ys = []
-    for _ in range(600):
-        ys.append(x[:2].copy())
-        x = acl @ x + gam[:, 1] * 0.02
-    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
+    y = _closed_loop(np.array([0.02, 8.0, 4.0, 0.02, 0.3, 0.2, 0.0]), 600) \
+        + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=0.025)
     assert f.mode == "state_feedback"
     assert f.names[:4] == ("tau_s", "g_angle", "g_rate", "d")
@@ -276,14 +284,8 @@ def test_a_flight_that_never_moved_fits_a_zero_gain() -> None:
 
 
 def test_a_starting_lag_outside_the_search_range_is_clipped_into_it() -> None:
-    phi, gam = _zoh(0.02, 0.004)
-    acl = phi - gam[:, :1] @ np.array([[8.0, 4.0, 0.0]])
-    x = np.array([0.3, 0.2, 0.0])
-    ys = []
-    for _ in range(600):
-        ys.append(x[:2].copy())
-        x = acl @ x
-    y = np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
+    y = _closed_loop(np.array([0.02, 8.0, 4.0, 0.0, 0.3, 0.2, 0.0]), 600) \
+        + 1e-9 * np.random.default_rng(3).standard_normal((600, 2))
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(7.5, 3.8), tau0_s=1.0)  # > 0.3 s
     assert f.value("tau_s") == pytest.approx(0.02, rel=1e-4)
 
@@ -408,14 +410,8 @@ def test_a_lag_outside_the_search_range_is_fitted_at_its_bound(tau_true: float,
 def _stiff_loop(tau_s: float, g_angle: float, g_rate: float) -> np.ndarray:
     """500 samples at 250 Hz of a state-feedback loop simulated by hand (expm), from
     (0.3, 0.2) with d = 0.02, plus 1e-9 noise: angle and rate columns."""
-    phi, gam = _zoh(tau_s, 0.004)
-    acl = phi - gam[:, :1] @ np.array([[g_angle, g_rate, 0.0]])
-    x = np.array([0.3, 0.2, 0.0])
-    ys = []
-    for _ in range(500):
-        ys.append(x[:2].copy())
-        x = acl @ x + gam[:, 1] * 0.02
-    return np.array(ys) + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
+    return _closed_loop(np.array([tau_s, g_angle, g_rate, 0.02, 0.3, 0.2, 0.0]), 500) \
+        + 1e-9 * np.random.default_rng(3).standard_normal((500, 2))
 
 
 def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
@@ -573,20 +569,6 @@ def test_a_channel_without_measurable_noise_is_weighted_at_the_1e_9_floor() -> N
     np.testing.assert_allclose(f.noise, want, rtol=1e-5)
 
 
-def _closed_loop(values: np.ndarray, n: int, dt: float = 0.004) -> np.ndarray:
-    """theta, omega of c = -(g_a theta + g_r omega) by the exact ZOH recursion (expm), from
-    values = (tau, g_angle, g_rate, d, theta0, omega0, a0)."""
-    tau, ga, gr, d, th0, om0, a0 = values
-    phi, gam = _zoh(tau, dt)
-    acl = phi - gam[:, :1] @ np.array([[ga, gr, 0.0]])
-    x = np.array([th0, om0, a0])
-    out = np.empty((n, 2))
-    for k in range(n):
-        out[k] = x[:2]
-        x = acl @ x + gam[:, 1] * d
-    return out
-
-
 def test_state_feedback_covariance_of_a_stiff_loop_is_gauss_newton_on_physical_parameters(
         ) -> None:
     """A stiff loop (g = 2000 1/s^2, 90 1/s, tau 15 ms: a racing quad's roll) with white
@@ -672,14 +654,7 @@ def test_a_pass_stopped_by_the_gradient_test_is_converged() -> None:
     """A loop sampled at 50 Hz (dt 0.02 s, 100 samples, no noise): the residual vanishes at
     the truth, so the first pass ends on the gradient test (scipy's status 1), not on the
     step's; every parameter to 1e-9 and the fit converged."""
-    phi, gam = _zoh(0.03, 0.02)
-    acl = phi - gam[:, :1] @ np.array([[120.0, 18.0, 0.0]])
-    x = np.array([0.3, 0.2, 0.0])
-    ys = []
-    for _ in range(100):
-        ys.append(x[:2].copy())
-        x = acl @ x + gam[:, 1] * 0.02
-    y = np.array(ys)
+    y = _closed_loop(np.array([0.03, 120.0, 18.0, 0.02, 0.3, 0.2, 0.0]), 100, dt=0.02)
     f = fit_axis(y[:, 0], y[:, 1], 0.02, gains0=(100.0, 15.0))
     for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0, "d": 0.02}.items():
         assert f.value(k) == pytest.approx(v, rel=1e-9), k

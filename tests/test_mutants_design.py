@@ -501,16 +501,22 @@ def _ideal_check(spec: DesignSpec, box: dict[str, tuple[float, float]], samples:
     return pts.shape[0] - samples, float(shift.max()), float(res.max()), bad
 
 
-def _vertex_ok(spec: DesignSpec, gains: dict[str, float], rel: dict[str, float]) -> bool:
-    """The search's judge, by LAPACK: every corner of the relative box of the free gains x
-    (the q box's corners and its centre)."""
-    centre = np.array([gains[n] for n in NAMES])
+def _judged_rows(spec: DesignSpec, centre: np.ndarray, rel: dict[str, float]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """What the vertex judges visit: every corner of the relative box of the free gains
+    (half-widths ``rel`` of ``|centre|``) against the q box's corners and its centre, as
+    (gain rows, q rows)."""
     half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
     qb = np.array(spec.uncertainty.q_bounds)
     qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
     gs = _corners(centre - half, centre + half)
-    g = np.repeat(gs, len(qs), axis=0)
-    q = np.tile(qs, (len(gs), 1))
+    return np.repeat(gs, len(qs), axis=0), np.tile(qs, (len(gs), 1))
+
+
+def _vertex_ok(spec: DesignSpec, gains: dict[str, float], rel: dict[str, float]) -> bool:
+    """The search's judge, by LAPACK: every corner of the relative box of the free gains x
+    (the q box's corners and its centre)."""
+    g, q = _judged_rows(spec, np.array([gains[n] for n in NAMES]), rel)
     shift, res = _margins_np(_ideal_poles(spec.uncertainty.model, g, q, spec.b), spec.desired)
     return bool(np.all(shift < spec.radius) and np.all(res < spec.gamma))
 
@@ -834,12 +840,7 @@ def _flown_judged(spec: DesignSpec, centre: np.ndarray, rel: dict[str, float]) -
     nominal vehicle and the four joint corners of b = l / I and the lag, over every corner of
     the relative gain box x (the q corners and centre), radius and gamma less 2 mrad/s."""
     floor = 2e-3
-    half = np.array([rel.get(n, 0.0) for n in NAMES]) * np.abs(centre)
-    qb = np.array(spec.uncertainty.q_bounds)
-    qs = np.vstack([_corners(qb[:, 0], qb[:, 1]), qb.mean(axis=1)])
-    gs = _corners(centre - half, centre + half)
-    rows_g = np.repeat(gs, len(qs), axis=0)
-    rows_q = np.tile(qs, (len(gs), 1))
+    rows_g, rows_q = _judged_rows(spec, centre, rel)
     i_rel = spec.physical.inertia_rel
     lo, hi = spec.physical.lag_s
     for b, lag in ((1.0, spec.plant.lag_s), (1 / (1 + i_rel), hi), (1 / (1 + i_rel), lo),
