@@ -136,24 +136,36 @@ def test_watchdog_fails_safe_and_holds_level(design_json: Path) -> None:
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
                                          dialect="common")
         try:
-            # until the streamer has armed the vehicle (its HEARTBEAT says so), however long
+            # until the streamer has armed the vehicle (its HEARTBEAT says so) and flown it for
+            # 1 s of the vehicle's time (ATTITUDE time_boot_ms), so that its setpoints reached
+            # the vehicle (the watchdog guards only a vehicle that has had one), however long
             # a busy machine takes to start it
             deadline = time.monotonic() + 60.0
-            armed = False
-            while not armed:
-                assert time.monotonic() < deadline, "the streamer never armed the vehicle"
+            armed_ms: int | None = None
+            now_ms = 0
+            while armed_ms is None or now_ms < armed_ms + 1000:
+                assert time.monotonic() < deadline, "the streamer never armed and flew the vehicle"
                 assert streamer.poll() is None, streamer.stderr.read() if streamer.stderr else ""
                 gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
-                hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-                armed = hb is not None and bool(
-                    hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                m = gcs.recv_match(type=["HEARTBEAT", "ATTITUDE"], blocking=True, timeout=0.2)
+                if m is None:
+                    continue
+                if m.get_type() == "ATTITUDE":
+                    now_ms = m.time_boot_ms
+                elif armed_ms is None and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                    armed_ms = now_ms
             streamer.kill()  # the streamer dies mid-flight: setpoints stop
             streamer.communicate(timeout=5)
             # kick the vehicle off level so "holds level" means something
             gcs.mav.command_long_send(1, 1, 31010, 0, 0.2, -0.1, 0, 0, 0, 0, 0)
-            texts, atts = [], []
-            deadline = time.monotonic() + 4.0
-            while time.monotonic() < deadline:
+            # until the failsafe and the reset are announced and 4 s of the vehicle's time have
+            # passed since the first ATTITUDE after both; the last of those 4 s is judged
+            texts: list[str] = []
+            atts: list[tuple[int, float, float]] = []
+            failsafe_ms: int | None = None
+            deadline = time.monotonic() + 60.0
+            while failsafe_ms is None or not atts or atts[-1][0] < failsafe_ms + 4000:
+                assert time.monotonic() < deadline, f"no failsafe + reset or 4 s: {texts}"
                 gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
                 m = gcs.recv_match(type=["STATUSTEXT", "ATTITUDE"], blocking=True, timeout=0.2)
                 if m is None:
@@ -161,11 +173,15 @@ def test_watchdog_fails_safe_and_holds_level(design_json: Path) -> None:
                 if m.get_type() == "STATUSTEXT":
                     texts.append(m.text)
                 else:
-                    atts.append((time.monotonic(), m.roll, m.pitch))
+                    if failsafe_ms is None and any("failsafe" in t for t in texts) and any(
+                            t.startswith("reset:") for t in texts):
+                        failsafe_ms = m.time_boot_ms
+                    atts.append((m.time_boot_ms, m.roll, m.pitch))
         finally:
             gcs.close()
     assert any("failsafe" in t for t in texts), texts
-    settled = [a for a in atts if a[0] > deadline - 1.0]
+    assert failsafe_ms is not None
+    settled = [a for a in atts if a[0] >= failsafe_ms + 3000]
     assert settled, "no ATTITUDE after the failsafe"
     assert max(abs(r) for _, r, _ in settled) < 0.02
     assert max(abs(p) for _, _, p in settled) < 0.02
