@@ -1,6 +1,11 @@
 """Campaign throughput: flights per minute, cold and warm workers side by side.
 
-Usage: ``.venv/bin/python benchmarks/campaign.py [--flights 12] [--design out/design.json]``
+Usage: ``.venv/bin/python benchmarks/campaign.py [--flights 48] [--design out/design.json]``
+
+48 flights by default: a campaign long enough that starting the workers and checking the
+last flight alone are not most of it (12 warm flights on 2 cores take about 8 s, of which
+about 2 s are the start-up and the last check). Each run also prints the seconds until its
+first result and the flights a minute after it, so any campaign's length can be judged.
 
 Flies the same seeded flights (10 s, recorded, pole-checked) four times, each into a fresh
 directory:
@@ -52,17 +57,23 @@ def _cpu_s() -> float:
 
 
 def _fly(client: object, cfg: CampaignConfig, design: Path, out: Path
-         ) -> tuple[float, int, float]:
-    """Wall s, flights checked, CPU s of the campaign (every process it started)."""
-    t0, c0 = time.perf_counter(), _cpu_s()
+         ) -> tuple[float, int, float, float, float]:
+    """Wall s, flights checked, CPU s of the campaign (every process it started), and from
+    the times its result rows were written: s until the first, flights a minute after it."""
+    t0, c0, t0_ns = time.perf_counter(), _cpu_s(), time.time_ns()
     _d, _dims, rows = run_campaign(client, cfg, design, out)
     wall = time.perf_counter() - t0
-    return wall, sum(r.get("status") == "ok" for r in rows), _cpu_s() - c0
+    done_s = sorted((p.stat().st_mtime_ns - t0_ns) / 1e9
+                    for p in (out / "flights").glob("flight_????.json"))
+    after = (60 * (len(done_s) - 1) / (done_s[-1] - done_s[0])
+             if len(done_s) > 1 and done_s[-1] > done_s[0] else float("nan"))
+    return (wall, sum(r.get("status") == "ok" for r in rows), _cpu_s() - c0,
+            done_s[0] if done_s else float("nan"), after)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--flights", type=int, default=12)
+    ap.add_argument("--flights", type=int, default=48)
     ap.add_argument("--design", help="design.json (default: the default design, made here)")
     ap.add_argument("--vary", default="ixx=10%,iyy=10%,izz=10%")
     args = ap.parse_args()
@@ -71,7 +82,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         design = _design(args.design, tmp)
-        results: dict[str, tuple[float, int, float]] = {}
+        results: dict[str, tuple[float, int, float, float, float]] = {}
         for warm in (False, True):
             cfg = CampaignConfig(args.flights, args.vary, seed=1, warm=warm)
             kind = "warm" if warm else "cold"
@@ -99,12 +110,17 @@ def main() -> int:
                      f"(1 / 5 min) on {os.cpu_count()} CPUs\n")
     ncpu = os.cpu_count() or 1
     sys.stdout.write(f"{'run':<24}{'wall (s)':>10}{'flights/min':>13}{'s/flight':>10}"
-                     f"{'checked':>9}{'CPU s/flight':>14}{'CPU-bound /min':>16}\n")
-    for name, (wall, ok, cpu) in results.items():
+                     f"{'checked':>9}{'CPU s/flight':>14}{'CPU-bound /min':>16}"
+                     f"{'1st row (s)':>13}{'/min after':>12}\n")
+    for name, (wall, ok, cpu, first_s, after) in results.items():
         sys.stdout.write(f"{name:<24}{wall:>10.2f}{60 * n / wall:>13.1f}{wall / n:>10.2f}"
-                         f"{ok:>9}{cpu / n:>14.2f}{60 * ncpu * n / cpu:>16.0f}\n")
+                         f"{ok:>9}{cpu / n:>14.2f}{60 * ncpu * n / cpu:>16.0f}"
+                         f"{first_s:>13.2f}{after:>12.1f}\n")
     sys.stdout.write(f"(CPU s/flight: user + system time of every process the campaign ran; "
-                     f"CPU-bound /min: {ncpu} idle CPUs' worth of flights a minute at that cost)\n")
+                     f"CPU-bound /min: {ncpu} idle CPUs' worth of flights a minute at that cost; "
+                     "1st row: s until the first flight's result was written, start-up "
+                     "included; /min after: the flights a minute from then to the last "
+                     "result)\n")
     for where in ("plain loop", "Dask, 2 workers"):
         cold, warm = results[f"{where}, cold"][0], results[f"{where}, warm"][0]
         sys.stdout.write(f"{where}: warm vs cold {cold / warm:.2f}x\n")

@@ -1,13 +1,14 @@
 """A warm campaign flight's recording and check, in a child process started before the flight.
 
 One child per warm worker, started with it and kept: its imports (pymavlink, mcap, scipy,
-the pole check: about 1-2 s) are paid once. For each flight the streamer sends, on the
-child's stdin, the recorder pipe of :mod:`sitl_bridge.recorder_proc` opened by a START
-record that also names the flight, and closed by a :data:`KIND_END` record; the child writes
-the MCAP as ``sitl-bridge fly --record`` does. If the flight was flown to its end the child
-then pole-checks the file and writes the flight's result row (``flights/<stem>.json``,
-atomically, last), while the streamer flies the next flight into the pipe. A flight that was
-not flown leaves its MCAP as far as it got and no row: whoever started it reports it.
+the pole check: about 0.7 s) are paid once, while the worker starts its vehicle. For each
+flight the streamer sends, on the child's stdin, the recorder pipe of
+:mod:`sitl_bridge.recorder_proc` opened by a START record that also names the flight, and
+closed by a :data:`KIND_END` record; the child writes the MCAP as ``sitl-bridge fly
+--record`` does. If the flight was flown to its end the child then pole-checks the file and
+writes the flight's result row (``flights/<stem>.json``, atomically, last), while the
+streamer flies the next flight into the pipe. A flight that was not flown leaves its MCAP as
+far as it got and no row: whoever started it reports it.
 
 Run by :mod:`sitl_bridge.campaign_warm` as ``python -m sitl_bridge.campaign_post``.
 """
@@ -25,10 +26,8 @@ from typing import IO, Any
 
 from mavquad.design import design_from_dict
 
-# imported while the previous flight flies (this child is started ahead of its flight)
 from .campaign import FlightPlan, _add_check, _add_theory, _base_row, _write_json_atomically
 from .link import mavlink
-from .logcheck import LogError, check_flight, read_log
 from .record import Recorder
 from .recorder_proc import _HEADER, KIND_START, RecordForwarder, _read_exact, _record
 from .vary import airframe_for
@@ -61,6 +60,8 @@ def _copy_until_end(src: IO[bytes], rec: Recorder, parser: Any) -> dict[str, Any
 def check_and_write_row(job: dict[str, Any], mcap: Path, wall_s: float) -> dict[str, Any]:
     """The result row of a flown flight: plan, theory, the pole check of ``mcap``; written
     to ``job['row']`` atomically."""
+    from .logcheck import LogError, check_flight, read_log
+
     design = design_from_dict(json.loads(Path(job["design_path"]).read_text()),
                               source=job["design_path"])
     plan = FlightPlan(int(job["index"]), dict(job["point"]), int(job["seed"]))
@@ -145,12 +146,16 @@ class PostClient(RecordForwarder):
         self._pipe.flush()
         self._last_flush = time.monotonic()
 
-    def close(self) -> None:
-        """End the pipe and stop the child."""
+    def end(self) -> None:
+        """End the pipe: the child finishes what it holds and exits (not waited for)."""
         try:
             self._pipe.close()
         except (BrokenPipeError, OSError):
             pass
+
+    def close(self) -> None:
+        """End the pipe and wait for the child to exit."""
+        self.end()
         try:
             self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
@@ -160,7 +165,12 @@ class PostClient(RecordForwarder):
 
 def main() -> int:
     """Child entry point: flights one after another on stdin, a line per flight on stdout
-    (``{"index": N, "rc": 0}`` once its row is written, rc 2 when it was not flown)."""
+    (``{"index": N, "rc": 0}`` once its row is written, rc 2 when it was not flown).
+
+    Its imports come first, while the streamer starts the vehicle (the streamer, which
+    imports this module for :class:`PostClient`, does not pay for them)."""
+    from . import logcheck  # noqa: F401 - the check's imports, paid before the first flight
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the streamer decides when a flight ends
     src = sys.stdin.buffer
     while True:

@@ -315,6 +315,7 @@ def serve(design_path: str, cpu: int | None) -> int:
     from .errors import LinkError, LinkTimeout, RecordingError, VehicleRefused
     from .fly import fly
     from .link import open_link
+    from .recorder_proc import _away_from_us
 
     signal.signal(signal.SIGTERM, lambda *_a: sys.exit(0))
     out_lock = threading.Lock()
@@ -326,11 +327,18 @@ def serve(design_path: str, cpu: int | None) -> int:
     toml.write_text(_toml(design.airframe))
     port_file.unlink(missing_ok=True)
     pin = ["--cpu", str(cpu)] if cpu is not None else []
+
+    def checked(msg: dict[str, Any]) -> None:
+        _emit(out_lock, {"kind": "checked", "index": int(msg["index"]), "rc": msg["rc"]})
+
+    # the recording child first: its imports (~0.7 s) overlap the vehicle's start-up, not
+    # the first flight (it is moved off this process's CPU once that is known)
+    posts: list[PostClient] = [PostClient(False, checked)]
     sim = subprocess.Popen([sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
                             "udpin:127.0.0.1:0", "--port-file", str(port_file), "--lockstep",
                             "--airframe", str(toml), *pin],
                            stdout=subprocess.DEVNULL, stderr=sys.stderr)
-    posts: list[Any] = []
+    post = posts[0]
     try:
         deadline = time.monotonic() + _START_TIMEOUT_S
         while True:
@@ -344,14 +352,9 @@ def serve(design_path: str, cpu: int | None) -> int:
         mine = cpu if cpu is not None else _lockstep_cpu(port)
         if mine is not None:
             os.sched_setaffinity(0, {mine})
+            _away_from_us(post.proc.pid)
         link = open_link(f"udpout:127.0.0.1:{port}")
         info = identify(link, 10.0)
-
-        def checked(msg: dict[str, Any]) -> None:
-            _emit(out_lock, {"kind": "checked", "index": int(msg["index"]), "rc": msg["rc"]})
-
-        post = PostClient(mine is not None, checked)  # imports while the first job comes
-        posts.append(post)
         _emit(out_lock, {"kind": "ready", "index": -1, "port": port})
         for line in sys.stdin:
             job = json.loads(line)
@@ -391,6 +394,8 @@ def serve(design_path: str, cpu: int | None) -> int:
     finally:
         if sim.poll() is None:  # first: whoever stops us may not wait for the recordings
             sim.terminate()
+        for pc in posts:  # the recording children end with the vehicle, not after it
+            pc.end()
         try:
             sim.wait(timeout=5)
         except subprocess.TimeoutExpired:

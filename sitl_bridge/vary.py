@@ -36,7 +36,6 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.stats import qmc
 
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
@@ -201,7 +200,6 @@ def sample(dims: list[Dimension], n: int, seed: int, sampler: str = "lhs"
     """``n`` points of the box ``dims``, seeded: a scrambled Latin hypercube or Sobol.
 
     >>> from mavquad.airframe import Airframe
-from mavquad.design import LoadedDesign
     >>> d = parse_spec("ixx=10%,loss=0:0.1", Airframe.paper())
     >>> pts = sample(d, 4, seed=1)
     >>> pts == sample(d, 4, seed=1), len(pts), sorted(pts[0])
@@ -211,6 +209,8 @@ from mavquad.design import LoadedDesign
         raise VaryError(f"--flights {n}: must be positive")
     if not dims:
         return [{} for _ in range(n)]
+    from scipy.stats import qmc  # here: 0.5 s of imports a warm worker's streamer never needs
+
     if sampler == "lhs":
         unit = qmc.LatinHypercube(d=len(dims), seed=seed).random(n)
     elif sampler == "sobol":

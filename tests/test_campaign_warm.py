@@ -55,3 +55,20 @@ def test_tenth_warm_flight_is_a_fresh_workers_first(design_json: Path, tmp_path:
     ninth = _flight(dirs["warm"] / "flights" / "flight_0008.mcap", cfg.duration_s)
     assert ninth != tenth  # another sample, another seed: another flight
     assert first["rightmost_re"] == rows[9]["rightmost_re"]  # and the same check
+
+
+def test_the_warm_streamer_does_not_import_what_only_its_children_need() -> None:
+    """The streamer starts its vehicle and its recording child before anything heavy: the
+    pole check (scipy's optimiser) is the child's to import, the campaign sampler (scipy.stats,
+    0.5 s) the client's."""
+    import subprocess
+    import sys
+
+    # the streamer's modules and what serve() imports itself
+    probe = ("import sys, sitl_bridge.campaign_warm, sitl_bridge.campaign_post, "
+             "sitl_bridge.cli, sitl_bridge.client, sitl_bridge.fly, sitl_bridge.link; "
+             "print(sorted(m for m in ('scipy.stats', 'scipy.optimize', "
+             "'sitl_bridge.logcheck') if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert run.stdout.strip() == "[]"
