@@ -3,7 +3,7 @@
 Usage: ``.venv/bin/python benchmarks/campaign.py [--flights 48] [--design out/design.json]``
 
 48 flights by default: a campaign long enough that starting the workers and checking the
-last flight alone are not most of it (12 warm flights on 2 cores take about 8 s, of which
+last flight alone are not most of it (12 warm flights on 2 cores take about 7 s, of which
 about 2 s are the start-up and the last check). Each run also prints the seconds until its
 first result and the flights a minute after it, so any campaign's length can be judged.
 
