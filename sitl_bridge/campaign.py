@@ -311,7 +311,7 @@ def _run_processes(plan: FlightPlan, cfg: CampaignConfig, design_path: Path, tom
     # between workers)
     sim_args = ["sim", "--listen", "udpin:127.0.0.1:0", "--port-file", str(files["sim.port"]),
                 "--lockstep", "--airframe", str(toml), "--seed", str(plan.seed), "--stats",
-                str(files["stats.json"])]
+                str(files["stats.json"]), "--exit-with-parent"]
     noise = plan.point.get("noise")
     if noise is not None:
         from .params import definitions
@@ -333,7 +333,7 @@ def _run_processes(plan: FlightPlan, cfg: CampaignConfig, design_path: Path, tom
                 relay = _start(_bridge(
                     "relay", "--listen", "udpin:127.0.0.1:0", "--port-file",
                     str(files["relay.port"]), "--to", f"127.0.0.1:{vport}", "--loss",
-                    repr(loss), "--seed", str(plan.seed)), relay_log)
+                    repr(loss), "--seed", str(plan.seed), "--exit-with-parent"), relay_log)
             port = _read_port(files["relay.port"], relay, files["relay.log"])
         init = ",".join(repr(v) for v in cfg.init_rad)
         with open(files["fly.log"], "wb") as fly_log:

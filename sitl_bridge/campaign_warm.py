@@ -336,7 +336,7 @@ def serve(design_path: str, cpu: int | None) -> int:
     posts: list[PostClient] = [PostClient(False, checked)]
     sim = subprocess.Popen([sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
                             "udpin:127.0.0.1:0", "--port-file", str(port_file), "--lockstep",
-                            "--airframe", str(toml), *pin],
+                            "--airframe", str(toml), "--exit-with-parent", *pin],
                            stdout=subprocess.DEVNULL, stderr=sys.stderr)
     post = posts[0]
     try:

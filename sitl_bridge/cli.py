@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 from . import __version__
 from .cli_common import (
+    _EXIT_WITH_PARENT_HELP,
     _SIGNING_HELP,
     CPU_ANY,
     DEFAULT_RETRIES,
@@ -83,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: accept what the flavor's real stack accepts)")
     s.add_argument("--cpu", type=_cpu_arg, help="pin to this CPU, or 'any' (default in "
                    "lockstep: the CPU the streamer picks too, from the port: both on one core)")
+    s.add_argument("--exit-with-parent", action="store_true", help=_EXIT_WITH_PARENT_HELP)
     s.set_defaults(func=_cmd_sim)
     f = sub.add_parser("fly", help="fly a design against a MAVLink vehicle")
     f.add_argument("--design", required=True)
@@ -181,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--port-file", help="write the port bound by --listen here")
     rl.add_argument("--fuzz-after", type=float, default=0.0,
                     help="start injecting this many s after the first client datagram")
+    rl.add_argument("--exit-with-parent", action="store_true", help=_EXIT_WITH_PARENT_HELP)
     rl.set_defaults(func=_cmd_relay)
     fz = sub.add_parser("fuzz", help="throw seeded hostile MAVLink frames at a vehicle")
     fz.add_argument("--connect", default="udpout:127.0.0.1:14560", help="the vehicle")

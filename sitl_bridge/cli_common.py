@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import threading
+import time
 from typing import Any
 
 from .errors import LinkError
@@ -35,6 +37,27 @@ class _Stop:
 
     def __call__(self) -> bool:
         return self.flag
+
+
+#: How often ``--exit-with-parent`` looks at the parent, s.
+PARENT_POLL_S = 0.5
+_EXIT_WITH_PARENT_HELP = ("stop, as on SIGTERM, once the process that started this one has "
+                          "exited (for processes a script starts: a killed script leaves none "
+                          "behind)")
+
+
+def _exit_with_parent(poll_s: float = PARENT_POLL_S) -> None:
+    """Send this process SIGTERM once its parent has exited (it is then given another parent:
+    its parent process id changes), looked at every ``poll_s`` s by a daemon thread. Call it
+    after the SIGTERM handler is installed (:class:`_Stop`), so the stop is the clean one."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _pin(cpu: int | None) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 from . import api
 from .cli_common import (
     EXIT_OK,
+    _exit_with_parent,
     _key,
     _parse_init,
     _place,
@@ -79,6 +80,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                 lk.close()
             raise LinkError(f"--param {text!r}: {why}")
     stop = _Stop()
+    if args.exit_with_parent:
+        _exit_with_parent()
     if args.port_file:  # written last: bound, configured and stopping cleanly on SIGTERM
         _write_port(args.port_file, bound)
     print(f"sitl-bridge sim: {args.flavor} quadrotor on {', '.join([args.listen, *args.gcs])} "
@@ -189,6 +192,8 @@ def _cmd_relay(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise LinkError(f"{args.listen}: {exc.strerror}") from None
     stop = _Stop()
+    if args.exit_with_parent:
+        _exit_with_parent()
     if args.port_file:  # written once SIGTERM stops the relay cleanly
         _write_port(args.port_file, relay.front.getsockname()[1])
     print(f"sitl-bridge relay: {args.listen} -> {args.to}, loss {imp.loss:g}, delay "

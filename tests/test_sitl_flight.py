@@ -206,6 +206,70 @@ def test_sim_stops_cleanly_on_sigterm() -> None:
     assert "simulated" in sim.stdout
 
 
+#: A script that starts two vehicles, one with ``--exit-with-parent`` and one without (the
+#: control), and a relay in front of the first with it, writes their pids, and waits.
+_PARENT = """
+import subprocess, sys, time
+from pathlib import Path
+d = Path(sys.argv[1])
+cmd = [sys.executable, "-m", "sitl_bridge.cli"]
+def start(name, *args):
+    p = subprocess.Popen([*cmd, *args, "--listen", "udpin:127.0.0.1:0", "--port-file",
+                          str(d / (name + ".port"))], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    while not (d / (name + ".port")).exists():
+        assert p.poll() is None, name
+        time.sleep(0.01)
+    return p
+sim = start("sim", "sim", "--lockstep", "--stats", str(d / "stats.json"), "--exit-with-parent")
+port = int((d / "sim.port").read_text())
+relay = start("relay", "relay", "--to", f"127.0.0.1:{port}", "--exit-with-parent")
+control = start("control", "sim", "--lockstep")
+(d / "pids").write_text(f"{sim.pid} {relay.pid} {control.pid}")
+time.sleep(600)
+"""
+
+
+def _running(pid: int) -> bool:
+    """The process exists and has not exited (an orphan nobody reaped is a zombie: exited)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_exit_with_parent_leaves_nothing_behind_a_killed_script(tmp_path: Path) -> None:
+    import os
+    import signal
+    import sys
+
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, str(tmp_path)])
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "pids").exists():
+            assert parent.poll() is None, "the script exited early"
+            assert time.monotonic() < deadline, "the script did not start its processes"
+            time.sleep(0.05)
+        pids = [int(v) for v in (tmp_path / "pids").read_text().split()]
+        parent.send_signal(signal.SIGKILL)  # no clean-up of its own
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while _running(pids[0]) or _running(pids[1]):
+            assert time.monotonic() < deadline, "a process with --exit-with-parent outlived it"
+            time.sleep(0.1)
+        assert (tmp_path / "stats.json").exists()  # the vehicle stopped cleanly (as on SIGTERM)
+        assert _running(pids[2])  # without the option a vehicle outlives its parent
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        for pid in pids:
+            if _running(pid):
+                os.kill(pid, signal.SIGTERM)
+
+
 def _until_armed(port: int, streamer: subprocess.Popen[str], timeout_s: float = 60.0) -> None:
     """Until the vehicle on ``port`` says (HEARTBEAT) that the streamer armed it."""
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
