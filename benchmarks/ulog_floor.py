@@ -11,7 +11,8 @@ multiple of pyulog's parse of the same file:
   encoding, already made): zstd level 1 as the import writes, lz4, and uncompressed;
 * the import's JSON encoding alone (pyulog's columns to one JSON document per sample).
 
-Best of ``--repeat`` runs in CPU time (``time.process_time``), each part in turn.
+Best of ``--repeat`` runs in CPU time (``time.process_time``), each part in turn (the timing
+of ``benchmarks/logs.py``).
 
 Run:  .venv/bin/python benchmarks/ulog_floor.py [--ulog FILE.ulg] [--repeat 7]
 """
@@ -21,24 +22,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from logs import _best_of  # benchmarks/logs.py, beside this script: the same timing
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared" / "logs"
-
-
-def _best_of(fns: list[Callable[[], object]], repeat: int) -> list[float]:
-    """Best CPU time of each of ``fns``, s, called in turn ``repeat`` times."""
-    best = [float("inf")] * len(fns)
-    for _ in range(repeat):
-        for i, fn in enumerate(fns):
-            t0 = time.process_time()
-            fn()
-            best[i] = min(best[i], time.process_time() - t0)
-    return best
 
 
 def _parse(path: Path) -> Any:
