@@ -1,5 +1,5 @@
 """What the upload checks before it sends anything: values inside the stack's documented
-ranges, and gains that fly the design (inside its certified box, stabilising).
+ranges, and gains that fly a certified design (inside its certified box, stabilising).
 
 The real stacks check neither (PARAM_SET enforces no range on PX4 v1.17.0 nor on ArduPilot
 4.7.0-dev), so these checks are the guard.
@@ -43,17 +43,24 @@ def check_against_design(params: dict[str, float], design: LoadedDesign, flavor:
                          ) -> list[str]:
     """Why a parameter set does not fly the design (empty when it does).
 
-    The set is mapped back to K; each gain must lie in the certified box (to float32
-    rounding), and K must stabilise the nominal model (7)-(8).
+    The design's certificate must have passed (a design document records a failed one: its
+    box is then certified for nothing); the set is mapped back to K; each gain must lie in
+    the design's box (to float32 rounding), and K must stabilise the nominal model (7)-(8).
     """
     k = params_to_k(params, design.airframe, flavor)
     problems = []
+    cert = design.doc.get("certificate")
+    failed = isinstance(cert, dict) and cert.get("passed") is False
+    if isinstance(cert, dict) and failed:
+        problems.append(f"the design's certificate FAILED ({cert.get('reason') or 'no reason'}"
+                        "): no gains of it are guaranteed to keep its promise")
+    box = "the design's box (not certified)" if failed else "the certified box"
     for name in design.structure.names:
         g = float(k[design.structure.position(name)])
         lo, hi = design.box[name]
         tol = 1e-6 * max(abs(lo), abs(hi))
         if not lo - tol <= g <= hi + tol:
-            problems.append(f"{name} = {g:.6g} is outside the certified box [{lo:.6g}, {hi:.6g}]")
+            problems.append(f"{name} = {g:.6g} is outside {box} [{lo:.6g}, {hi:.6g}]")
     acl = nominal_a() - input_matrix(design.airframe.b()) @ k
     worst = float(np.max(np.linalg.eigvals(acl).real))
     if worst >= 0:

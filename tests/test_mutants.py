@@ -164,6 +164,31 @@ def test_upload_guard_sees_rate_k(loaded_design) -> None:  # type: ignore[no-unt
     assert check_against_design(compensated, loaded_design, "px4") == []
 
 
+def test_upload_guard_refuses_a_failed_certificate(loaded_design) -> None:  # type: ignore[no-untyped-def]
+    """A design document records a failed certificate (``mavquad design`` writes it, exit 1):
+    its exact gains, inside its box, are still refused, first for the certificate, and the
+    box is not called certified."""
+    import copy
+
+    from mavquad.design import design_from_dict
+
+    params = k_to_params(loaded_design.k, AF, "px4")
+    doc = copy.deepcopy(loaded_design.doc)
+    doc["certificate"]["passed"] = False
+    doc["certificate"]["reason"] = "the disks tightened by the margin are empty"
+    failed = design_from_dict(doc)
+    assert check_against_design(params, failed, "px4") == [
+        "the design's certificate FAILED (the disks tightened by the margin are empty): no "
+        "gains of it are guaranteed to keep its promise"]
+    doubled = dict(params)
+    for _, prefix in AXIS_NAMES["px4"]:
+        doubled[prefix + "K"] = 2.0
+    problems = check_against_design(doubled, failed, "px4")
+    assert problems[0].startswith("the design's certificate FAILED")
+    assert len([p for p in problems if "outside the design's box (not certified)" in p]) == 6
+    assert not [p for p in problems if "certified box" in p]
+
+
 # -- a retention spec where gamma, not the radius, binds -----------------------------------
 #: Roll retained at -2 +- 2i within 1.5 rad/s; pitch (-3.2 +- 8i) and yaw (-8 +- 1i) are
 #: residues, gamma -3: widening the box slows the pitch pair, whose real part is

@@ -138,6 +138,37 @@ def test_outside_the_box_is_refused_before_sending(exported: Path, design_json: 
     assert "0 parameters set (0 refused)" in sim.stdout  # no PARAM_SET reached the vehicle
 
 
+def test_a_design_whose_certificate_failed_is_not_uploaded_without_force(
+        design_json: Path, tmp_path: Path) -> None:
+    """`mavquad design` writes a document whose certificate failed (and exits 1): its export
+    says so, and an upload against it sends nothing unless forced, as for gains outside a
+    certified box."""
+    doc = json.loads(design_json.read_text())
+    doc["certificate"]["passed"] = False
+    doc["certificate"]["reason"] = "no box can be certified for these poles on this plant"
+    failed = tmp_path / "failed.json"
+    failed.write_text(json.dumps(doc))
+    params = tmp_path / "failed.params"
+    ex = bridge("params", "export", str(failed), "-o", str(params))
+    assert ex.returncode == 0, ex.stderr
+    assert ex.stderr.startswith(
+        f"sitl-bridge params export: warning: {failed}: the design's certificate FAILED (no box "
+        "can be certified for these poles on this plant): these gains are not guaranteed")
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        args = ("params", "upload", str(params), "--connect", f"udpout:127.0.0.1:{port}",
+                "--design", str(failed))
+        refused = bridge(*args)
+        forced = bridge(*args, "--force")
+    assert refused.returncode == 5, refused.stdout + refused.stderr
+    assert ("refused before sending anything: the design's certificate FAILED (no box can be "
+            "certified for these poles on this plant)") in refused.stdout
+    assert forced.returncode == 0, forced.stdout + forced.stderr
+    assert "warning (--force): the design's certificate FAILED" in forced.stderr
+    assert "18 parameters set and verified" in forced.stdout
+    assert "18 parameters set (0 refused)" in sim.stdout  # the forced upload's, only
+
+
 def test_download(tmp_path: Path) -> None:
     port = free_udp_port()
     with running_sim(port, "--flavor", "ardupilot"):
