@@ -17,16 +17,16 @@ def _cmd_params(args: argparse.Namespace) -> int:
 
 def _params_export(args: argparse.Namespace) -> int:
     from .paramfile import format_of
+    from .paramguard import failed_certificate
 
     design = api.load_design(args.design)
     format_of(args.output)
     ex = api_params.export_params(design, args.flavor)
-    cert = design.doc.get("certificate")
-    if isinstance(cert, dict) and cert.get("passed") is False:
+    why = failed_certificate(design)
+    if why is not None:
         print(f"sitl-bridge params export: warning: {args.design}: the design's certificate "
-              f"FAILED ({cert.get('reason') or 'no reason'}): these gains are not guaranteed "
-              "to keep its promise (an upload with --design refuses them without --force)",
-              file=sys.stderr)
+              f"FAILED ({why}): these gains are not guaranteed to keep its promise (an upload "
+              "with --design refuses them without --force)", file=sys.stderr)
     for issue in ex.issues:
         print(f"sitl-bridge params export: {'error' if args.strict else 'warning'}: {issue}",
               file=sys.stderr)

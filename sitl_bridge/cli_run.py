@@ -114,7 +114,14 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
+    from .paramguard import failed_certificate
+
     design = api.load_design(args.design)
+    why = failed_certificate(design)
+    if why is not None:
+        print(f"sitl-bridge fly: warning: {args.design}: the design's certificate FAILED "
+              f"({why}): the flight shows what these gains do, not a certified design",
+              file=sys.stderr, flush=True)
     init = _parse_init(args.init)
     if not (0 < args.rate_hz <= 2000):
         raise LinkError(f"--rate-hz {args.rate_hz} is outside (0, 2000]")

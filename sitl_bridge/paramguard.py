@@ -15,7 +15,17 @@ from mavquad.model import input_matrix, nominal_a
 from .gains import params_to_k
 from .params import SIM_PREFIX, Flavor, definitions
 
-__all__ = ["check_against_design", "range_problems"]
+__all__ = ["check_against_design", "failed_certificate", "range_problems"]
+
+
+def failed_certificate(design: LoadedDesign) -> str | None:
+    """Why the design's certificate failed (``mavquad design`` writes such a document, with
+    exit 1, and its box is certified for nothing), or None when it passed or the document
+    records none."""
+    cert = design.doc.get("certificate")
+    if isinstance(cert, dict) and cert.get("passed") is False:
+        return str(cert.get("reason") or "no reason recorded")
+    return None
 
 
 def range_problems(values: dict[str, float], flavor: Flavor) -> list[str]:
@@ -49,12 +59,11 @@ def check_against_design(params: dict[str, float], design: LoadedDesign, flavor:
     """
     k = params_to_k(params, design.airframe, flavor)
     problems = []
-    cert = design.doc.get("certificate")
-    failed = isinstance(cert, dict) and cert.get("passed") is False
-    if isinstance(cert, dict) and failed:
-        problems.append(f"the design's certificate FAILED ({cert.get('reason') or 'no reason'}"
-                        "): no gains of it are guaranteed to keep its promise")
-    box = "the design's box (not certified)" if failed else "the certified box"
+    why = failed_certificate(design)
+    if why is not None:
+        problems.append(f"the design's certificate FAILED ({why}): no gains of it are "
+                        "guaranteed to keep its promise")
+    box = "the certified box" if why is None else "the design's box (not certified)"
     for name in design.structure.names:
         g = float(k[design.structure.position(name)])
         lo, hi = design.box[name]

@@ -198,6 +198,25 @@ def test_fly_without_vehicle_exits_3(design_json: Path) -> None:
     assert "Traceback" not in out.stderr
 
 
+def test_fly_says_when_the_design_was_not_certified(design_json: Path, tmp_path: Path) -> None:
+    """A document whose certificate failed flies (a simulation may show what such gains do),
+    but the first line says so; here against no vehicle, so the flight itself ends at once."""
+    doc = json.loads(design_json.read_text())
+    doc["certificate"]["passed"] = False
+    doc["certificate"]["reason"] = "the disks tightened by the margin are empty"
+    failed = tmp_path / "failed.json"
+    failed.write_text(json.dumps(doc))
+    out = fly(free_udp_port(), failed, "--heartbeat-timeout", "0.5")
+    assert out.returncode == 3
+    assert out.stderr.splitlines()[0] == (
+        f"sitl-bridge fly: warning: {failed}: the design's certificate FAILED (the disks "
+        "tightened by the margin are empty): the flight shows what these gains do, not a "
+        "certified design")
+    passed = fly(free_udp_port(), design_json, "--heartbeat-timeout", "0.5")
+    assert passed.returncode == 3
+    assert "certificate" not in passed.stderr
+
+
 def test_sim_stops_cleanly_on_sigterm() -> None:
     port = free_udp_port()
     with running_sim(port) as sim:
