@@ -131,9 +131,9 @@ def upload_params(vehicle: Connection | str, params: ParamFile | ParamExport | s
     ``sitl-bridge params upload``.
 
     Nothing is sent before the rollback copy is saved and every check passed (finite values,
-    documented ranges unless ``allow_out_of_range``, names on the vehicle's list, gains in
-    the design's certified box unless ``force``). Each value is set and re-read; on any
-    failure the old values are restored.
+    documented ranges unless ``allow_out_of_range``, names on the vehicle's list, a design
+    whose certificate passed and gains in its certified box unless ``force``). Each value is
+    set and re-read; on any failure the old values are restored.
 
     Parameters
     ----------
@@ -142,9 +142,11 @@ def upload_params(vehicle: Connection | str, params: ParamFile | ParamExport | s
     params : ParamFile or ParamExport or str or pathlib.Path
         The values, or a ``.params`` / ``.parm`` file.
     design : LoadedDesign or str or pathlib.Path, optional
-        The design the values fly; without it (or outside its box) only ``force`` uploads.
+        The design the values fly; without it (or outside its box, or with a failed
+        certificate) only ``force`` uploads.
     force : bool
-        Upload without a design or outside its certified box.
+        Upload without a design, outside its certified box, or for a design whose
+        certificate failed.
     allow_out_of_range : bool
         Upload values outside the stack's documented ranges.
     rollback_path : str or pathlib.Path, optional
