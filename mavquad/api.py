@@ -20,10 +20,9 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .airframe import Airframe
-from .audit import Claim, run_audit
 from .design import (
     DesignResult,
     LoadedDesign,
@@ -36,6 +35,9 @@ from .design import (
 )
 from .errors import DesignFileError
 from .retention import DesignSpec
+
+if TYPE_CHECKING:
+    from .audit import Claim
 
 __all__ = ["make_design", "save_design", "load_design", "audit_paper", "spread_check", "Spread",
            "write_atomic"]
@@ -158,6 +160,8 @@ def audit_paper(airframe: Airframe | None = None) -> list[Claim]:
     list of Claim
         ``id``, ``where`` (equation or figure), ``holds``, ``detail``, ``computed``.
     """
+    from .audit import run_audit  # here: sympy (0.3 s of imports) is for the audit alone
+
     return run_audit(airframe)
 
 

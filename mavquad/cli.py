@@ -195,9 +195,9 @@ def _cmd_spread(args: argparse.Namespace) -> int:
 
 
 def _cmd_plots(args: argparse.Namespace) -> int:
+    design = _load(args.design)  # first: a bad file is told before 1.5 s of plotting imports
     from .plots import write_figures
 
-    design = _load(args.design)
     for path in write_figures(design, args.out):
         print(f"wrote {path}")
     return EXIT_OK

@@ -16,7 +16,7 @@ import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -25,7 +25,6 @@ from mcap.stream_reader import StreamReader
 
 from mavquad.design import LoadedDesign, design_from_dict
 from mavquad.errors import MavquadError
-from mavquad.flownid import FlownIdentification, identify_flown, regress_gains
 from mavquad.identify import MIN_SNR, Identification, excitation_snr, noise_level, rate_check
 from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant, closed_loop_poles
 from mavquad.verdict import Z_DEFAULT, decide
@@ -33,6 +32,9 @@ from mavquad.verdict import Z_DEFAULT, decide
 from .errors import BridgeError
 from .logreport import format_table, plot_check
 from .record import STATE_FIELDS
+
+if TYPE_CHECKING:
+    from mavquad.flownid import FlownIdentification
 
 __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "segments_of",
            "design_of", "format_table", "plot_check", "predicted_poles"]
@@ -367,6 +369,9 @@ def _empty(dt: float) -> Identification:
 
 def _identify(log: FlightLog, d: LoadedDesign, x: np.ndarray, dt: float, starts: list[int],
               cmd: np.ndarray | None, exc: np.ndarray | None) -> FlownIdentification:
+    # here, not at import: the fit's scipy (0.8 s of imports) is for a log that gets this far
+    from mavquad.flownid import identify_flown, regress_gains
+
     af = d.airframe
     inertia = (af.ixx_kg_m2, af.iyy_kg_m2, af.izz_kg_m2)
     tau0 = af.actuator_tau_s or 0.02

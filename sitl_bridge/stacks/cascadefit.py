@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal
 
 from .stepid import LoopModel
 
@@ -234,6 +233,8 @@ def _rate_row(model: LoopModel, rate_filtered: bool) -> int:
 def _responses(nl: NDArray[np.float64], model: LoopModel, r: NDArray[np.float64], dt: float,
                rate_row: int = 1) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Setpoint response (n, 2) and linear columns (n, 2, m): initial state, d, angle offset."""
+    from scipy import signal  # here, not at import: `log info` and errors need no scipy
+
     g_a, g_r, tau = np.exp(nl[:3])
     a_m, b_v, e_v = cascade_matrices(float(g_a), float(g_r), float(tau), model)
     ns = a_m.shape[0]
@@ -335,6 +336,8 @@ def fit_cascade(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
     ValueError
         Fewer than 100 samples in the window.
     """
+    from scipy import optimize
+
     t = np.asarray(t_s, dtype=float)
     keep = (t >= start_s - lead_s) & (t <= end_s)
     if keep.sum() < 100:

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal
 
 __all__ = ["AxisFit", "fit_axis", "predicted_response", "AXES", "dominant", "LoopModel",
            "loop_polynomials"]
@@ -65,6 +64,8 @@ def fit_axis(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
              sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64], start_s: float,
              end_s: float, lead_s: float = 0.5) -> AxisFit:
     """Fit the window ``[start_s - lead_s, end_s]`` (vehicle time, s; angles in rad)."""
+    from scipy import optimize, signal  # here, not at import: `log info` needs no scipy
+
     grid = np.arange(start_s - lead_s, end_s, 1.0 / FIT_HZ)
     y = _resample(t_s, angle_rad, grid, hold=False)
     r = _resample(sp_t_s, sp_rad, grid, hold=True)
@@ -159,6 +160,8 @@ def predicted_response(sp_t_s: NDArray[np.float64], sp_rad: NDArray[np.float64],
                        ) -> tuple[AxisFit, tuple[complex, ...]]:
     """The design's loop on one axis (with ``model``'s filters) simulated on the setpoints,
     fitted as :func:`fit_axis` fits the flight; also that loop's own poles."""
+    from scipy import signal
+
     grid = np.arange(start_s - lead_s, end_s, 1.0 / FIT_HZ)
     r = _resample(sp_t_s, sp_rad, grid, hold=True)
     num, den = loop_polynomials(k_angle, k_rate, b, tau_s, model)
