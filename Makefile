@@ -41,50 +41,67 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy mavquad sitl_bridge
 
-# Two runs: every test not marked `alone` on two xdist workers (worksteal hands the long tail
-# to an idle worker; WORKERS=3 was 21 s faster on a quiet machine, 237 against 258 s, but under
-# a two-core CPU load it failed timing tests that two workers pass), then the few whose outcome
-# depends on this machine's timing, one at a time. Both always run; the target fails if either did. WORKERS=1 runs the
-# first part in one process too. The second part holds a machine-wide lock (flock, when the
-# machine has it): two `make unit` runs on one machine would otherwise share its timing and
-# PX4 / ArduPilot SITL's fixed ports. Both share one directory
-# (MAVQUAD_TEST_SHARED) where the designs the tests fly are computed once (tests/conftest.py).
-# The tests start many Python processes: where PYTHONDONTWRITEBYTECODE is set (as on
-# this machine) each would compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the
-# run writes their bytecode (to __pycache__/, ignored by git).
+# Two streams at once. The tests whose outcome depends on this machine's timing (marked
+# `alone`: real-time flights; and the `realstack_quick` ones: real PX4 / ArduPilot SITL) run
+# one at a time at normal priority, while every other test runs beside them on $(WORKERS)
+# xdist workers at nice $(BULK_NICE) (worksteal hands the long tail to an idle worker): the
+# kernel gives a nice-0 process about 9 times the CPU share of a nice-10 one, so the timed
+# tests get the CPU when they want it and the bulk fills the cores while they wait on the
+# clock. The timed stream's output is printed when both have ended; the target fails if either
+# did. WORKERS=1 runs the bulk in one process. The timed stream holds a machine-wide lock
+# (flock, when the machine has it): two `make unit` runs on one machine would otherwise share
+# its timing and PX4 / ArduPilot SITL's ports. Both share one directory (MAVQUAD_TEST_SHARED)
+# where the designs the tests fly are computed once (tests/conftest.py). The tests start many
+# Python processes: where PYTHONDONTWRITEBYTECODE is set (as on this machine) each would
+# compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the run writes their bytecode
+# (to __pycache__/, ignored by git).
 WORKERS ?= 2
+BULK_NICE ?= 10
 unit: $(STAMP)
-	@rc=0; shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; unset PYTHONDONTWRITEBYTECODE; \
-	$(BIN)/python -m pytest -n $(WORKERS) --dist worksteal -m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
-	alone=""; command -v flock >/dev/null && alone="flock $${TMPDIR:-/tmp}/mavquad-alone.lock"; \
-	$$alone $(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 || rc=$$?; \
-	rm -rf $$shared; exit $$rc
+	@rc=0; shared=$$(mktemp -d); timed=$$(mktemp); export MAVQUAD_TEST_SHARED=$$shared; \
+	unset PYTHONDONTWRITEBYTECODE; \
+	lock=""; command -v flock >/dev/null && lock="flock $${TMPDIR:-/tmp}/mavquad-alone.lock"; \
+	{ $$lock $(BIN)/python -m pytest -m "alone or realstack_quick" --durations=5 >$$timed 2>&1; } & \
+	timed_pid=$$!; \
+	nice -n $(BULK_NICE) $(BIN)/python -m pytest -n $(WORKERS) --dist worksteal \
+		-m "not alone and not realstack and not realstack_quick" --durations=10 || rc=$$?; \
+	wait $$timed_pid || rc=$$?; \
+	echo "== the timed tests (alone, realstack_quick), run beside at normal priority:"; \
+	cat $$timed; rm -rf $$shared $$timed; exit $$rc
 
 # the real PX4 / ArduPilot SITL flights (#13): 14-25 min, one stack at a time
 realstack: $(STAMP)
 	$(BIN)/python -m pytest -m realstack
 
-# ruff and mypy run beside the parallel part of `make unit` (the cores wait on flights and
-# process start-ups there), their output printed once it ends; the target fails if any did.
+# ruff and mypy run beside `make unit` (the cores wait on flights and process start-ups
+# there), as niced as its bulk, their output printed once it ends; the target fails if any did.
 test: $(STAMP)
 	@rc=0; checks=$$(mktemp); \
-	{ $(MAKE) --no-print-directory lint typecheck >$$checks 2>&1; } & checks_pid=$$!; \
+	{ nice -n $(BULK_NICE) $(MAKE) --no-print-directory lint typecheck >$$checks 2>&1; } & \
+	checks_pid=$$!; \
 	$(MAKE) --no-print-directory unit || rc=$$?; \
 	wait $$checks_pid || rc=$$?; \
 	echo "== make lint typecheck (run beside the tests):"; cat $$checks; rm -f $$checks; exit $$rc
 
 # `make test` while both cores are kept busy by two other processes (what a developer's
-# machine running a SITL and a flight looks like): the suite must pass so too. The hogs are
-# killed when the run ends, however it ends, and each stops by itself after HOG_S s anyway.
+# machine running a SITL and a flight in another terminal looks like): the suite must pass so
+# too. The two busy processes run in a session of their own (setsid, where the machine has it),
+# as another terminal's programs do, so the kernel shares the CPU between their session and
+# this one; `make unit`'s own priorities (BULK_NICE) hold inside this one. They are killed
+# when the run ends, however it ends, and stop by themselves after HOG_S s anyway.
 # LOADED=unit (or any target) runs that instead of `test`.
 HOG_S ?= 3600
 LOADED ?= test
 export HOG := import sys, time; end = time.monotonic() + float(sys.argv[1]); exec("while time.monotonic() < end: pass")
 test-under-load: $(STAMP)
-	@set -e; hogs=""; \
-	trap 'kill $$hogs 2>/dev/null || true' EXIT INT TERM; \
-	for i in 1 2; do $(BIN)/python -c "$$HOG" $(HOG_S) & hogs="$$hogs $$!"; done; \
-	echo "CPU load: 2 busy processes (pids$$hogs) for at most $(HOG_S) s"; \
+	@set -e; pg=$$(mktemp); \
+	trap 'kill -- -$$(cat $$pg) 2>/dev/null || pkill -P $$(cat $$pg) 2>/dev/null || true; rm -f $$pg' \
+		EXIT INT TERM; \
+	s=""; command -v setsid >/dev/null && s=setsid; \
+	$$s sh -c 'echo $$$$ >"$$0"; for i in 1 2; do "$$1" -c "$$HOG" "$$2" & done; wait' \
+		$$pg $(BIN)/python $(HOG_S) & \
+	while [ ! -s $$pg ]; do sleep 0.05; done; \
+	echo "CPU load: 2 busy processes (process group $$(cat $$pg)$${s:+, own session}) for at most $(HOG_S) s"; \
 	$(MAKE) --no-print-directory $(LOADED)
 
 # Mutation testing of the pure core (not part of `make test` nor CI; configured in
