@@ -10,9 +10,9 @@ OUT    ?= out
 
 .PHONY: demo test test-under-load lint typecheck unit realstack bench mutate clean venv
 
+# the venv's own pip is enough to fetch uv; the pip path upgrades it first (1.5 s)
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 
 # Reinstall whenever pyproject.toml changes (the stamp is older than it). With uv (installed
 # into the venv from the package registry when it can be; INSTALLER=pip skips it) the install
@@ -23,9 +23,11 @@ $(STAMP): pyproject.toml | $(BIN)/python
 		echo "$(BIN)/uv pip install --compile-bytecode -e '.[test]'"; \
 		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]' \
 		|| { echo "uv failed: $(BIN)/python -m pip install -e '.[test]'"; \
+		     $(BIN)/python -m pip install --quiet --upgrade pip; \
 		     $(BIN)/python -m pip install --quiet -e '.[test]'; }; \
 	else \
 		echo "$(BIN)/python -m pip install -e '.[test]'"; \
+		$(BIN)/python -m pip install --quiet --upgrade pip; \
 		$(BIN)/python -m pip install --quiet -e '.[test]'; \
 	fi
 	touch $(STAMP)
@@ -48,14 +50,16 @@ typecheck: $(STAMP)
 # kernel gives a nice-0 process about 9 times the CPU share of a nice-10 one, so the timed
 # tests get the CPU when they want it and the bulk fills the cores while they wait on the
 # clock. The timed stream's output is printed when both have ended; the target fails if either
-# did. WORKERS=1 runs the bulk in one process. The timed stream holds a machine-wide lock
+# did. Three workers: the bulk took 205 s against 237 s with two (fresh clones, quiet); its
+# processes wait on the clock and the network a fifth of the time. WORKERS=1 runs the bulk in
+# one process. The timed stream holds a machine-wide lock
 # (flock, when the machine has it): two `make unit` runs on one machine would otherwise share
 # its timing and PX4 / ArduPilot SITL's ports. Both share one directory (MAVQUAD_TEST_SHARED)
 # where the designs the tests fly are computed once (tests/conftest.py). The tests start many
 # Python processes: where PYTHONDONTWRITEBYTECODE is set (as on this machine) each would
 # compile mavquad/ and sitl_bridge/ again (~0.06 s CPU each), so the run writes their bytecode
 # (to __pycache__/, ignored by git).
-WORKERS ?= 2
+WORKERS ?= 3
 BULK_NICE ?= 10
 unit: $(STAMP)
 	@rc=0; shared=$$(mktemp -d); timed=$$(mktemp); export MAVQUAD_TEST_SHARED=$$shared; \
