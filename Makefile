@@ -89,11 +89,12 @@ test: $(STAMP)
 
 # `make test` while both cores are kept busy by two other processes (what a developer's
 # machine running a SITL and a flight in another terminal looks like): the suite must pass so
-# too. The two busy processes run in a session of their own (setsid, where the machine has it),
-# as another terminal's programs do, so the kernel shares the CPU between their session and
-# this one; `make unit`'s own priorities (BULK_NICE) hold inside this one. They are killed
-# when the run ends, however it ends, and stop by themselves after HOG_S s anyway.
-# LOADED=unit (or any target) runs that instead of `test`.
+# too. The two busy processes run in one session of their own (setsid, where the machine has
+# it), as another terminal's programs do, so the kernel shares the CPU between that session and
+# this one (about a core each); `make unit`'s own priorities (BULK_NICE) hold inside this one.
+# (With each busy process in a session of its own this one got a third of the CPU, and a real
+# PX4's heartbeat came 5 s late once.) They are killed when the run ends, however it ends, and
+# stop by themselves after HOG_S s anyway. LOADED=unit (or any target) runs that instead.
 HOG_S ?= 3600
 LOADED ?= test
 export HOG := import sys, time; end = time.monotonic() + float(sys.argv[1]); exec("while time.monotonic() < end: pass")
