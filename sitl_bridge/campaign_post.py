@@ -125,14 +125,13 @@ class PostClient(RecordForwarder):
         self._send(KIND_START, json.dumps({"design": design_doc, "metadata": metadata,
                                            "job": job}).encode())
 
-    def _send(self, kind: int, payload: bytes) -> None:
+    def _send_framed(self, data: bytes, records: int) -> None:
         from .errors import RecordingError
-        from .recorder_proc import _HEADER, _PIPE_FLUSH_S
+        from .recorder_proc import _PIPE_FLUSH_S
 
         try:
-            self._pipe.write(_HEADER.pack(kind, time.time_ns(), len(payload)))
-            self._pipe.write(payload)
-            self.count += 1
+            self._pipe.write(data)
+            self.count += records
             now = time.monotonic()
             if now - self._last_flush >= _PIPE_FLUSH_S:
                 self._pipe.flush()

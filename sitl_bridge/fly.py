@@ -135,17 +135,20 @@ _SEVERITY = {0: "fatal", 1: "fatal", 2: "fatal", 3: "error", 4: "warning", 5: "i
              6: "info", 7: "debug"}
 
 
-def _statustext_event(recorder: Recorder, msg: Any, direction: str) -> None:
-    """Vehicle STATUSTEXT (arming, failsafe, refused parameters) as /events lines."""
-    if direction == "rx" and msg.get_type() == "STATUSTEXT":
-        text = msg.text if isinstance(msg.text, str) else str(msg.text)
-        recorder.event(text.rstrip("\x00"), _SEVERITY.get(int(msg.severity), "info"), "vehicle")
+def _statustext_event(recorder: Recorder, msg: Any) -> None:
+    """A vehicle STATUSTEXT (arming, failsafe, refused parameters) as an /events line."""
+    text = msg.text if isinstance(msg.text, str) else str(msg.text)
+    recorder.event(text.rstrip("\x00"), _SEVERITY.get(int(msg.severity), "info"), "vehicle")
 
 
 def _finite(att: Any) -> bool:
-    """Every field finite and of a size an attitude can have (not a corrupted frame)."""
-    vals = (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
-    return all(math.isfinite(v) and abs(v) < 1e3 for v in vals)
+    """Every field finite and of a size an attitude can have (not a corrupted frame).
+
+    ``-1e3 < v < 1e3`` is ``isfinite(v) and abs(v) < 1e3`` (NaN and inf fail it), written
+    out: this runs for every ATTITUDE."""
+    return (-1e3 < att.roll < 1e3 and -1e3 < att.rollspeed < 1e3 and -1e3 < att.pitch < 1e3
+            and -1e3 < att.pitchspeed < 1e3 and -1e3 < att.yaw < 1e3
+            and -1e3 < att.yawspeed < 1e3)
 
 
 def _state_of(att: Any) -> tuple[float, ...]:
@@ -156,6 +159,19 @@ def _state_of(att: Any) -> tuple[float, ...]:
     which no rate loop of PX4 or ArduPilot does either.
     """
     return (att.roll, att.rollspeed, att.pitch, att.pitchspeed, att.yaw, att.yawspeed)
+
+
+def _control(scaled: list[list[float]], x: tuple[float, ...], kick: list[float]
+             ) -> tuple[float, float, float]:
+    """Normalized torque ``clip(-scaled @ x + kick, -1, 1)`` per axis, written out in plain
+    floats (the hot path: no iterator or generator per row)."""
+    x0, x1, x2, x3, x4, x5 = x
+    r0, r1, r2 = scaled
+    u0 = -(r0[0] * x0 + r0[1] * x1 + r0[2] * x2 + r0[3] * x3 + r0[4] * x4 + r0[5] * x5)
+    u1 = -(r1[0] * x0 + r1[1] * x1 + r1[2] * x2 + r1[3] * x3 + r1[4] * x4 + r1[5] * x5)
+    u2 = -(r2[0] * x0 + r2[1] * x1 + r2[2] * x2 + r2[3] * x3 + r2[4] * x4 + r2[5] * x5)
+    return (max(-1.0, min(1.0, u0 + kick[0])), max(-1.0, min(1.0, u1 + kick[1])),
+            max(-1.0, min(1.0, u2 + kick[2])))
 
 
 def _only_attitude(link: Link, info: Any) -> None:
@@ -202,7 +218,12 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
 
     if recorder is not None:
         link.taps.append(recorder.mavlink)
-        link.taps.append(lambda m, d: _statustext_event(recorder, m, d))
+
+        def statustext(msg: Any, direction: str) -> None:
+            if direction == "rx" and msg.get_type() == "STATUSTEXT":
+                _statustext_event(recorder, msg)
+
+        link.taps.append(statustext)
     try:
         exc = (EXCITATION_DEFAULT if recorder is not None else 0.0) if excitation is None \
             else excitation
@@ -307,26 +328,27 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
                 x = _state_of(att)
                 res.t_s.append((att.time_boot_ms - t0_ms) / 1000.0)
                 res.x.append(x)
-                if recorder is not None:
-                    recorder.state(att.time_boot_ms / 1000.0, x)
+                t_v = att.time_boot_ms / 1000.0
+                if recorder is not None and mode != "offboard":
+                    recorder.state(t_v, x)
                 if mode == "offboard":
                     if excitation and res.setpoints_sent % EXCITATION_HOLD == 0:
                         kick = [excitation * prbs.choice((-1.0, 1.0)) for _ in range(3)]
-                    ctrl = [max(-1.0, min(1.0, -sum(g * v for g, v in zip(row, x, strict=True))
-                                          + e)) for row, e in zip(scaled, kick, strict=True)]
+                    c0, c1, c2 = _control(scaled, x, kick)
                     last_setpoint = SetActuatorControlTarget(
                         int(time.monotonic() * 1e6), 0, info.sysid, info.compid,
-                        ctrl + [0.0] * 5)
+                        [c0, c1, c2, 0.0, 0.0, 0.0, 0.0, 0.0])
                     link.send(last_setpoint)
                     res.setpoints_sent += 1
-                    if recorder is not None:
-                        recorder.torque(att.time_boot_ms / 1000.0,
-                                        (ctrl[0] * tmax[0], ctrl[1] * tmax[1], ctrl[2] * tmax[2]),
-                                        (ctrl[0], ctrl[1], ctrl[2]))
+                    if recorder is not None:  # the state, the setpoint, the excitation
+                        torque_nm = (c0 * tmax[0], c1 * tmax[1], c2 * tmax[2])
                         if excitation:
-                            recorder.excitation(att.time_boot_ms / 1000.0,
-                                                (kick[0] * tmax[0], kick[1] * tmax[1],
-                                                 kick[2] * tmax[2]), (kick[0], kick[1], kick[2]))
+                            k0, k1, k2 = kick
+                            recorder.control(t_v, x, torque_nm, (c0, c1, c2),
+                                             (k0 * tmax[0], k1 * tmax[1], k2 * tmax[2]),
+                                             (k0, k1, k2))
+                        else:
+                            recorder.control(t_v, x, torque_nm, (c0, c1, c2))
                 elif link.endpoint.kind != "tcp":
                     link.send(link.mav.system_time_encode(int(time.time() * 1e6), att.time_boot_ms))
             # after the batch: time this process spent blocked (a full recorder pipe) with an

@@ -31,14 +31,16 @@ _CRC = struct.Struct("<H")
 _MAGIC_V2 = 0xFD
 _HEADER_LEN = 10
 
-if mavcrc.mcrf4xx is not None:  # fastcrc, as pymavlink uses it
-    _crc16 = mavcrc.mcrf4xx
 
-    def _crc(buf: bytes) -> int:
-        return int(_crc16(buf, 0xFFFF))
-else:  # pragma: no cover - pymavlink's pure-Python CRC, slower but the same
-    def _crc(buf: bytes) -> int:
-        return int(mavcrc.x25crc(buf).crc)
+def _x25(buf: bytes, start: int) -> int:  # pragma: no cover - without fastcrc
+    """pymavlink's pure-Python X.25 CRC, with fastcrc's signature (it always starts at
+    0xFFFF here, as MAVLink's does)."""
+    return int(mavcrc.x25crc(buf).crc)
+
+
+#: ``_crc(buf, 0xFFFF)``: fastcrc's MCRF4XX as pymavlink uses it, else pymavlink's own
+#: (called directly on the hot path: no wrapper frame)
+_crc: Any = mavcrc.mcrf4xx if mavcrc.mcrf4xx is not None else _x25
 
 
 class LeanMessage:
@@ -109,7 +111,7 @@ class LeanMessage:
         head = _HEADER.pack(_MAGIC_V2, len(payload), 0, 0, seq, src_system, src_component,
                             msgid & 0xFFFF, msgid >> 16)
         body = head + payload
-        buf = body + _CRC.pack(_crc(body[1:] + self._crc_extra))
+        buf = body + _CRC.pack(_crc(body[1:] + self._crc_extra, 0xFFFF))
         self._msgbuf = buf
         self._seq = seq
         self._src_system = src_system
@@ -138,7 +140,8 @@ class Attitude(LeanMessage):
 
     def __init__(self, time_boot_ms: int, roll: float, pitch: float, yaw: float,
                  rollspeed: float, pitchspeed: float, yawspeed: float) -> None:
-        super().__init__()
+        self._msgbuf = b""  # LeanMessage's slots, set here: one call less per message
+        self._src_system = self._src_component = self._seq = 0
         self.time_boot_ms = time_boot_ms
         self.roll = roll
         self.pitch = pitch
@@ -163,7 +166,8 @@ class SetActuatorControlTarget(LeanMessage):
 
     def __init__(self, time_usec: int, group_mlx: int, target_system: int,
                  target_component: int, controls: list[float]) -> None:
-        super().__init__()
+        self._msgbuf = b""  # LeanMessage's slots, set here: one call less per message
+        self._src_system = self._src_component = self._seq = 0
         self.time_usec = time_usec
         self.group_mlx = group_mlx
         self.target_system = target_system
@@ -207,7 +211,7 @@ def decode_frame(frame: bytes) -> LeanMessage | None:
     if mlen > size or len(frame) != _HEADER_LEN + mlen + 2:
         return None
     end = _HEADER_LEN + mlen
-    if _CRC.unpack_from(frame, end)[0] != _crc(frame[1:end] + cls._crc_extra):
+    if _CRC.unpack_from(frame, end)[0] != _crc(frame[1:end] + cls._crc_extra, 0xFFFF):
         return None
     payload = frame[_HEADER_LEN:end]
     if mlen < size:

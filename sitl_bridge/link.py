@@ -227,6 +227,7 @@ class Link:
         self.taps: list[Callable[[Any, str], None]] = []
         self._signing: Any = None
         self._rcvtimeo_s = 0.0  # SO_RCVTIMEO of a UDP socket (0: block without limit)
+        self._tcp = self.endpoint.kind == "tcp"  # read on every datagram
         #: decode unsigned ATTITUDE and setpoints with :mod:`sitl_bridge.lean` (tests compare)
         self.lean = True
         if self.signing_key is not None:
@@ -254,6 +255,9 @@ class Link:
         if not batch:
             return
         for addr, frames in batch.items():
+            if len(frames) == 1:  # the lockstep period: one ATTITUDE
+                self._sendto(frames[0], addr)
+                continue
             chunk = b""
             for f in frames:
                 if chunk and len(chunk) + len(f) > _MAX_DATAGRAM:
@@ -265,7 +269,7 @@ class Link:
 
     def _sendto(self, buf: bytes, addr: Address) -> None:
         try:
-            if self.endpoint.kind == "tcp":
+            if self._tcp:
                 self.sock.sendall(buf)
             else:
                 self.sock.sendto(buf, socket.MSG_DONTWAIT, addr)
@@ -335,7 +339,7 @@ class Link:
     def _parse(self, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
         self.bytes_rx += len(data)
         self.datagrams_rx += 1
-        if self.remote is not None and self.endpoint.kind != "tcp" and addr != self.remote:
+        if self.remote is not None and not self._tcp and addr != self.remote:
             self.foreign_frames += 1  # udpout talks to one address; others are not heard
             return []
         peer = self._parser_for(addr)
@@ -348,7 +352,7 @@ class Link:
     def _parse_frames(self, mav: Any, data: bytes, addr: Address) -> list[tuple[Any, Address]]:
         out: list[tuple[Any, Address]] = []
         off = 0
-        if self.endpoint.kind != "tcp":
+        if not self._tcp:
             # Fast path for datagrams of whole MAVLink 2 frames (how stacks send over UDP):
             # each frame goes to pymavlink's decode, which checks CRC and signature, without
             # parse_buffer's byte state machine (21 us for two frames against 8 us).
@@ -402,7 +406,7 @@ class Link:
         cap = _MAX_DRAIN if limit is None else min(limit, _MAX_DRAIN)
         while n < cap:
             try:
-                if self.endpoint.kind == "tcp":
+                if self._tcp:
                     data = self.sock.recv(65535)
                     addr: Address = self.remote or ("tcp", 0)
                     if not data:
@@ -446,9 +450,11 @@ class Link:
         ``max_datagrams`` (UDP) stops after that many datagrams: a loop that takes one
         turn per datagram (lockstep) then makes one system call per turn, not two.
         """
-        out: list[tuple[Any, Address]] = list(self._pending)
-        self._pending.clear()
-        if self.endpoint.kind == "tcp":
+        out: list[tuple[Any, Address]] = []
+        if self._pending:
+            out.extend(self._pending)
+            self._pending.clear()
+        if self._tcp:
             if self._drain(out) == 0 and not out and timeout_s > 0:
                 ready, _, _ = select.select([self.sock], [], [], timeout_s)
                 if ready:

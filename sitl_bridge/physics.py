@@ -18,8 +18,8 @@ for the same arithmetic on small numpy arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 from mavquad.airframe import Airframe
 
@@ -82,14 +82,23 @@ def initial_state(roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0, p: fl
     return (*quaternion_of(roll, pitch, yaw), p, q, r, 0.0, 0.0, 0.0)
 
 
-Stepper = Callable[[State, tuple[float, float, float], float], State]
+class Stepper(Protocol):
+    """``step(state, torque_cmd_nm, dt_s, n=1) -> state``: ``n`` RK4 steps of ``dt_s`` s
+    each, holding the commanded torque (N m, saturated at the airframe's maximum)."""
+
+    def __call__(self, s: State, torque_cmd_nm: tuple[float, float, float], dt_s: float,
+                 n: int = 1) -> State: ...
 
 
 def make_stepper(bp: BodyParams) -> Stepper:
-    """A pure RK4 step function ``step(state, torque_cmd_nm, dt_s) -> state`` for ``bp``.
+    """A pure RK4 step function ``step(state, torque_cmd_nm, dt_s, n=1) -> state`` for ``bp``.
 
-    The airframe constants are bound once (closure locals), which is what keeps a step at a
-    few microseconds. The commanded torque is saturated at ``bp.tmax`` per axis.
+    ``n`` steps in one call are the same as ``n`` calls, bit for bit: the command is held,
+    so it is saturated once. The airframe constants are bound once (closure locals) and the
+    four stages of each step are written out (no call per stage): a step costs about 2.5 us
+    here (4 us with a function per derivative evaluation). The stages compute exactly
+    ``f(x) = (0.5 q * w, I^-1 (tau - w x I w - w x h), (sat(tau_cmd) - tau) / tau_s)`` in a
+    fixed order, so the result does not depend on how the steps are grouped.
     """
     ixx, iyy, izz, h = bp.ixx, bp.iyy, bp.izz, bp.h_rotor
     a_p, a_q, a_r = (izz - iyy), (ixx - izz), (iyy - ixx)
@@ -97,15 +106,8 @@ def make_stepper(bp: BodyParams) -> Stepper:
     k = 1.0 / bp.tau_s if lag else 0.0
     t0, t1, t2 = bp.tmax
 
-    def deriv(qw: float, qx: float, qy: float, qz: float, p: float, q: float, r: float,
-              tx: float, ty: float, tz: float, c0: float, c1: float, c2: float
-              ) -> tuple[float, ...]:
-        return (0.5 * (-qx * p - qy * q - qz * r), 0.5 * (qw * p + qy * r - qz * q),
-                0.5 * (qw * q - qx * r + qz * p), 0.5 * (qw * r + qx * q - qy * p),
-                (tx - a_p * q * r - q * h) / ixx, (ty - a_q * p * r + p * h) / iyy,
-                (tz - a_r * p * q) / izz, (c0 - tx) * k, (c1 - ty) * k, (c2 - tz) * k)
-
-    def step(s: State, torque_cmd_nm: tuple[float, float, float], dt_s: float) -> State:
+    def step(s: State, torque_cmd_nm: tuple[float, float, float], dt_s: float,
+             n: int = 1) -> State:
         c0 = max(-t0, min(t0, torque_cmd_nm[0]))
         c1 = max(-t1, min(t1, torque_cmd_nm[1]))
         c2 = max(-t2, min(t2, torque_cmd_nm[2]))
@@ -113,29 +115,72 @@ def make_stepper(bp: BodyParams) -> Stepper:
         if not lag:
             tx, ty, tz = c0, c1, c2
         hh = 0.5 * dt_s
-        a = deriv(qw, qx, qy, qz, p, q, r, tx, ty, tz, c0, c1, c2)
-        b = deriv(qw + hh * a[0], qx + hh * a[1], qy + hh * a[2], qz + hh * a[3],
-                  p + hh * a[4], q + hh * a[5], r + hh * a[6], tx + hh * a[7],
-                  ty + hh * a[8], tz + hh * a[9], c0, c1, c2)
-        c = deriv(qw + hh * b[0], qx + hh * b[1], qy + hh * b[2], qz + hh * b[3],
-                  p + hh * b[4], q + hh * b[5], r + hh * b[6], tx + hh * b[7],
-                  ty + hh * b[8], tz + hh * b[9], c0, c1, c2)
-        d = deriv(qw + dt_s * c[0], qx + dt_s * c[1], qy + dt_s * c[2], qz + dt_s * c[3],
-                  p + dt_s * c[4], q + dt_s * c[5], r + dt_s * c[6], tx + dt_s * c[7],
-                  ty + dt_s * c[8], tz + dt_s * c[9], c0, c1, c2)
         w = dt_s / 6.0
-        qw += w * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-        qx += w * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-        qy += w * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-        qz += w * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        return (qw * n, qx * n, qy * n, qz * n,
-                p + w * (a[4] + 2.0 * (b[4] + c[4]) + d[4]),
-                q + w * (a[5] + 2.0 * (b[5] + c[5]) + d[5]),
-                r + w * (a[6] + 2.0 * (b[6] + c[6]) + d[6]),
-                tx + w * (a[7] + 2.0 * (b[7] + c[7]) + d[7]) if lag else c0,
-                ty + w * (a[8] + 2.0 * (b[8] + c[8]) + d[8]) if lag else c1,
-                tz + w * (a[9] + 2.0 * (b[9] + c[9]) + d[9]) if lag else c2)
+        for _ in range(n):
+            # stage 1 at the state
+            a0 = 0.5 * (-qx * p - qy * q - qz * r)
+            a1 = 0.5 * (qw * p + qy * r - qz * q)
+            a2 = 0.5 * (qw * q - qx * r + qz * p)
+            a3 = 0.5 * (qw * r + qx * q - qy * p)
+            a4 = (tx - a_p * q * r - q * h) / ixx
+            a5 = (ty - a_q * p * r + p * h) / iyy
+            a6 = (tz - a_r * p * q) / izz
+            a7 = (c0 - tx) * k
+            a8 = (c1 - ty) * k
+            a9 = (c2 - tz) * k
+            # stage 2 at state + dt/2 * stage 1
+            sw, sx, sy, sz = qw + hh * a0, qx + hh * a1, qy + hh * a2, qz + hh * a3
+            sp, sq, sr = p + hh * a4, q + hh * a5, r + hh * a6
+            su, sv, st = tx + hh * a7, ty + hh * a8, tz + hh * a9
+            b0 = 0.5 * (-sx * sp - sy * sq - sz * sr)
+            b1 = 0.5 * (sw * sp + sy * sr - sz * sq)
+            b2 = 0.5 * (sw * sq - sx * sr + sz * sp)
+            b3 = 0.5 * (sw * sr + sx * sq - sy * sp)
+            b4 = (su - a_p * sq * sr - sq * h) / ixx
+            b5 = (sv - a_q * sp * sr + sp * h) / iyy
+            b6 = (st - a_r * sp * sq) / izz
+            b7 = (c0 - su) * k
+            b8 = (c1 - sv) * k
+            b9 = (c2 - st) * k
+            # stage 3 at state + dt/2 * stage 2
+            sw, sx, sy, sz = qw + hh * b0, qx + hh * b1, qy + hh * b2, qz + hh * b3
+            sp, sq, sr = p + hh * b4, q + hh * b5, r + hh * b6
+            su, sv, st = tx + hh * b7, ty + hh * b8, tz + hh * b9
+            e0 = 0.5 * (-sx * sp - sy * sq - sz * sr)
+            e1 = 0.5 * (sw * sp + sy * sr - sz * sq)
+            e2 = 0.5 * (sw * sq - sx * sr + sz * sp)
+            e3 = 0.5 * (sw * sr + sx * sq - sy * sp)
+            e4 = (su - a_p * sq * sr - sq * h) / ixx
+            e5 = (sv - a_q * sp * sr + sp * h) / iyy
+            e6 = (st - a_r * sp * sq) / izz
+            e7 = (c0 - su) * k
+            e8 = (c1 - sv) * k
+            e9 = (c2 - st) * k
+            # stage 4 at state + dt * stage 3
+            sw, sx, sy, sz = qw + dt_s * e0, qx + dt_s * e1, qy + dt_s * e2, qz + dt_s * e3
+            sp, sq, sr = p + dt_s * e4, q + dt_s * e5, r + dt_s * e6
+            su, sv, st = tx + dt_s * e7, ty + dt_s * e8, tz + dt_s * e9
+            d0 = 0.5 * (-sx * sp - sy * sq - sz * sr)
+            d1 = 0.5 * (sw * sp + sy * sr - sz * sq)
+            d2 = 0.5 * (sw * sq - sx * sr + sz * sp)
+            d3 = 0.5 * (sw * sr + sx * sq - sy * sp)
+            d4 = (su - a_p * sq * sr - sq * h) / ixx
+            d5 = (sv - a_q * sp * sr + sp * h) / iyy
+            d6 = (st - a_r * sp * sq) / izz
+            qw += w * (a0 + 2.0 * (b0 + e0) + d0)
+            qx += w * (a1 + 2.0 * (b1 + e1) + d1)
+            qy += w * (a2 + 2.0 * (b2 + e2) + d2)
+            qz += w * (a3 + 2.0 * (b3 + e3) + d3)
+            m = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw, qx, qy, qz = qw * m, qx * m, qy * m, qz * m
+            p += w * (a4 + 2.0 * (b4 + e4) + d4)
+            q += w * (a5 + 2.0 * (b5 + e5) + d5)
+            r += w * (a6 + 2.0 * (b6 + e6) + d6)
+            if lag:
+                tx += w * (a7 + 2.0 * (b7 + e7) + (c0 - su) * k)
+                ty += w * (a8 + 2.0 * (b8 + e8) + (c1 - sv) * k)
+                tz += w * (a9 + 2.0 * (b9 + e9) + (c2 - st) * k)
+        return (qw, qx, qy, qz, p, q, r, tx, ty, tz)
 
     return step
 

@@ -48,6 +48,9 @@ __all__ = ["RecorderClient", "main"]
 
 _HEADER = struct.Struct("<BQI")
 _SEVEN = struct.Struct("<7d")  # vehicle time and six floats: state or torque setpoint
+#: A state record and a torque record (and an excitation record), headers included.
+_STATE_TORQUE = struct.Struct("<BQI7dBQI7d")
+_STATE_TORQUE_KICK = struct.Struct("<BQI7dBQI7dBQI7d")
 KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT, KIND_EXCITATION = range(7)
 #: The client hands its buffer to the pipe at least this often, s.
 _PIPE_FLUSH_S = 0.05
@@ -82,16 +85,22 @@ def _away_from_us(pid: int) -> None:
 
 class RecordForwarder:
     """What a streamer records, as records on a pipe: the methods of
-    :class:`~sitl_bridge.record.Recorder`, over a subclass's ``_send(kind, payload)``."""
+    :class:`~sitl_bridge.record.Recorder`, over a subclass's ``_send_framed(data, records)``
+    (records already framed: header and payload)."""
+
+    def _send_framed(self, data: bytes, records: int) -> None:
+        raise NotImplementedError
 
     def _send(self, kind: int, payload: bytes) -> None:
-        raise NotImplementedError
+        self._send_framed(_HEADER.pack(kind, time.time_ns(), len(payload)) + payload, 1)
 
     def mavlink(self, msg: Any, direction: str) -> None:
         """Forward one MAVLink frame (as packed or received)."""
         buf = msg.get_msgbuf()
         if buf:
-            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
+            buf = bytes(buf)
+            self._send_framed(_HEADER.pack(KIND_RX if direction == "rx" else KIND_TX,
+                                           time.time_ns(), len(buf)) + buf, 1)
 
     def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
         """Forward a state sample."""
@@ -111,6 +120,25 @@ class RecordForwarder:
               t_vehicle_s: float | None = None) -> None:
         """Forward an event line."""
         self._send(KIND_EVENT, json.dumps([text, level, name, t_vehicle_s]).encode())
+
+    def control(self, t_vehicle_s: float, x: tuple[float, ...],
+                torque_nm: tuple[float, float, float], normalized: tuple[float, float, float],
+                kick_nm: tuple[float, float, float] | None = None,
+                kick_normalized: tuple[float, float, float] | None = None) -> None:
+        """Forward one control period: the state it used, the torque setpoint it sent and
+        (``kick_nm``) the excitation inside that setpoint. The same records as
+        :meth:`state`, :meth:`torque` and :meth:`excitation`, with one log time, packed and
+        handed over in one go (the lockstep hot path)."""
+        ns = time.time_ns()
+        if kick_nm is None or kick_normalized is None:
+            self._send_framed(_STATE_TORQUE.pack(
+                KIND_STATE, ns, _SEVEN.size, t_vehicle_s, *x,
+                KIND_TORQUE, ns, _SEVEN.size, t_vehicle_s, *torque_nm, *normalized), 2)
+        else:
+            self._send_framed(_STATE_TORQUE_KICK.pack(
+                KIND_STATE, ns, _SEVEN.size, t_vehicle_s, *x,
+                KIND_TORQUE, ns, _SEVEN.size, t_vehicle_s, *torque_nm, *normalized,
+                KIND_EXCITATION, ns, _SEVEN.size, t_vehicle_s, *kick_nm, *kick_normalized), 3)
 
 
 class RecorderClient(RecordForwarder):
@@ -136,14 +164,12 @@ class RecorderClient(RecordForwarder):
         self._send(KIND_START, json.dumps({"design": design_doc,
                                            "metadata": dict(metadata or {})}).encode())
 
-    def _send(self, kind: int, payload: bytes, log_ns: int | None = None) -> None:
+    def _send_framed(self, data: bytes, records: int) -> None:
         if self._pipe.closed:
             raise self._failure()
         backlog = self._backlog
-        backlog += _HEADER.pack(kind, time.time_ns() if log_ns is None else log_ns,
-                                len(payload))
-        backlog += payload
-        self.count += 1
+        backlog += data
+        self.count += records
         now = time.monotonic()
         waiting = len(backlog) - self._sent
         if now - self._last_flush >= _PIPE_FLUSH_S or waiting >= _BACKLOG_BYTES:

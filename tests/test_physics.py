@@ -102,3 +102,61 @@ def test_rotor_gyro_coupling_sign() -> None:
 
 def test_euler_rates_level() -> None:
     assert euler_rates(0.0, 0.0, 0.1, 0.2, 0.3) == pytest.approx((0.1, 0.2, 0.3))
+
+
+def _rk4_reference(bp: BodyParams, s: tuple[float, ...], cmd: tuple[float, float, float],
+                   dt: float) -> tuple[float, ...]:
+    """A plain RK4 step: a derivative function called at four points, the textbook
+    combination, the quaternion renormalized (the same expressions, so the same bits)."""
+    lag = bp.tau_s > 0
+    k = 1.0 / bp.tau_s if lag else 0.0
+    c = [max(-t, min(t, v)) for t, v in zip(bp.tmax, cmd, strict=True)]
+    a_p, a_q, a_r = bp.izz - bp.iyy, bp.ixx - bp.izz, bp.iyy - bp.ixx
+
+    def f(x: list[float]) -> list[float]:
+        qw, qx, qy, qz, p, q, r, tx, ty, tz = x
+        return [0.5 * (-qx * p - qy * q - qz * r), 0.5 * (qw * p + qy * r - qz * q),
+                0.5 * (qw * q - qx * r + qz * p), 0.5 * (qw * r + qx * q - qy * p),
+                (tx - a_p * q * r - q * bp.h_rotor) / bp.ixx,
+                (ty - a_q * p * r + p * bp.h_rotor) / bp.iyy, (tz - a_r * p * q) / bp.izz,
+                (c[0] - tx) * k, (c[1] - ty) * k, (c[2] - tz) * k]
+
+    x0 = list(s) if lag else [*s[:7], *c]
+    k1 = f(x0)
+    k2 = f([v + 0.5 * dt * d for v, d in zip(x0, k1, strict=True)])
+    k3 = f([v + 0.5 * dt * d for v, d in zip(x0, k2, strict=True)])
+    k4 = f([v + dt * d for v, d in zip(x0, k3, strict=True)])
+    w = dt / 6.0
+    x1 = [v + w * (a + 2.0 * (b + cc) + d) for v, a, b, cc, d in zip(x0, k1, k2, k3, k4,
+                                                                     strict=True)]
+    m = 1.0 / math.sqrt(sum(v * v for v in x1[:4]))
+    return (x1[0] * m, x1[1] * m, x1[2] * m, x1[3] * m, *x1[4:7],
+            *(x1[7:] if lag else c))
+
+
+_any = st.floats(-4.0, 4.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(att=st.tuples(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1)),
+       rates=st.tuples(_any, _any, _any), torque=st.tuples(_any, _any, _any),
+       cmd=st.tuples(_any, _any, _any), n=st.integers(1, 6), lag=st.booleans(),
+       dt=st.sampled_from([0.001, 0.0005, 0.004]))
+def test_the_stepper_is_plain_rk4_and_n_steps_are_n_calls(
+        att: tuple[float, float, float], rates: tuple[float, float, float],
+        torque: tuple[float, float, float], cmd: tuple[float, float, float], n: int,
+        lag: bool, dt: float) -> None:
+    """Bit for bit: the written-out stages are the textbook RK4, and ``n`` steps in one call
+    (the vehicle's control period) are ``n`` single steps."""
+    bp = BodyParams.of(AF) if lag else BodyParams(AF.ixx_kg_m2, AF.iyy_kg_m2, AF.izz_kg_m2,
+                                                  1e-4, AF.max_torque_nm, 0.0)
+    step = make_stepper(bp)
+    s = (*quaternion_of(*att), *rates, *(torque if lag else (0.0, 0.0, 0.0)))
+    ref = s
+    for _ in range(n):
+        ref = _rk4_reference(bp, ref, cmd, dt)
+    assert step(s, cmd, dt, n) == ref
+    one = s
+    for _ in range(n):
+        one = step(one, cmd, dt)
+    assert one == ref

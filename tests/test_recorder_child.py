@@ -98,3 +98,40 @@ def test_templated_records_are_the_ordinary_messages(tmp_path: Path) -> None:
         assert got == want
     nulls = sum(b"null" in m[2] for m in got)
     assert nulls > 100  # non-finite values were there, and written as the recorder does
+
+
+class _Capture(rp.RecordForwarder):
+    """A forwarder that keeps what it would hand to the pipe."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.count = 0
+
+    def _send_framed(self, data: bytes, records: int) -> None:
+        self.data += data
+        self.count += records
+
+
+def test_a_control_period_forwards_the_records_of_state_torque_and_excitation(
+        monkeypatch: Any) -> None:
+    """``control`` packs a period's records in one go: the same bytes as ``state``,
+    ``torque`` and ``excitation`` one by one, at the same log time."""
+    monkeypatch.setattr(rp.time, "time_ns", lambda: 1_700_000_000_123_456_789)
+    rng = random.Random(11)
+    for i in range(300):
+        t = 0.004 * i
+        x = tuple(_value(rng) for _ in range(6))
+        tq, norm = tuple(_value(rng) for _ in range(3)), tuple(_value(rng) for _ in range(3))
+        kick, kick_n = tuple(_value(rng) for _ in range(3)), tuple(_value(rng) for _ in range(3))
+        for with_kick in (False, True):
+            once, one_by_one = _Capture(), _Capture()
+            if with_kick:
+                once.control(t, x, tq, norm, kick, kick_n)  # type: ignore[arg-type]
+            else:
+                once.control(t, x, tq, norm)  # type: ignore[arg-type]
+            one_by_one.state(t, x)
+            one_by_one.torque(t, tq, norm)  # type: ignore[arg-type]
+            if with_kick:
+                one_by_one.excitation(t, kick, kick_n)  # type: ignore[arg-type]
+            assert bytes(once.data) == bytes(one_by_one.data)
+            assert once.count == one_by_one.count == (3 if with_kick else 2)

@@ -87,13 +87,25 @@ class Body:
         n = max(1, round(duration_s / dt))
         stepper = self.stepper
         state, t_s = self.state, self.t_s
-        for _ in range(n):
+        done = 0
+        while done < n:
             if t_s >= self._t_ctrl - 1e-12:
                 self.state, self.t_s = state, t_s
                 self.control()
                 self._t_ctrl = t_s + self.control_period_s
-            state = stepper(state, self.torque_cmd_nm, dt)
-            t_s += dt
+            # the steps until the control loop runs again, in one call (the command holds);
+            # simulated time adds up step by step, as it always has
+            due = self._t_ctrl - 1e-12
+            k = 0
+            t = t_s
+            while True:
+                k += 1
+                t += dt
+                if done + k >= n or t >= due:
+                    break
+            state = stepper(state, self.torque_cmd_nm, dt, k)
+            t_s = t
+            done += k
         self.state, self.t_s = state, t_s
         self.stats.steps += n
 

@@ -61,6 +61,15 @@ class _Noise:
             self._block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
         return self._block.pop()
 
+    def six(self) -> tuple[float, float, float, float, float, float]:
+        """Six samples: the same as six calls, in one (an ATTITUDE's noise)."""
+        b = self._block
+        if len(b) < 6:
+            return (self(), self(), self(), self(), self(), self())
+        v = (b[-1], b[-2], b[-3], b[-4], b[-5], b[-6])
+        del b[-6:]
+        return v
+
 
 class Telemetry:
     """Stream tables per link and peer, and the messages built from the body's state."""
@@ -179,9 +188,9 @@ class Telemetry:
             roll, pitch, yaw = euler_of(qw, qx, qy, qz)
             if self.cfg.noise:
                 na, ng = self.params["SIM_NOISE_ATT"], self.params["SIM_NOISE_GYR"]
-                g = self._noise["ATTITUDE"]
-                return Attitude(body.ms(), roll + na * g(), pitch + na * g(), yaw + na * g(),
-                                p + ng * g(), q + ng * g(), r + ng * g())
+                n0, n1, n2, n3, n4, n5 = self._noise["ATTITUDE"].six()
+                return Attitude(body.ms(), roll + na * n0, pitch + na * n1, yaw + na * n2,
+                                p + ng * n3, q + ng * n4, r + ng * n5)
             return Attitude(body.ms(), roll, pitch, yaw, p, q, r)
         if name == "HEARTBEAT":
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
