@@ -342,7 +342,15 @@ class Link:
         if self.remote is not None and not self._tcp and addr != self.remote:
             self.foreign_frames += 1  # udpout talks to one address; others are not heard
             return []
-        peer = self._parser_for(addr)
+        peer = self.peers.get(addr) or self._parser_for(addr)
+        if (self.lean and self._signing is None and not self._tcp and len(data) >= 12
+                and data[0] == 0xFD
+                and len(data) == data[1] + (25 if data[2] & 1 else 12)):
+            msg = decode_frame(data)  # one whole hot frame (a lockstep period): 2 us
+            if msg is not None:
+                peer.last_rx_s = self.clock()
+                peer.trusted = True
+                return [(msg, addr)]
         out = self._parse_frames(peer.mav, data, addr)
         if out:
             peer.last_rx_s = self.clock()

@@ -148,8 +148,9 @@ class Telemetry:
     @staticmethod
     def _advance_due(table: StreamTable, t_s: float) -> None:
         due = table.next_due
+        now = t_s + 1e-9
         for name, interval in table.intervals.items():
-            if interval > 0 and t_s + 1e-9 >= due[name]:
+            if interval > 0 and now >= due[name]:
                 due[name] = max(due[name] + interval, t_s + 0.5 * interval)
 
     def _emit_table(self, table: StreamTable, link: Link, to: Address | None, t_s: float,
@@ -157,8 +158,9 @@ class Telemetry:
         """Send what is due in ``table`` (to one peer, or every live peer of the link);
         ``shared``: the table serves several peers, whose dues move on afterwards."""
         due = table.next_due
+        now = t_s + 1e-9
         for name, interval in table.intervals.items():
-            if interval <= 0 or t_s + 1e-9 < due[name]:
+            if interval <= 0 or now < due[name]:
                 continue
             if not shared:
                 due[name] = max(due[name] + interval, t_s + 0.5 * interval)
