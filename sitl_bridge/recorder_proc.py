@@ -98,9 +98,7 @@ class RecordForwarder:
         """Forward one MAVLink frame (as packed or received)."""
         buf = msg.get_msgbuf()
         if buf:
-            buf = bytes(buf)
-            self._send_framed(_HEADER.pack(KIND_RX if direction == "rx" else KIND_TX,
-                                           time.time_ns(), len(buf)) + buf, 1)
+            self._send(KIND_RX if direction == "rx" else KIND_TX, bytes(buf))
 
     def state(self, t_vehicle_s: float, x: tuple[float, ...]) -> None:
         """Forward a state sample."""
