@@ -1,34 +1,63 @@
 # The two commands of the README: `make demo` (the main job end to end) and `make test`.
-# Both create the local virtual environment when absent and (re)install the project from
-# pyproject.toml, so a fresh clone needs nothing but Python 3.11+.
+# Both create the local virtual environment when absent and bring it to the exact versions
+# locked in uv.lock (everything, test tools included), so a fresh clone needs nothing but
+# Python 3.11+ and the package registry.
 
 PYTHON ?= python3
-VENV   := .venv
+VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test test-under-load lint typecheck unit realstack bench mutate clean venv
+.PHONY: demo test test-under-load test-latest test-kernels lint typecheck unit realstack \
+	bench mutate clean venv lock lock-upgrade lock-check
 
-# the venv's own pip is enough to fetch uv; the pip path upgrades it first (1.5 s)
-$(BIN)/python:
-	$(PYTHON) -m venv $(VENV)
+# uv itself, pinned, in a small venv of its own (.uv/, git-ignored): inside $(VENV) an exact
+# `uv sync` would remove it, as it is not in the lock.
+UV_VERSION := 0.13.15
+UV_DIR     := .uv
+UV         := $(UV_DIR)/bin/uv
+# the interpreter $(PYTHON) names, never one uv would download
+export UV_PYTHON_DOWNLOADS := never
+$(UV):
+	$(PYTHON) -m venv $(UV_DIR)
+	$(UV_DIR)/bin/python -m pip install --quiet uv==$(UV_VERSION)
 
-# Reinstall whenever pyproject.toml changes (the stamp is older than it). With uv (installed
-# into the venv from the package registry when it can be; INSTALLER=pip skips it) the install
-# takes 7-60 s instead of 105-180 s, bytecode compiled as pip does; without it, pip as before.
+# The lock: uv.lock (every platform, Python >= 3.11) and its export for pip,
+# requirements.lock (hashed). pyproject.toml keeps the broad ranges a library's users need.
+#   make lock          re-resolve after pyproject.toml changed (other pins kept)
+#   make lock-upgrade  every pin to the newest release the ranges allow
+#   make lock-check    fails when either file is out of date with pyproject.toml (make test)
+EXPORT = $(UV) export --quiet --locked --extra test --no-emit-project \
+	--format requirements-txt --no-header
+lock: | $(UV)
+	$(UV) lock
+	$(EXPORT) -o requirements.lock
+lock-upgrade: | $(UV)
+	$(UV) lock --upgrade
+	$(EXPORT) -o requirements.lock
+lock-check: | $(UV)
+	@$(UV) lock --check || { echo "uv.lock is out of date with pyproject.toml: run make lock"; exit 1; }
+	@$(EXPORT) | cmp -s - requirements.lock \
+		|| { echo "requirements.lock is not uv.lock's export: run make lock"; exit 1; }
+	@echo "lock: uv.lock and requirements.lock match pyproject.toml"
+
+# The venv, at the lock's versions: `uv sync --locked` (exact: what the lock lacks is
+# removed; it refuses a lock that is out of date with pyproject.toml). INSTALLER=pip, or a
+# machine where uv cannot be had, installs the same pins from requirements.lock with pip
+# (hashes required), then the project itself without build isolation (its build backend,
+# setuptools, is among the pins). Re-run whenever pyproject.toml or the lock changes.
 INSTALLER ?= uv
-$(STAMP): pyproject.toml | $(BIN)/python
-	@if [ "$(INSTALLER)" = uv ] && $(BIN)/python -m pip install --quiet uv 2>/dev/null; then \
-		echo "$(BIN)/uv pip install --compile-bytecode -e '.[test]'"; \
-		$(BIN)/uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]' \
-		|| { echo "uv failed: $(BIN)/python -m pip install -e '.[test]'"; \
-		     $(BIN)/python -m pip install --quiet --upgrade pip; \
-		     $(BIN)/python -m pip install --quiet -e '.[test]'; }; \
+$(STAMP): pyproject.toml uv.lock requirements.lock
+	@if [ "$(INSTALLER)" = uv ] && $(MAKE) --no-print-directory $(UV) >/dev/null 2>&1; then \
+		echo "$(UV) sync --locked --extra test"; \
+		UV_PROJECT_ENVIRONMENT=$(VENV) $(UV) sync --quiet --locked --extra test \
+			--python $(PYTHON) --compile-bytecode; \
 	else \
-		echo "$(BIN)/python -m pip install -e '.[test]'"; \
-		$(BIN)/python -m pip install --quiet --upgrade pip; \
-		$(BIN)/python -m pip install --quiet -e '.[test]'; \
+		echo "$(BIN)/python -m pip install --require-hashes -r requirements.lock"; \
+		{ [ -x $(BIN)/python ] || $(PYTHON) -m venv $(VENV); } && \
+		$(BIN)/python -m pip install --quiet --require-hashes --no-deps -r requirements.lock && \
+		$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .; \
 	fi
 	touch $(STAMP)
 
@@ -122,7 +151,8 @@ MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py 
 	mavquad/__init__.py mavquad/cli.py \
 	sitl_bridge/gains.py
 mutate: $(STAMP)
-	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
+	UV_PROJECT_ENVIRONMENT=$(VENV) $(UV) sync --quiet --locked --extra test --extra mutate \
+		--python $(PYTHON)
 	for m in $(or $(MODULE),$(MUTATE_MODULES)); do \
 		$(BIN)/python tools/mutate.py $$m run --max-children 2 || exit 1; \
 		echo "== $$m: not killed"; $(BIN)/python tools/mutate.py $$m results || exit 1; \

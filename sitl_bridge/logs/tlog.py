@@ -59,7 +59,8 @@ class _Collect:
         elif name == "HEARTBEAT" and msg.autopilot != _MAV_AUTOPILOT_INVALID:
             self.hb.append((t_log, bool(msg.base_mode & _ARMED_BIT), int(msg.type)))
         elif name == "ATTITUDE_TARGET":
-            self.targets.append((t_log, *msg.q))
+            q = msg.q
+            self.targets.append((t_log, float(q[0]), float(q[1]), float(q[2]), float(q[3])))
         elif name == "EXTENDED_SYS_STATE":
             self.landed.append((t_log, msg.landed_state == _LANDED_IN_AIR))
         elif name == "PARAM_VALUE":
