@@ -37,11 +37,14 @@ from scipy.signal import lfilter
 
 from .errors import DesignInputError
 
-__all__ = ["AxisFit", "FitMode", "fit_axis", "axis_transition"]
+__all__ = ["AxisFit", "FitMode", "fit_axis", "axis_transition", "gauss_newton_covariance"]
 
 FitMode = Literal["known_input", "state_feedback"]
 #: Range searched for the actuator lag, s.
 LAG_BOUNDS_S = (5e-4, 0.3)
+#: Lags (evenly spaced in log over :data:`LAG_BOUNDS_S`) at which each pass of a
+#: ``known_input`` fit, and the first pass of a ``state_feedback`` fit, scans the cost.
+_SCAN_LAGS = 15
 #: Autocorrelation lags used to inflate the covariance for coloured residuals.
 _ACF_LAGS = 25
 
@@ -274,6 +277,47 @@ def _acf_inflation(res: NDArray[np.float64]) -> float:
     return max(1.0, total)
 
 
+def gauss_newton_covariance(jac: ArrayLike) -> NDArray[np.float64]:
+    """``(J^T J)^+``, from the SVD of ``J`` with its columns scaled to unit norm.
+
+    Parameters
+    ----------
+    jac : array_like, shape (m, p)
+        The weighted residuals' Jacobian in the ``p`` parameters (weighted residual units
+        per parameter unit).
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, p)
+        The unscaled covariance (parameter units squared): multiply by the residual
+        variance.
+
+    Notes
+    -----
+    Fitted parameters' scales differ by up to 1e7 (beta ~ 3e3 1/(kg m) against a0 ~ 1e-3
+    rad/s^2), so ``J^T J`` formed and inverted directly carries its condition number
+    (~1e12) times eps of rounding, ~1e-4, whose last digits follow the BLAS kernel. With
+    the columns scaled the SVD carries the scaled ``J``'s condition number times eps. A
+    zero column (a parameter the data never moved) gets variance 0, as the pseudo-inverse
+    gives it, and so does a direction whose scaled singular value is below
+    ``max(m, p) eps`` of the largest.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> j = np.array([[1.0, 0.0], [0.0, 1e-6], [0.0, 0.0]])
+    >>> np.allclose(gauss_newton_covariance(j), np.diag([1.0, 1e12]))
+    True
+    """
+    a = np.asarray(jac, dtype=float)
+    norms = np.linalg.norm(a, axis=0)
+    norms[norms == 0] = 1.0
+    _, sv, vt = np.linalg.svd(a / norms, full_matrices=False)
+    keep = sv > (sv[0] if sv.size else 0.0) * max(a.shape) * np.finfo(float).eps
+    v = vt[keep].T / sv[keep]
+    return np.asarray((v @ v.T) / np.outer(norms, norms))
+
+
 def _as_vector(v: ArrayLike | None, n: int, name: str) -> NDArray[np.float64] | None:
     if v is None:
         return None
@@ -370,7 +414,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     prob.w = 1.0 / lvl
     lo, hi = np.log(LAG_BOUNDS_S[0]), np.log(LAG_BOUNDS_S[1])
     nl, nfev, converged = _optimise(prob, np.log(np.clip(tau0_s, *LAG_BOUNDS_S)), gains0, lo, hi,
-                                    max_nfev)
+                                    max_nfev, scan=True)
     for _ in range(1):  # re-weight by the residual levels, refit from there
         _, res, _ = prob.solve(nl)
         rr = res.reshape(n, 2) / prob.w[None, :]
@@ -397,7 +441,7 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     s2 = float(res @ res) / max(1, res.size - p)
     rr = res.reshape(n, 2)
     infl = max(_acf_inflation(rr[:, 0]), _acf_inflation(rr[:, 1]))
-    cov = np.linalg.pinv(jac.T @ jac) * s2 * infl
+    cov = gauss_newton_covariance(jac) * s2 * infl
     # to physical units: tau = exp(nl0)
     tau = float(np.exp(nl[0]))
     conv = np.ones(p)
@@ -414,15 +458,20 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
 
 
 def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | None,
-              lo: float, hi: float, max_nfev: int) -> tuple[NDArray[np.float64], int, bool]:
+              lo: float, hi: float, max_nfev: int, *, scan: bool = False
+              ) -> tuple[NDArray[np.float64], int, bool]:
     """Nonlinear parameters ``[log tau, (g_angle, g_rate)]`` minimising the projected residual,
-    the cost's evaluations, and whether the optimiser met its tolerance."""
+    the cost's evaluations, and whether the optimiser met its tolerance.
+
+    ``scan`` (``state_feedback``, first pass): the least squares also starts from the lag of
+    the lowest cost on the :data:`_SCAN_LAGS` grid at the starting gains, and the lower of the
+    two ends is kept, so a start in another valley of the lag does not decide the result."""
     if prob.mode == "known_input":
         def cost(lt: float) -> float:
             _, r, _ = prob.solve(np.array([lt]))
             return float(r @ r)
         # a coarse scan first (the cost has a single valley in log tau, but may be flat)
-        grid = np.linspace(lo, hi, 15)
+        grid = np.linspace(lo, hi, _SCAN_LAGS)
         costs = [cost(g) for g in grid]
         j = int(np.argmin(costs))
         a, b = grid[max(0, j - 1)], grid[min(grid.size - 1, j + 1)]
@@ -430,12 +479,30 @@ def _optimise(prob: _Problem, log_tau0: float, gains0: tuple[float, float] | Non
                                options={"xatol": 1e-7})
         return np.array([float(best.x)]), grid.size + int(best.nfev), bool(best.success)
     assert gains0 is not None
-    x0 = np.array([log_tau0, gains0[0], gains0[1]])
     scale = np.array([1.0, max(abs(gains0[0]), 1e-3), max(abs(gains0[1]), 1e-3)])
 
     def fun(z: NDArray[np.float64]) -> NDArray[np.float64]:
         return prob.solve(z * scale)[1]
 
-    sol = least_squares(fun, x0 / scale, bounds=([lo, -np.inf, -np.inf], [hi, np.inf, np.inf]),
-                        x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=max_nfev)
-    return np.asarray(sol.x * scale), int(sol.nfev), bool(sol.status > 0)
+    starts = [log_tau0]
+    nfev = 0
+    if scan:
+        grid = np.linspace(lo, hi, _SCAN_LAGS)
+        costs = []
+        for g in grid:
+            r = fun(np.array([g, gains0[0], gains0[1]]) / scale)
+            costs.append(float(r @ r))
+        nfev += grid.size
+        best_lag = float(grid[int(np.argmin(costs))])
+        if abs(best_lag - log_tau0) > 0.5 * (hi - lo) / (_SCAN_LAGS - 1):
+            starts.insert(0, best_lag)  # first: it wins ties
+    ends = []
+    for lt in starts:
+        x0 = np.array([lt, gains0[0], gains0[1]])
+        sol = least_squares(fun, x0 / scale, bounds=([lo, -np.inf, -np.inf],
+                                                     [hi, np.inf, np.inf]),
+                            x_scale=1.0, xtol=1e-8, ftol=1e-10, gtol=1e-8, max_nfev=max_nfev)
+        nfev += int(sol.nfev)
+        ends.append((float(sol.cost), np.asarray(sol.x * scale), bool(sol.status > 0)))
+    _, x_end, ok = min(ends, key=lambda e: e[0])
+    return x_end, nfev, ok

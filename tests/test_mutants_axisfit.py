@@ -379,10 +379,15 @@ def test_covariance_is_gauss_newton_on_a_jacobian_taken_another_way(
     assert f.inflation == pytest.approx(max(infl_angle, infl_rate), rel=1e-6)
     _, sv, vt = np.linalg.svd(jac, full_matrices=False)  # (J^T J)^-1 = V S^-2 V^T
     cov = s2 * f.inflation * (vt.T / sv ** 2) @ vt
-    # J^T J has a condition number near 1e12 (beta ~ 3e3 against a0 ~ 1e-3), so the fit's
-    # normal equations carry ~1e-4 of rounding: 1e-3 on sigma (s^2 with 2n + p instead of
-    # 2n - p would move it 0.75 %, the lag's difference over 3h instead of 2h 50 %)
-    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1e-3)
+    # J itself has a condition number near 1.5e7 (beta ~ 3e3 against a0 ~ 1e-3); with its
+    # columns scaled to unit norm, ~3e3, so the fit's scaled SVD carries ~3e3 eps of
+    # rounding, on every BLAS kernel (the J^T J it inverted before #26 carried ~1e12 eps
+    # ~ 1e-4, and missed 1e-3 on some kernels). What is left is the two Jacobians'
+    # finite-difference error: 1.2e-6 to 5.5e-6 on sigma over the five OpenBLAS kernels
+    # of `make test-kernels`. 1e-4 stands 20 times above that and far below the errors
+    # it catches: s^2 with 2n + p instead of 2n - p moves sigma 0.75 %, the lag's
+    # difference over 3h instead of 2h 50 %.
+    np.testing.assert_allclose(np.sqrt(np.diag(f.cov)), np.sqrt(np.diag(cov)), rtol=1e-4)
     corr = f.cov / np.sqrt(np.outer(np.diag(f.cov), np.diag(f.cov)))
     corr_ref = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
     np.testing.assert_allclose(corr, corr_ref, atol=1e-3)
@@ -429,16 +434,19 @@ def test_state_feedback_fit_of_a_stiff_loop_to_its_noise_floor() -> None:
     assert 0 < f.nfev <= 2 * 100
 
 
-def test_the_default_starting_lag_is_20_ms() -> None:
+def test_the_lag_is_found_from_any_start() -> None:
     """A stiff loop (g = 400 1/s^2, 40 1/s, tau 20 ms) simulated by hand: from the default
-    start the lag is found; started at the search's top, 0.3 s, it is not (so the default
-    matters and is not 0.3 s or above)."""
+    start (20 ms, the signature's) and from the search's top, 0.3 s, the same lag and gains
+    (before the first pass's lag scan, the start at 0.3 s ended in another valley, 0.1 or
+    more off, and which one depended on the BLAS kernel: #26)."""
+    import inspect
+
     y = _stiff_loop(0.02, 400.0, 40.0)
-    f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0))
-    assert f.value("tau_s") == pytest.approx(0.02, rel=1e-6)
-    assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6)
-    top = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0), tau0_s=0.3)
-    assert abs(top.value("tau_s") / 0.02 - 1) > 0.1
+    for tau0 in (0.02, 0.3, 1.0, 1e-5):
+        f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(340.0, 34.0), tau0_s=tau0)
+        assert f.value("tau_s") == pytest.approx(0.02, rel=1e-6), tau0
+        assert f.value("g_angle") == pytest.approx(400.0, rel=1e-6), tau0
+    assert inspect.signature(fit_axis).parameters["tau0_s"].default == 0.02
 
 
 def test_a_channel_weighted_zero_leaves_an_initial_state_to_the_minimum_norm() -> None:
@@ -605,27 +613,36 @@ def test_state_feedback_covariance_of_a_stiff_loop_is_gauss_newton_on_physical_p
     assert np.all(np.abs(vals[:3] / truth[:3] - 1) < 5 * np.sqrt(np.diag(f.cov))[:3] / truth[:3])
 
 
+def _runs(f: AxisFit, budget: int) -> int:
+    """Least-squares runs of a fit whose every run used up ``budget``: its evaluations less
+    the first pass's 15-lag scan, over the budget."""
+    runs, rest = divmod(f.nfev - 15, budget)
+    assert rest == 0, f.nfev
+    return runs
+
+
 def test_a_pass_that_runs_out_of_evaluations_makes_the_fit_unconverged() -> None:
     """The PX4-like loop (truth 120 1/s^2, 18 1/s, 30 ms) needs about 7 evaluations in its
-    first pass: with a budget of 2 each pass stops on it, exactly (2 + 2 = 4 evaluations),
-    short of the truth, and says so; with 8 from a start 4x too low, the first pass runs
-    out (about 10 needed) and the second, started where it stopped, converges in a few:
-    the truth is reached, but the fit is converged only if every pass is."""
+    first pass: with a budget of 2 each run stops on it, exactly (the first pass's 15-lag
+    scan, 2 for each of its one or two starts, 2 for the second pass), short of the truth,
+    and says so; with 8 from a start 4x too low, the first pass runs out (about 10 needed)
+    and the second, started where it stopped, converges in a few: the truth is reached, but
+    the fit is converged only if every pass is."""
     y = _stiff_loop(0.03, 120.0, 18.0)
     short = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=2)
-    assert short.nfev == 4
+    assert _runs(short, 2) in (2, 3)
     assert not short.converged
     assert abs(short.value("g_angle") / 120.0 - 1) > 1e-4
     late = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0), max_nfev=8)
-    assert 8 < late.nfev < 16
+    assert 15 + 8 < late.nfev < 15 + 2 * 8 + 8
     assert not late.converged
     for k, v in {"tau_s": 0.03, "g_angle": 120.0, "g_rate": 18.0}.items():
         assert late.value(k) == pytest.approx(v, rel=1e-7), k
     full = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(30.0, 5.0))
     assert full.converged
-    assert full.nfev < 2 * 100
+    assert full.nfev < 15 + 3 * 100
     one = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(100.0, 15.0), max_nfev=1)  # the least
-    assert one.nfev == 2
+    assert _runs(one, 1) in (2, 3)
     assert not one.converged
     assert one.value("g_angle") == 100.0  # one evaluation: the start itself
 
@@ -635,8 +652,8 @@ def test_the_default_evaluation_budget_is_100_per_pass() -> None:
     lag's phase cancels their rate damping: a family of near-fits along which the cost is
     nearly flat (searches scaled otherwise end at g_rate 5 or 10 1/s, lags 11 or 23 ms).
     Started from its frequency squared and a rate gain of 0.1 1/s (each gain is scaled by
-    its start), the least squares crawls along it and uses up the default budget in both
-    passes, exactly 100 each (so do all 27 variants of 19.5-20.5 rad/s, rate gains
+    its start), the least squares crawls along it and uses up the default budget in every
+    run of both passes, exactly 100 each (so did all 27 variants of 19.5-20.5 rad/s, rate gains
     0.05-0.2 and starts +-3 % in ``tools/axisfit_tuning.py``), and says so. The default
     is also the signature's."""
     import inspect
@@ -645,7 +662,7 @@ def test_the_default_evaluation_budget_is_100_per_pass() -> None:
     y = np.column_stack([np.sin(20.0 * t), 20.0 * np.cos(20.0 * t)]) * 0.1
     y = y + 1e-9 * np.random.default_rng(2).standard_normal(y.shape)
     f = fit_axis(y[:, 0], y[:, 1], 0.004, gains0=(400.0, 0.1))
-    assert f.nfev == 2 * 100
+    assert _runs(f, 100) in (2, 3)  # every run, from each start, used up 100
     assert not f.converged
     assert inspect.signature(fit_axis).parameters["max_nfev"].default == 100
 

@@ -336,7 +336,9 @@ def fit_cascade(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
     ValueError
         Fewer than 100 samples in the window.
     """
-    from scipy import optimize
+    from scipy import optimize  # here, not at import: `log info` needs no scipy
+
+    from mavquad.axisfit import gauss_newton_covariance
 
     t = np.asarray(t_s, dtype=float)
     keep = (t >= start_s - lead_s) & (t <= end_s)
@@ -372,12 +374,16 @@ def fit_cascade(t_s: NDArray[np.float64], angle_rad: NDArray[np.float64],
     dof = max(1, sol.fun.size - int(mask.sum()) - n_lin)
     s2 = float(sol.fun @ sol.fun) / dof
     infl = max(_inflation(res_w[:, 0]), _inflation(res_w[:, 1]))
-    try:
-        cov_free = np.linalg.inv(sol.jac.T @ sol.jac) * s2 * infl
+    # a parameter the window does not determine gets an infinite sigma, not the
+    # pseudo-inverse's 0
+    jac_ok = np.all(np.isfinite(sol.jac))
+    if jac_ok and np.linalg.matrix_rank(sol.jac / np.maximum(
+            np.linalg.norm(sol.jac, axis=0), 1e-300)) == sol.jac.shape[1]:
+        cov_free = gauss_newton_covariance(sol.jac) * s2 * infl
         cov = np.zeros((4, 4))
         cov[np.ix_(mask, mask)] = cov_free
         cov = cov[:3, :3]
-    except np.linalg.LinAlgError:
+    else:
         cov = np.full((3, 3), np.inf)
     nl = data.full(sol.x)
     g_a, g_r, tau = (float(v) for v in np.exp(nl[:3]))
