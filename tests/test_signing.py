@@ -66,11 +66,13 @@ def _received(link: Link, seconds: float) -> list[str]:
     return names
 
 
-def _received_until(link: Link, wanted: set[str], timeout_s: float) -> list[str]:
-    """Every message type received until all of ``wanted`` were among them (or the deadline)."""
+def _received_until(link: Link, wanted: set[str], timeout_s: float, *,
+                    frames: int = 0) -> list[str]:
+    """The type of every frame received until all of ``wanted`` were among them and at least
+    ``frames`` frames came (or the deadline)."""
     end = time.monotonic() + timeout_s
     names: list[str] = []
-    while time.monotonic() < end and not wanted <= set(names):
+    while time.monotonic() < end and not (wanted <= set(names) and len(names) >= frames):
         names += [m.get_type() for m, _ in link.recv(0.05)]
     return names
 
@@ -160,11 +162,14 @@ def test_everything_a_keyed_vehicle_sends_is_signed(key_file: Path) -> None:
         gcs = open_link(f"udpout:127.0.0.1:{port}", signing_key=key)
         try:
             identify(gcs, 5.0)
-            # HEARTBEAT and SYS_STATUS come at 1 Hz: wait for them, however busy the machine
-            got = _received_until(gcs, {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"}, 30.0)
+            # HEARTBEAT and SYS_STATUS come at 1 Hz, ATTITUDE at 250 Hz: wait for the three
+            # kinds and for 100 frames, however busy the machine (a loaded one sends fewer
+            # ATTITUDEs a second, but they still come: 100 took 0.4 s quiet)
+            got = _received_until(gcs, {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"}, 30.0,
+                                  frames=100)
         finally:
             gcs.close()
     assert {"HEARTBEAT", "ATTITUDE", "SYS_STATUS"} <= set(got)
-    assert len(got) > 10  # ATTITUDE at 250 Hz meanwhile: many frames, each checked below
+    assert len(got) >= 100  # many frames, each of them checked below
     assert gcs.signing_stats.unsigned == 0  # a keyed link refuses unsigned frames...
     assert gcs.signing_stats.accepted >= len(got)  # ...and every one it took was signed
