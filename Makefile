@@ -49,7 +49,12 @@ lock-check: | $(UV)
 # setuptools, is among the pins). Re-run whenever pyproject.toml or the lock changes.
 INSTALLER ?= uv
 $(STAMP): pyproject.toml uv.lock requirements.lock
-	@if [ "$(INSTALLER)" = uv ] && $(MAKE) --no-print-directory $(UV) >/dev/null 2>&1; then \
+	@if [ -n "$(INSTALL_LATEST)" ]; then \
+		echo "$(UV) pip install --upgrade -e '.[test]' (the newest releases, not the lock)"; \
+		{ [ -x $(BIN)/python ] || $(UV) venv --quiet --python $(PYTHON) $(VENV); } && \
+		$(UV) pip install --quiet --python $(BIN)/python --upgrade --compile-bytecode \
+			-e '.[test]'; \
+	elif [ "$(INSTALLER)" = uv ] && $(MAKE) --no-print-directory $(UV) >/dev/null 2>&1; then \
 		echo "$(UV) sync --locked --extra test"; \
 		UV_PROJECT_ENVIRONMENT=$(VENV) $(UV) sync --quiet --locked --extra test \
 			--python $(PYTHON) --compile-bytecode; \
@@ -102,19 +107,56 @@ unit: $(STAMP)
 	echo "== the timed tests (alone, realstack_quick), run beside at normal priority:"; \
 	cat $$timed; rm -rf $$shared $$timed; exit $$rc
 
+# The numeric tests (design, certificate, identification and fits, pole checks) under each
+# OpenBLAS kernel setting, one after another, with a line per kernel: OPENBLAS_CORETYPE
+# changes the kernel on any x86-64 machine, and CI's machine may pick another than yours.
+# Not part of `make test` (whose tests/test_kernels.py compares the fits across the five).
+KERNELS ?= unset Haswell Zen Sandybridge Prescott
+KERNEL_TESTS ?= tests/test_kernels.py tests/test_mutants_axisfit.py tests/test_identify.py \
+	tests/test_mutants_identify.py tests/test_mutants_flownid.py tests/test_flown.py \
+	tests/test_mutants_flown.py tests/test_verdict.py tests/test_mutants_verdict.py \
+	tests/test_certify.py tests/test_mutants_certify.py tests/test_retention.py \
+	tests/test_mutants_retention.py tests/test_kharitonov.py tests/test_mutants_kharitonov.py \
+	tests/test_charpoly.py tests/test_spread.py tests/test_mutants_spread.py \
+	tests/test_plant.py tests/test_mutants_plant.py tests/test_design.py \
+	tests/test_mutants_design.py tests/test_reference_logs.py tests/test_real_logs.py \
+	tests/test_realstack_fit.py tests/test_realstack_reference.py tests/test_vary_certified.py
+test-kernels: $(STAMP)
+	@rc=0; report=$$(mktemp); shared=$$(mktemp -d); export MAVQUAD_TEST_SHARED=$$shared; \
+	for k in $(KERNELS); do \
+		if [ $$k = unset ]; then unset OPENBLAS_CORETYPE; else export OPENBLAS_CORETYPE=$$k; fi; \
+		arch=$$($(BIN)/python -c "import numpy, threadpoolctl; print(','.join(str(i.get('architecture')) for i in threadpoolctl.threadpool_info() if i.get('user_api') == 'blas'))"); \
+		echo "== OPENBLAS_CORETYPE=$$k (OpenBLAS runs $$arch)"; start=$$(date +%s); \
+		out=$$($(BIN)/python -m pytest -q -n $(WORKERS) $(KERNEL_TESTS) 2>&1); r=$$?; \
+		echo "$$out" | tail -n 15; \
+		line=$$(echo "$$out" | grep -E '(passed|failed|error)' | tail -n 1); \
+		printf '%-12s %-12s %4s s  %s\n' "$$k" "$$arch" "$$(( $$(date +%s) - start ))" \
+			"$$line" >>$$report; [ $$r = 0 ] || rc=1; \
+	done; \
+	echo "== per kernel (setting, OpenBLAS's kernel, wall time, result):"; cat $$report; \
+	rm -rf $$report $$shared; exit $$rc
+
+# The suite against the newest releases that pyproject.toml's ranges allow, in a venv of its
+# own (.venv-latest): drift caught before users meet it. Not part of CI, which runs the lock.
+test-latest: | $(UV)
+	rm -f .venv-latest/.installed
+	$(MAKE) --no-print-directory test VENV=.venv-latest INSTALL_LATEST=1
+
 # the real PX4 / ArduPilot SITL flights (#13): 14-25 min, one stack at a time
 realstack: $(STAMP)
 	$(BIN)/python -m pytest -m realstack
 
-# ruff and mypy run beside `make unit` (the cores wait on flights and process start-ups
+# The lock check, ruff and mypy run beside `make unit` (the cores wait on flights and process start-ups
 # there), as niced as its bulk, their output printed once it ends; the target fails if any did.
 test: $(STAMP)
 	@rc=0; checks=$$(mktemp); \
-	{ nice -n $(BULK_NICE) $(MAKE) --no-print-directory lint typecheck >$$checks 2>&1; } & \
+	{ nice -n $(BULK_NICE) $(MAKE) --no-print-directory lock-check lint typecheck \
+		>$$checks 2>&1; } & \
 	checks_pid=$$!; \
 	$(MAKE) --no-print-directory unit || rc=$$?; \
 	wait $$checks_pid || rc=$$?; \
-	echo "== make lint typecheck (run beside the tests):"; cat $$checks; rm -f $$checks; exit $$rc
+	echo "== make lock-check lint typecheck (run beside the tests):"; cat $$checks; \
+	rm -f $$checks; exit $$rc
 
 # `make test` while both cores are kept busy by two other processes (what a developer's
 # machine running a SITL and a flight in another terminal looks like): the suite must pass so
