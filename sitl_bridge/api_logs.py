@@ -347,7 +347,7 @@ def campaign_table(out: Path, cfg: Any, design: LoadedDesign, dims: Any,
 
 
 def run_campaign(design: LoadedDesign | str | Path, out: str | Path, *, flights: int = 20,
-                 vary: str = "ixx=10%,iyy=10%,izz=10%", seed: int = 0, sampler: str = "lhs",
+                 vary: str = "certified", seed: int = 0, sampler: str = "lhs",
                  duration_s: float = 10.0,
                  init_rad: tuple[float, float, float] = (0.3, -0.2, 0.1),
                  timeout_s: float = 120.0, warm: bool = True, scheduler: str | None = "none",

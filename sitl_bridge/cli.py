@@ -195,10 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "on Dask, with a fleet report")
     cp.add_argument("--design", required=True)
     cp.add_argument("--flights", type=int, default=20)
-    cp.add_argument("--vary", default="ixx=10%,iyy=10%,izz=10%",
-                    help="NAME=P%% or NAME=LO:HI, comma-separated; names: ixx iyy izz arm "
-                    "omega_r noise lag loss (see sitl_bridge.vary); 'certified' is the design's "
-                    "certified physical set, 'certified*F' that set F times as wide")
+    cp.add_argument("--vary", default="certified",  # sitl_bridge.vary.DEFAULT_SPEC
+                    help="default: certified, the design's certified physical set; "
+                    "'certified*F' is that set F times as wide; or NAME=P%% or NAME=LO:HI, "
+                    "comma-separated; names: ixx iyy izz arm omega_r noise lag loss (see "
+                    "sitl_bridge.vary)")
     cp.add_argument("--seed", type=int, default=0)
     cp.add_argument("--sampler", choices=("lhs", "sobol"), default="lhs")
     cp.add_argument("--scheduler", help="tcp://HOST:8786 of a running Dask scheduler "

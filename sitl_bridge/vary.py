@@ -52,7 +52,10 @@ NAMES: dict[str, tuple[str | None, str, bool]] = {
     "omega_r": ("omega_r_rad_s", "rad/s", False), "noise": (None, "x default", False),
     "lag": ("actuator_tau_s", "s", False), "loss": (None, "probability", False),
 }
-DEFAULT_SPEC = "ixx=10%,iyy=10%,izz=10%"
+#: The default of ``sitl-bridge campaign --vary`` and :func:`sitl_bridge.run_campaign`: the
+#: design's certified set, so a correct design's first campaign shows what is certified
+#: (+-10 % inertia, the old default, lies ten times outside a default design's +-1 %).
+DEFAULT_SPEC = "certified"
 
 
 class VaryError(BridgeError, ValueError):

@@ -317,3 +317,18 @@ def test_a_flight_that_times_out_is_a_recorded_result(design_json: Path, tmp_pat
     assert "flown and pole-checked: 0 of 2 (crashed 0, timed out 2" in report
     assert "flights/flight_0001.mcap: timeout: no end within 0.3 s" in report
     assert _flight_processes(out) == []  # the timed-out processes were stopped
+
+
+def test_the_default_campaign_varies_the_certified_set() -> None:
+    """`--vary` and run_campaign default to the design's certified set (#27): +-10 %
+    inertia, the old default, lay ten times outside a default design's +-1 %."""
+    import inspect
+
+    from sitl_bridge import run_campaign
+    from sitl_bridge.cli import build_parser
+    from sitl_bridge.vary import DEFAULT_SPEC
+
+    assert DEFAULT_SPEC == "certified"
+    args = build_parser().parse_args(["campaign", "--design", "d.json", "--out", "o"])
+    assert args.vary == DEFAULT_SPEC
+    assert inspect.signature(run_campaign).parameters["vary"].default == DEFAULT_SPEC
