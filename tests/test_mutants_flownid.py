@@ -290,9 +290,10 @@ def test_without_inertia_no_rate_products_are_modelled() -> None:
 
 def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> None:
     """A loop of b k = 100 1/s^2, 20 1/s on every axis with lags of 20 ms, flown by hand:
-    from the default start (20 ms) every lag and gain is found; from a start of 0.3 s
-    (passed in) the least squares stops elsewhere on roll and pitch, so the start passed
-    reached their fits (from the default they find the truth, as just shown)."""
+    from the default start (20 ms) and from a start of 0.3 s (passed in) every lag and gain
+    is found (the first pass's lag scan, #26). The start passed reaches every axis: from
+    0.3 s each first pass also runs from there, so it takes more evaluations, exactly those
+    of fit_axis's own fit from (0.3 s, 85, 17) on roll's signals (gains0 row by row)."""
     tau = np.full(3, 0.02)
     k = np.zeros((3, 6))
     for i in range(3):
@@ -310,16 +311,17 @@ def test_the_starting_lag_defaults_to_20_ms_and_is_passed_to_every_axis() -> Non
     for p in _hand_loop(k, tau=tau)[2]:
         assert np.min(np.abs(ident.poles - p)) < 1e-4 * max(1.0, abs(p))
     late = identify_flown(xs, DT, tau0_s=0.3, **args)  # type: ignore[arg-type]
-    for i in (0, 1):  # a start roll and pitch do not recover from (yaw does)
-        assert abs(late.fits[i].value("tau_s") / 0.02 - 1) > 1e-3, i
-    # where the fit ends then depends on the whole start: roll's is fit_axis's own from
-    # (0.3 s, 85, 17) on roll's signals (gains0 row by row, not one gain twice)
+    for i, (f, d) in enumerate(zip(late.fits, ident.fits, strict=True)):
+        assert f.value("tau_s") == pytest.approx(0.02, rel=1e-5), i
+        assert f.value("g_angle") == pytest.approx(100.0, rel=1e-5), i
+        assert f.nfev > d.nfev, i
     from mavquad.axisfit import fit_axis
 
     ixx, iyy, izz = INERTIA
     own = fit_axis(xs[:, 0], xs[:, 1], DT, mode="state_feedback", other_rate_rad_s=xs[:, 3],
                    kin_rate_rad_s=euler_excess(xs)[:, 0], segment_starts=[250], tau0_s=0.3,
                    accel_rad_s2=-(izz - iyy) * xs[:, 3] * xs[:, 5] / ixx, gains0=(85.0, 17.0))
+    assert late.fits[0].nfev == own.nfev
     np.testing.assert_allclose(late.fits[0].values, own.values, rtol=1e-9, atol=1e-12)
 
 
