@@ -35,6 +35,7 @@ from .retention import (
     DesignSpec,
     Retention,
     design_retention,
+    nominal_poles,
     retention_margins,
     vertex_box_ok,
     vertex_half_width,
@@ -517,13 +518,26 @@ class LoadedDesign:
                           structure=self.structure, plant=self.plant, physical=self.physical)
 
 
-def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
+def design_from_dict(doc: Any, *, source: str = "design", verify_claims: bool = True
+                     ) -> LoadedDesign:
     """Validate and type a ``mavquad.design/2`` (or ``/1``) document.
+
+    Parameters
+    ----------
+    doc : dict
+        The parsed JSON document.
+    source : str
+        What to call it in errors (a path).
+    verify_claims : bool
+        Refuse a document whose ``K`` is not its gains, or whose gains do not give, on its
+        own plant, the desired poles it claims (to :data:`CLAIM_TOLERANCE_REL` of its radius):
+        every check of a flight judges against the claimed poles. False only reads it.
 
     Raises
     ------
     DesignFileError
-        Unknown schema, missing keys or malformed values; the message names the key.
+        Unknown schema, missing keys or malformed values (the message names the key), or
+        claims its numbers contradict (the message names the pole and the distance).
     """
     if not isinstance(doc, dict):
         raise DesignFileError(f"{source}: a design document is a JSON object")
@@ -567,7 +581,56 @@ def design_from_dict(doc: Any, *, source: str = "design") -> LoadedDesign:
         if not lo <= gains[n] <= hi:
             raise DesignFileError(f"{source}: gain {n}={gains[n]} lies outside its box "
                                   f"[{lo}, {hi}]")
-    return LoadedDesign(doc, af, st, k, gains, box, desired, gamma, radius, unc, plant, physical)
+    loaded = LoadedDesign(doc, af, st, k, gains, box, desired, gamma, radius, unc, plant,
+                          physical)
+    if verify_claims:
+        _check_claims(loaded, source)
+    return loaded
+
+
+#: How far a document's gains may place a pole from a desired pole it claims, rad/s, as a
+#: fraction of its retention radius: a design retains its poles exactly (to ~1e-9 rad/s), so
+#: anything near this is a document that was edited after it was made.
+CLAIM_TOLERANCE_REL = 1e-3
+
+
+def _check_claims(design: LoadedDesign, source: str) -> None:
+    """Refuse a document whose numbers contradict each other: K not its gains, or gains that do
+    not give the desired poles it claims (each check of a flight judges against those)."""
+    st = design.structure
+    k_gains = st.matrix([design.gains[n] for n in st.names])
+    if not np.allclose(design.k, k_gains, rtol=1e-9, atol=0.0):
+        raise DesignFileError(f"{source}: K is not the matrix of its gains k1..k6 (the "
+                              "document was edited after it was made): remake it with "
+                              "`mavquad design`")
+    try:
+        poles = nominal_poles(design.spec(), design.gains)
+    except (DesignInputError, ValueError) as exc:
+        raise DesignFileError(f"{source}: its specification is invalid ({exc})") from None
+    tol = CLAIM_TOLERANCE_REL * design.radius
+    claimed = list(design.desired)
+    for entry in design.doc.get("axes") or []:
+        for p in entry.get("retained") or []:
+            z = complex(float(p[0]), float(p[1]))
+            if not any(abs(z - d) <= tol for d in design.desired):
+                raise DesignFileError(
+                    f"{source}: axis {entry.get('axis')} claims to retain {_fmt_pole(z)}, "
+                    "which is not among its desired poles")
+    taken = np.zeros(poles.size, dtype=bool)
+    for d in claimed:
+        dist = np.where(taken, np.inf, np.abs(poles - d))
+        j = int(np.argmin(dist))
+        if dist[j] > tol:
+            raise DesignFileError(
+                f"{source}: its gains do not give the desired pole {_fmt_pole(d)} it claims: "
+                f"the nearest closed-loop pole of its K on its plant is {_fmt_pole(poles[j])}, "
+                f"{dist[j]:.3g} rad/s away (tolerance {tol:.2g}); the document was edited "
+                "after it was made: remake it with `mavquad design`")
+        taken[j] = True
+
+
+def _fmt_pole(z: complex) -> str:
+    return f"{z.real:.4g}{z.imag:+.4g}i" if z.imag else f"{z.real:.4g}"
 
 
 def schema_note(design: LoadedDesign) -> str:

@@ -101,7 +101,9 @@ def test_defaults_of_an_older_document() -> None:
     doc["schema"] = "mavquad.design/1"
     for key in ("plant", "physical", "structure", "b_convention", "fixed"):
         del doc[key]
-    d = design_from_dict(doc)
+    # the flown design's gains do not retain its poles on the ideal plant this makes it say,
+    # so only read (the defaults are what is tested here)
+    d = design_from_dict(doc, verify_claims=False)
     assert (d.plant.lag_s, d.plant.rate_hz, d.plant.delay_periods) == (0.0, 0.0, 0)
     assert d.plant.is_ideal
     assert (d.physical.inertia_rel, d.physical.arm_rel, d.physical.lag_s) == (0.0, 0.0, None)
@@ -115,7 +117,7 @@ def test_defaults_of_an_older_document() -> None:
         "the flown plant")
     doc["plant"] = None  # written as null: the ideal plant too
     doc["physical"] = {"inertia_rel": 0.02}
-    d = design_from_dict(doc)
+    d = design_from_dict(doc, verify_claims=False)
     assert d.plant.is_ideal
     assert (d.physical.inertia_rel, d.physical.arm_rel, d.physical.lag_s) == (0.02, 0.0, None)
 
@@ -157,9 +159,36 @@ def test_refusals_name_the_source_and_the_key() -> None:
     for outside in (lo - 1e-9, hi + 1e-9):
         doc["gains"]["k2"] = outside
         _refused(doc, rf"^design: gain k2={outside} lies outside its box \[{lo}, {hi}\]$")
-    for edge in (lo, hi):  # the box's ends are in it
+    for edge in (lo, hi):  # the box's ends are in it (K left as it was: only read)
         doc["gains"]["k2"] = edge
-        assert design_from_dict(doc).gains["k2"] == edge
+        assert design_from_dict(doc, verify_claims=False).gains["k2"] == edge
+
+
+def test_a_document_whose_numbers_contradict_its_claims_is_refused() -> None:
+    """#27: a check judges a flight against the desired poles a document claims, so a
+    document whose K is not its gains, whose gains do not give those poles on its plant, or
+    whose axes claim a pole it does not desire, is refused, naming the discrepancy."""
+    assert design_from_dict(_doc()).desired  # the reference design is consistent
+    doc = _doc()
+    doc["K"][1][3] *= 1.01
+    _refused(doc, r"^design: K is not the matrix of its gains k1\.\.k6 \(the document was "
+                  r"edited after it was made\): remake it with `mavquad design`$")
+    doc = _doc()  # the desired pole moved by 0.3 rad/s, the gains unchanged
+    doc["desired_poles"] = [[-2.0, 2.0], [-2.0, -2.0], [-2.7, 0.0]]
+    for ax in doc["axes"]:
+        if ax["axis"] == "pitch":
+            ax["retained"] = [[-2.7, 0.0]]
+    _refused(doc, r"^design: its gains do not give the desired pole -2\.7 it claims: the "
+                  r"nearest closed-loop pole of its K on its plant is -3, 0\.3 rad/s away "
+                  r"\(tolerance 0\.0001\); the document was edited after it was made")
+    assert design_from_dict(doc, verify_claims=False).desired[2] == -2.7  # read, if asked
+    doc = _doc()
+    doc["axes"][1]["retained"] = [[-3.05, 0.0]]
+    _refused(doc, r"^design: axis pitch claims to retain -3\.05, which is not among its "
+                  r"desired poles$")
+    doc = _doc()  # within the tolerance (a thousandth of the radius): accepted
+    doc["desired_poles"][2] = [-3.0 + 0.5e-4, 0.0]
+    assert design_from_dict(doc).desired[2] == pytest.approx(-3.0, abs=1e-4)
 
 
 def test_hash_is_sha256_of_the_canonical_json() -> None:
@@ -186,7 +215,7 @@ def test_the_optional_pieces_are_read_when_present() -> None:
     doc["K"] = [[int(round(v * 1000)) for v in row] for row in doc["K"]]  # integers
     doc["plant"]["delay_periods"] = 1
     doc["physical"]["arm_rel"] = 0.02
-    d = design_from_dict(doc)
+    d = design_from_dict(doc, verify_claims=False)  # parsed only: the gains no longer fit
     assert d.plant.delay_periods == 1
     assert d.physical.arm_rel == 0.02
     assert d.k.dtype == np.float64
