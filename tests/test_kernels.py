@@ -79,9 +79,10 @@ def test_a_start_outside_the_lag_range_finds_the_inside_optimum_on_every_kernel(
             _agree(inside, outside, f"{loop} under {kernel or 'unset'} ({p['kernel']})")
 
 
-def test_the_reference_logs_pass(probes: dict[str, dict[str, Any]]) -> None:
-    """The verdicts compared above are the ones the logs are shipped for."""
+def test_the_reference_logs_give_their_verdicts(probes: dict[str, dict[str, Any]]) -> None:
+    """The verdicts compared above are the ones the logs are shipped for (ArduPilot's FAIL:
+    its rate integral's slow pole, right of gamma; tests/test_realstack_reference.py)."""
     cases = probes[KERNELS[0]]["cases"]
     assert {k: v["verdict"] for k, v in cases.items() if k.startswith("check_")} == {
         "check_flight_correct.mcap": "PASS", "check_px4-sih-design.ulg": "PASS",
-        "check_ardupilot-json-design.bin": "PASS"}
+        "check_ardupilot-json-design.bin": "FAIL"}

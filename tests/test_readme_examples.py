@@ -55,9 +55,11 @@ def test_check_logs_prints_the_verdict_table() -> None:
     assert res.stdout == _readme()["examples/check_logs.py"][1]
     rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[1:]}
     assert rows == {"flight_correct.mcap": "PASS", "flight_mistuned.mcap": "FAIL",
-                    "px4-sih-design.ulg": "PASS", "ardupilot-json-design.bin": "PASS"}
-    # every row that decided shows the pole error it decided on
-    assert all("rad/s" in line for line in res.stdout.splitlines()[1:])
+                    "px4-sih-design.ulg": "PASS", "ardupilot-json-design.bin": "FAIL"}
+    # every row that decided on a retained pole shows its error; ArduPilot's roll retains
+    # none: its FAIL is the rate integral's slow pole, right of gamma (#27)
+    for line in res.stdout.splitlines()[1:]:
+        assert ("rad/s" in line) != line.startswith("ardupilot"), line
 
 
 @pytest.mark.slow

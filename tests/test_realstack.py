@@ -158,28 +158,38 @@ def _check_own_log(summary: dict[str, object]) -> tuple[int, dict[str, object]]:
     return res.returncode, json.loads(res.stdout)
 
 
+#: A PASS means the design's promise held on what flew (#27). On ArduPilot it does not: its
+#: rate integral (ATC_RAT_*_I at the documented minimum, 0.01) moves the design's poles and
+#: adds a slow one right of gamma, which the loop model explains and the design ignores.
+OWN_VERDICT = {"px4": ("PASS", 0), "ardupilot": ("FAIL", 1)}
+
+
 @pytest.mark.realstack
 @pytest.mark.parametrize("stack", ["px4", "ardupilot"])
-def test_design_flight_decides_and_passes(flights: _Flights, stack: str) -> None:
+def test_design_flight_decides_on_the_promise(flights: _Flights, stack: str) -> None:
     s = flights[(stack, 1.0)]
-    assert s["verdict"] == "PASS", s["stdout"]
-    assert s["returncode"] == 0
+    want, code = OWN_VERDICT[stack]
+    assert s["verdict"] == want, s["stdout"]
+    assert s["returncode"] == code
     axes = s["axes"]
     assert [a["axis"] for a in axes] == ["roll", "pitch", "yaw"]
-    assert all(a["verdict"] == "PASS" for a in axes), [a["reasons"] for a in axes]
-    # the design retains -3 on pitch: placed within the radius at 3 sigma
-    kept = [d for d in axes[1]["decisions"] if d["kind"] == "retained"]
-    assert kept
-    assert all(d["status"] == "inside" and d["bound"][1] <= 0.1 for d in kept)
+    # the model explains every axis of both stacks: the verdict is the promise's
+    assert all(a["model_validity"] == "explained" for a in axes), [a["reasons"] for a in axes]
     assert Path(s["mcap"]).stat().st_size > 10_000  # type: ignore[arg-type]
     suffix = ".ulg" if stack == "px4" else ".BIN"
     assert Path(s["autopilot_logs"][-1]).suffix == suffix  # type: ignore[index]
     if stack == "px4":
         assert s["parameters_flown"]["SIH_KDW"] == 0.0  # type: ignore[index]
+        assert all(a["verdict"] == "PASS" for a in axes), [a["reasons"] for a in axes]
+        # the design retains -3 on pitch: placed within the radius at 3 sigma
+        kept = [d for d in axes[1]["decisions"] if d["kind"] == "retained"]
+        assert kept
+        assert all(d["status"] == "inside" and d["bound"][1] <= 0.1 for d in kept)
     else:  # ATC_RAT_*_I at its documented minimum 0.01: in the model, and the design's
         yaw = axes[2]  # own yaw pair (no integral) is missed by the real loop
         assert yaw["stack_model"]["i_over_p_1_s"] > 0.5
         assert yaw["promise"] == "missed"
+        assert yaw["verdict"] == "FAIL"
 
 
 @pytest.mark.realstack
@@ -194,7 +204,7 @@ def test_halved_rate_p_fails(flights: _Flights, stack: str) -> None:
 @pytest.mark.realstack
 @pytest.mark.parametrize(("stack", "scale", "want", "code"),
                          [("px4", 1.0, "PASS", 0), ("px4", 0.5, "FAIL", 1),
-                          ("ardupilot", 1.0, "PASS", 0), ("ardupilot", 0.5, "FAIL", 1)])
+                          ("ardupilot", 1.0, "FAIL", 1), ("ardupilot", 0.5, "FAIL", 1)])
 def test_check_log_on_the_stacks_own_log(flights: _Flights, stack: str, scale: float,
                                          want: str, code: int) -> None:
     rc, doc = _check_own_log(flights[(stack, scale)])

@@ -87,21 +87,60 @@ class _Design:
                     "axes": [{"axis": "pitch", "retained": [[-3.0, 0.0]]}]}
 
 
-@pytest.mark.parametrize(("scale", "want"), [(1.0, "PASS"), (0.5, "FAIL")])
-def test_design_passes_and_halved_rate_p_fails(scale: float, want: str) -> None:
-    design = _Design()
-    model = LoopModel(i_over_p_1_s=0.7)
-    flown = LoopModel(i_over_p_1_s=0.7 / scale)  # the same I over a scaled P
+def _check(design: _Design, flown: LoopModel, scale: float, k_scale: float,
+           model: LoopModel | None = None) -> list:  # type: ignore[type-arg]
+    """Fly ``flown`` with both loop gains times ``scale`` (seed 3); check it, the flown
+    parameters saying the gains are the design's times ``k_scale``."""
     t, ang, rate, st, sv = _flight(G_A * scale, G_R * scale, 3, flown)
     e = np.column_stack([np.zeros_like(ang), ang, np.zeros_like(ang)])
     w = np.column_stack([np.zeros_like(rate), rate, np.zeros_like(rate)])
     spe = np.column_stack([np.zeros_like(sv), sv, np.zeros_like(sv)])
-    axes = check_axes(t, e, w, st, spe, [(1, 2.0, 32.0)], design,  # type: ignore[arg-type]
-                      {1: model}, flown_models={1: flown})
-    assert overall(axes) == want, axes[0].verdict.reasons
+    return check_axes(t, e, w, st, spe, [(1, 2.0, 32.0)], design,  # type: ignore[arg-type]
+                      {1: model or flown}, flown_models={1: flown},
+                      flown_k=design.k * k_scale)
+
+
+def test_the_design_flown_passes() -> None:
+    """Its own loop (pitch -2.999 with the 22 ms lag, residues -13.3 and -29.1): the model
+    explains it, the retained -3 is kept, every other pole lies left of gamma."""
+    axes = _check(_Design(), LoopModel(), 1.0, 1.0)
+    assert overall(axes) == "PASS", axes[0].verdict.reasons
     doc = axes[0].as_dict()
-    assert doc["axis"] == "pitch"
-    assert len(doc["identified_poles"]) == 4
+    assert (doc["axis"], doc["model_validity"], doc["promise"]) == ("pitch", "explained",
+                                                                     "kept")
+    assert len(doc["identified_poles"]) == 3
+
+
+def test_halved_rate_p_fails() -> None:
+    """Both loop gains halved, as the flown parameters say: the model explains the flight
+    (-3.09 +- 2.29i, as predicted), and the promise is missed."""
+    axes = _check(_Design(), LoopModel(), 0.5, 0.5)
+    assert overall(axes) == "FAIL", axes[0].verdict.reasons
+    doc = axes[0].as_dict()
+    assert (doc["model_validity"], doc["promise"]) == ("explained", "missed")
+
+
+def test_a_rate_integral_the_design_does_not_allow_fails() -> None:
+    """ArduPilot-like: the stack adds a rate integral (I / P 0.7 1/s) and 20 Hz gyro and
+    target filters; the model with them explains the flight, and the integral's slow pole
+    lies right of gamma: the promise is missed (before #27 this PASSed, judged against the
+    loop's own prediction)."""
+    axes = _check(_Design(), MODEL, 1.0, 1.0, model=LoopModel())
+    assert overall(axes) == "FAIL", axes[0].verdict.reasons
+    doc = axes[0].as_dict()
+    assert (doc["model_validity"], doc["promise"]) == ("explained", "missed")
+    assert len(doc["identified_poles"]) == 7  # 3 of the body and lag, xi, 1 + 2 filters
+    assert any("right of gamma -3" in r for r in axes[0].promise.reasons)
+
+
+def test_a_flight_the_model_does_not_explain_is_inconclusive() -> None:
+    """Flown with both gains halved while its parameters say the design's: the promise is
+    missed, but the loop did not fly as its parameters predict, so nothing is concluded."""
+    axes = _check(_Design(), LoopModel(), 0.5, 1.0)
+    assert overall(axes) == "INCONCLUSIVE", axes[0].verdict.reasons
+    doc = axes[0].as_dict()
+    assert (doc["model_validity"], doc["promise"]) == ("not explained", "missed")
+    assert "the model does not explain this flight" in axes[0].verdict.reasons[0]
 
 
 def test_excited_windows_finds_each_axis_doublets() -> None:

@@ -3,9 +3,13 @@ binaries) checks them: a PX4 v1.17.0 SIH ULog and an ArduPilot 4.7.0-dev DataFla
 `sitl-bridge autopilot` flights of logs/design-px4.json, each cut to one doublet by
 logs/trim_real_logs.py (values as logged): yaw on PX4 (its retained pair), roll on ArduPilot
 (400 Hz records are twice as many bytes per second: a roll doublet, whose residues and the
-rate integral's slow pole decide, fits in the size). Against the design they flew they PASS;
-against the same design with every rate P halved (so both loop gains halve, and ArduPilot's
-I / P doubles) they FAIL."""
+rate integral's slow pole decide, fits in the size).
+
+PASS means the design's promise held on what flew (#27): on PX4 it does; on ArduPilot the
+rate integral (ATC_RAT_*_I at its documented minimum, 0.01) adds a slow pole right of gamma,
+which the loop model explains and the design does not allow: FAIL. Against a consistent
+design whose desired poles lie 0.3 rad/s away (logs/design-px4-moved.json) both FAIL; a
+document whose K was halved after it was made is refused (exit 2)."""
 
 from __future__ import annotations
 
@@ -30,39 +34,75 @@ def _check(log: Path, design: Path) -> tuple[int, dict[str, object]]:
     return res.returncode, json.loads(res.stdout)
 
 
-@pytest.fixture(scope="module")
-def mistuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    doc = json.loads(DESIGN.read_text())
-    for i in range(3):  # rate P halved: k_rate and k_angle = P_angle k_rate both halve
-        doc["K"][i][2 * i] *= 0.5
-        doc["K"][i][2 * i + 1] *= 0.5
-    path = tmp_path_factory.mktemp("mistuned") / "design.json"
-    path.write_text(json.dumps(doc))
-    return path
+MOVED = LOGS / "design-px4-moved.json"
+#: each log's verdict against the design it flew, and why
+OWN_VERDICT = {".ulg": "PASS", ".bin": "FAIL"}
 
 
 @pytest.mark.parametrize("log", REFERENCE, ids=lambda p: p.suffix)
-def test_reference_log_passes_with_its_design(log: Path) -> None:
+def test_reference_log_against_its_design(log: Path) -> None:
     assert log.stat().st_size < 600_000  # small enough to keep in the repository
     rc, doc = _check(log, DESIGN)
-    assert doc["verdict"] == "PASS", doc["reasons"]
-    assert rc == 0
+    want = OWN_VERDICT[log.suffix]
+    assert doc["verdict"] == want, doc["reasons"]
+    assert rc == {"PASS": 0, "FAIL": 1}[want]
     axes = doc["axes"]
     assert [a["axis"] for a in axes] == [AXIS[log.suffix]]  # the one doublet kept
+    assert axes[0]["model_validity"] == "explained"  # the model explains both flights
     decisions = axes[0]["decisions"]
-    assert {d["status"] for d in decisions} <= {"inside", "left"}
     if log.suffix == ".ulg":  # the design's retained yaw pair, placed within the radius
+        assert {d["status"] for d in decisions} <= {"inside", "left"}
         assert sum(d["kind"] == "retained" for d in decisions) == 2
+        assert axes[0]["promise"] == "kept"
+    else:  # the integral's slow pole, right of gamma, and nothing else against the promise
+        assert axes[0]["promise"] == "missed"
+        right = [d for d in decisions if d["status"] == "right"]
+        assert len(right) == 1
+        assert -0.6 < right[0]["identified"][0] < -0.5  # -I/P-like: I 0.01 over rate P
+        assert any("right of gamma -3" in r for r in doc["reasons"])
     assert doc["param_differences"] == []
 
 
 @pytest.mark.parametrize("log", REFERENCE, ids=lambda p: p.suffix)
-def test_reference_log_fails_against_a_mistuned_design(log: Path, mistuned: Path) -> None:
-    rc, doc = _check(log, mistuned)
+def test_reference_log_fails_against_a_design_whose_poles_lie_elsewhere(log: Path) -> None:
+    """A consistent design (its gains give its poles) retaining -1.7 +- 2i and -2.7, 0.3
+    rad/s right of what flew: the model still explains the flight (it predicts from the
+    log's parameters), and the promise is missed."""
+    rc, doc = _check(log, MOVED)
     assert doc["verdict"] == "FAIL", doc["reasons"]
     assert rc == 1
+    assert doc["axes"][0]["model_validity"] == "explained"
+    assert doc["axes"][0]["promise"] == "missed"
     assert any("RATE" in d or "RAT_" in d for d in doc["param_differences"])
-    assert any("> radius 0.1 at 3 sigma" in r for r in doc["reasons"])
+    if log.suffix == ".ulg":
+        assert sum("> radius 0.1 at 3 sigma" in r for r in doc["reasons"]) == 2
+
+
+def test_a_document_edited_after_it_was_made_is_refused(tmp_path: Path) -> None:
+    """Rate P halved in the document's K, its claims left: exit 2, one line naming it."""
+    doc = json.loads(DESIGN.read_text())
+    for i in range(3):
+        doc["K"][i][2 * i] *= 0.5
+        doc["K"][i][2 * i + 1] *= 0.5
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(doc))
+    res = subprocess.run([sys.executable, "-m", "sitl_bridge.cli", "check-log",
+                          str(REFERENCE[0]), "--design", str(path)], capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 2
+    assert res.stdout == ""
+    assert res.stderr.count("\n") == 1
+    assert "K is not the matrix of its gains" in res.stderr
+    # gains and box too: K and gains agree, the claimed poles do not
+    doc["gains"] = {f"k{j + 1}": doc["K"][j // 2][j] for j in range(6)}
+    doc["box"] = {n: [0.999 * v, 1.001 * v] for n, v in doc["gains"].items()}
+    path.write_text(json.dumps(doc))
+    res = subprocess.run([sys.executable, "-m", "sitl_bridge.cli", "check-log",
+                          str(REFERENCE[0]), "--design", str(path)], capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 2
+    assert "its gains do not give the desired pole" in res.stderr
+    assert "Traceback" not in res.stderr
 
 
 def test_reference_log_plot_draws_the_identified_poles(tmp_path: Path) -> None:

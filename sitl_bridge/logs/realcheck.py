@@ -217,8 +217,9 @@ def format_real(res: RealCheck) -> str:
                               for z, s in zip(a.fit.poles, a.fit.sigma, strict=True))
             rows.append(f"  {a.axis:<6} {d['window_s'][0]:.1f}-{d['window_s'][1]:.1f} s: "
                         f"identified {ident}")
-            rows.append(f"  {'':<6} predicted {_poles(a.predicted)}; {a.verdict.verdict}; "
-                        f"design's poles {d['promise']}")
+            rows.append(f"  {'':<6} its parameters predict {_poles(a.predicted)}: "
+                        f"{d['model_validity']}; design's poles {d['promise']}; "
+                        f"{a.verdict.verdict}")
             rows.extend(f"  {'':<6} - {r}" for r in a.verdict.reasons)
         rows.append(f"verdict: {res.verdict}")
     elif res.check is not None:

@@ -22,7 +22,7 @@ from mavquad.design import LoadedDesign, design_hash
 from .. import __version__
 from ..client import VehicleInfo, identify
 from ..errors import LinkError, LinkTimeout, VehicleRefused
-from ..gains import AXIS_NAMES, export_paramfile
+from ..gains import AXIS_NAMES, export_paramfile, params_to_k
 from ..link import Link, open_link
 from ..paramfile import write_params
 from ..params import REAL32, Flavor
@@ -213,7 +213,9 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                         np.asarray(data.rate_rad_s), np.asarray(data.sp_t_s),
                         np.asarray(data.sp_euler_rad), data.windows, design,
                         loop_models(stack, model_values),
-                        flown_models=loop_models(stack, {**model_values, **pf.values}))
+                        flown_models=loop_models(stack, {**model_values, **pf.values}),
+                        flown_k=params_to_k({**model_values, **pf.values}, design.airframe,
+                                            stack))
     summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
                                  "angle P -> rate P (+I, filters) -> lag -> airframe, "
                                  "decided by mavquad.verdict.decide at 3 sigma")

@@ -1,18 +1,25 @@
 """The pole check of a real stack's attitude loop: the cascade fit against the design.
 
-Per axis (:mod:`.cascadefit`): the identified poles are those of the fitted cascade; the
-predicted poles are the same cascade with the design's gains (``g_angle = b k_angle``,
-``g_rate = b k_rate``), the airframe's lag plus half the design's control period (the
-flown plant's equivalent lag) and what the stack adds (:class:`~.stepid.LoopModel`, e.g.
-ArduPilot's rate integral). :func:`mavquad.verdict.decide` then rules at 3 sigma: the
-predicted poles the design retains on this axis, and any slow pole the stack adds (right of
-gamma, e.g. the integral's), must be matched within the retention radius; every other
-identified pole is a residue that must lie left of gamma. A second decision against the
-design's loop without the stack's additions says whether the design's own retained poles are kept
-(the promise; a slow pole only the stack's loop has is matched to its prediction there).
+Per axis (:mod:`.cascadefit`) the identified poles are those of the fitted cascade. Two
+questions are answered at 3 sigma by :func:`mavquad.verdict.decide`, and both reported:
 
-The flight FAILs when any axis FAILs, PASSes when every axis PASSes, and is INCONCLUSIVE
-otherwise (each undecided pole named with the sigma that would decide it).
+* **model validity**: did the loop fly as its parameters predict? The prediction is the
+  cascade with the gains the flown parameters give (``g = b k``), the airframe's lag plus
+  half the design's control period (the flown plant's equivalent lag) and what the stack
+  adds as its flown parameters configure it (:class:`~.stepid.LoopModel`, e.g. ArduPilot's
+  rate integral). The predicted poles nearest the design's retained ones, and every
+  predicted pole right of gamma, must be matched within the retention radius, every other
+  identified pole must lie left of gamma.
+* **the promise**: did the design's retained poles hold? Each retained pole the design
+  document *claims* (its ``axes[].retained``, which loading checked its gains give) must be
+  matched within the radius, and every other identified pole, a slow one the stack adds
+  included, must lie left of gamma.
+
+The axis verdict is the promise's, when the model explains the flight; INCONCLUSIVE ("the
+model does not explain this flight") when it does not or cannot tell: a PASS is never read
+off a model that does not describe what flew. The flight FAILs when any axis FAILs, PASSes
+when every axis PASSes, and is INCONCLUSIVE otherwise (each undecided pole named with the
+sigma that would decide it).
 """
 
 from __future__ import annotations
@@ -29,7 +36,10 @@ from mavquad.verdict import Verdict, decide
 from .cascadefit import CascadeFit, cascade_poles, fit_cascade
 from .stepid import AXES, LoopModel
 
-__all__ = ["CascadeAxis", "check_axes", "overall", "design_loop"]
+__all__ = ["CascadeAxis", "check_axes", "overall", "design_loop", "VALIDITY_WORDS"]
+
+#: How the model-validity decision is reported.
+VALIDITY_WORDS = {"PASS": "explained", "FAIL": "not explained", "INCONCLUSIVE": "undecided"}
 
 
 @dataclass(frozen=True)
@@ -38,13 +48,19 @@ class CascadeAxis:
 
     axis: str
     fit: CascadeFit | None
+    #: poles of the loop the flown parameters give (the model validity's prediction)
     predicted: NDArray[np.complex128]
+    #: poles of the design's gains on the design's loop, without what the stack adds
     lag_only: NDArray[np.complex128]
+    #: the axis verdict: the promise's when the model explains the flight
     verdict: Verdict
+    #: the design's claimed retained poles, and gamma, on what flew
     promise: Verdict
     model: LoopModel
     window_s: tuple[float, float]
     error: str = ""
+    #: the identified poles against the flown parameters' prediction
+    validity: Verdict | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -58,6 +74,9 @@ class CascadeAxis:
             "promise": {"PASS": "kept", "FAIL": "missed", "INCONCLUSIVE": "undecided"}[
                 self.promise.verdict],
             "promise_reasons": self.promise.reasons,
+            "model_validity": VALIDITY_WORDS[
+                (self.validity or self.promise).verdict],
+            "model_validity_reasons": (self.validity or self.promise).reasons,
             "stack_model": {"gyro_lp_hz": self.model.gyro_lp_hz,
                             "target_lp_hz": self.model.target_lp_hz,
                             "i_over_p_1_s": round(self.model.i_over_p_1_s, 6)},
@@ -93,13 +112,16 @@ class CascadeAxis:
         return doc
 
 
-def design_loop(design: LoadedDesign, axis: int) -> tuple[float, float, float]:
-    """``(g_angle 1/s^2, g_rate 1/s, lag s)`` of the design on one axis: its K through the
-    airframe's ``b``, and the flown plant's equivalent lag (actuator lag plus half the
-    control period) when the design states it, else the airframe's actuator lag."""
+def design_loop(design: LoadedDesign, axis: int, k: NDArray[np.float64] | None = None
+                ) -> tuple[float, float, float]:
+    """``(g_angle 1/s^2, g_rate 1/s, lag s)`` of the design on one axis: its K (or ``k``, the
+    K a set of flown parameters gives) through the airframe's ``b``, and the flown plant's
+    equivalent lag (actuator lag plus half the control period) when the design states it,
+    else the airframe's actuator lag."""
     b = design.airframe.b()
-    g_a = float(b[axis] * design.k[axis, 2 * axis])
-    g_r = float(b[axis] * design.k[axis, 2 * axis + 1])
+    km = design.k if k is None else np.asarray(k, dtype=float)
+    g_a = float(b[axis] * km[axis, 2 * axis])
+    g_r = float(b[axis] * km[axis, 2 * axis + 1])
     plant = design.doc.get("plant") or {}
     tau = float(plant.get("equivalent_lag_s") or design.airframe.actuator_tau_s)
     return g_a, g_r, tau
@@ -130,15 +152,16 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
                rate_rad_s: NDArray[np.float64], sp_t_s: NDArray[np.float64],
                sp_euler_rad: NDArray[np.float64], windows: list[tuple[int, float, float]],
                design: LoadedDesign, models: dict[int, LoopModel] | None = None,
-               fit_lag: bool = False, flown_models: dict[int, LoopModel] | None = None
-               ) -> list[CascadeAxis]:
+               fit_lag: bool = False, flown_models: dict[int, LoopModel] | None = None,
+               flown_k: NDArray[np.float64] | None = None) -> list[CascadeAxis]:
     """Fit and decide every window ``(axis, start s, end s)`` of a flight or log.
 
     Angles (rad; yaw unwrapped here), body rates (rad/s) and the setpoint (rad) at their
     own times (s, one clock). ``models``: what the stack adds, as the design's parameters
-    configure it (the prediction); ``flown_models``: as the parameters actually flown
-    configure it (the fit's structure; default ``models``), e.g. a mistuned rate P changes
-    ArduPilot's I / P."""
+    configure it; ``flown_models``: as the parameters actually flown configure it (the fit's
+    structure and the model validity's prediction; default ``models``), e.g. a mistuned rate
+    P changes ArduPilot's I / P; ``flown_k``: the K (3x6) the flown parameters give (default
+    the design's)."""
     e = np.asarray(euler_rad, dtype=float).reshape(-1, 3).copy()
     e[:, 2] = np.unwrap(e[:, 2])
     se = np.asarray(sp_euler_rad, dtype=float).reshape(-1, 3).copy()
@@ -151,33 +174,38 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
         model = (models or {}).get(axis, LoopModel())
         flown = (flown_models or models or {}).get(axis, LoopModel())
         g_a, g_r, tau = design_loop(design, axis)
-        predicted = cascade_poles(g_a, g_r, tau, model)
+        fg_a, fg_r, _ = design_loop(design, axis, flown_k)
+        predicted = cascade_poles(fg_a, fg_r, tau, flown)
         lag_only = cascade_poles(g_a, g_r, tau, LoopModel())
         retained = _retained(design, axis)
         fit, err = None, ""
         try:
             fit = fit_cascade(np.asarray(t_s, dtype=float), e[:, axis], w[:, axis],
                               np.asarray(sp_t_s, dtype=float), se[:, axis], start, end,
-                              model=flown, guess=(g_a, g_r, tau), fit_lag=fit_lag)
+                              model=flown, guess=(fg_a, fg_r, tau), fit_lag=fit_lag)
         except (ValueError, np.linalg.LinAlgError) as exc:
             err = f"{AXES[axis]}: no fit ({exc})"
         if fit is None or not np.all(np.isfinite(fit.sigma)):
             none = Verdict("INCONCLUSIVE", [], [err or f"{AXES[axis]}: the fit's covariance "
                                                 "is singular (not excited)"])
             out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, none, none, model,
-                                   (start, end), err))
+                                   (start, end), err, none))
             continue
-        verdict = decide(_targets(predicted, retained, gamma), fit.poles, fit.sigma, radius,
-                         gamma)
-        # the promise: the design's own retained poles (its loop without what the stack
-        # adds); a slow pole only the stack's loop has (the integral's) is matched to its
-        # prediction, so that the promise is about the design's poles
-        added = [complex(z) for z in predicted
-                 if z.real > gamma and np.min(np.abs(lag_only - z)) > radius]
-        promise = decide(_targets(lag_only, retained, gamma) + added, fit.poles, fit.sigma,
-                         radius, gamma)
+        validity = decide(_targets(predicted, retained, gamma), fit.poles, fit.sigma, radius,
+                          gamma)
+        promise = decide(retained, fit.poles, fit.sigma, radius, gamma)
+        if validity.verdict == "PASS":
+            verdict = promise
+        else:
+            why = ("the model does not explain this flight" if validity.verdict == "FAIL"
+                   else "the fit cannot tell whether the model explains this flight")
+            verdict = Verdict("INCONCLUSIVE", promise.poles,
+                              [f"{AXES[axis]}: {why} (the loop its parameters predict: "
+                               f"{VALIDITY_WORDS[validity.verdict]}), so its poles say "
+                               "nothing of the design's promise"] + validity.reasons,
+                              promise.z)
         out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, verdict, promise, model,
-                               (start, end)))
+                               (start, end), "", validity))
     return out
 
 
