@@ -34,7 +34,7 @@ from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
 from .stepid import LoopModel
 
-__all__ = ["run_autopilot", "EXIT_CODES", "loop_models"]
+__all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back"]
 
 #: As check-log: 0 PASS, 1 FAIL, 3 INCONCLUSIVE (2: unusable input, raised before).
 EXIT_CODES = {"PASS": 0, "FAIL": 1, "INCONCLUSIVE": 3}
@@ -113,6 +113,36 @@ def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, flo
     return out
 
 
+def read_back(link: Link, info: VehicleInfo, values: dict[str, float],
+              say: Callable[[str], None] = lambda _m: None) -> None:
+    """Read every value back from the vehicle; refuse to fly on any mismatch.
+
+    After a restart a stack reloads its saved parameters: one that had not written them
+    flies its defaults (seen once on PX4: ``MC_ROLL_P`` 4 and ``MC_ROLLRATE_P`` 0.15 in the
+    log, after an upload "saved by the vehicle"), and a check of that flight judges the
+    defaults as the design.
+
+    Raises
+    ------
+    StackError
+        A value differs from the one uploaded (beyond float32 rounding) or cannot be read;
+        the message names each one.
+    """
+    wrong = []
+    for name, want in values.items():
+        try:
+            got = float(read_param(link, info, name)[0])
+        except (LinkTimeout, VehicleRefused) as exc:
+            wrong.append(f"{name} unreadable ({exc})")
+            continue
+        if not abs(got - want) <= 1e-6 * max(1.0, abs(want)):
+            wrong.append(f"{name} = {got:.7g} (uploaded {want:.7g})")
+    if wrong:
+        raise StackError(f"refusing to fly what was not read back: the vehicle has "
+                         f"{'; '.join(wrong)}")
+    say(f"read back all {len(values)} uploaded parameters: as uploaded")
+
+
 def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
                    overrides: dict[str, float] | None = None) -> Any:
     """``check-log``'s check of the autopilot's own log, or None when it cannot be read."""
@@ -182,6 +212,8 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
             say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")
             sp.restart()  # type: ignore[attr-defined]
             link, info = _connect(sp.url, 60.0, stop)
+        # never fly what was not read back (after a restart: what the stack reloaded)
+        read_back(link, info, {**extra, **pf.values}, say)
         summary["parameters_flown"] = {**extra, **pf.values}
         mcap = out / "flight.mcap"
         rec = Recorder(mcap, design_doc=design.doc,
