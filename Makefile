@@ -50,6 +50,7 @@ lock-check: | $(UV)
 INSTALLER ?= uv
 $(STAMP): pyproject.toml uv.lock requirements.lock
 	@if [ -n "$(INSTALL_LATEST)" ]; then \
+		$(MAKE) --no-print-directory $(UV) >/dev/null || exit 1; \
 		echo "$(UV) pip install --upgrade -e '.[test]' (the newest releases, not the lock)"; \
 		{ [ -x $(BIN)/python ] || $(UV) venv --quiet --python $(PYTHON) $(VENV); } && \
 		$(UV) pip install --quiet --python $(BIN)/python --upgrade --compile-bytecode \

@@ -107,6 +107,37 @@ def _upload_verify_rollback(url: str, flavor: str, design_json: Path, tmp_path: 
 
 
 @pytest.mark.realstack_quick
+def test_px4_keeps_an_upload_across_a_restart_once_it_wrote_it(px4: object) -> None:
+    """#27: PX4 acknowledges a save before it writes (its autosave runs 0.3-2 s after a
+    change, and a save still pending when it stops is lost), so `autopilot` waits for
+    parameters.bson before restarting, then reads every value back: both hold here."""
+    import time
+
+    from sitl_bridge.client import identify
+    from sitl_bridge.link import open_link
+    from sitl_bridge.stacks.autopilot import read_back
+    from sitl_bridge.upload import read_param, set_param
+
+    link = open_link(px4.url)  # type: ignore[attr-defined]
+    try:
+        info = identify(link, 30.0)
+        _, ptype = read_param(link, info, "MC_ROLL_P")
+        set_param(link, info, "MC_ROLL_P", 6.25, ptype)
+        changed = time.time()
+    finally:
+        link.close()
+    assert px4.wait_saved(changed)  # type: ignore[attr-defined]
+    assert (px4.cwd / "parameters.bson").stat().st_mtime >= changed  # type: ignore[attr-defined]
+    px4.restart()  # type: ignore[attr-defined]
+    link = open_link(px4.url)  # type: ignore[attr-defined]
+    try:
+        info = identify(link, 30.0)
+        read_back(link, info, {"MC_ROLL_P": 6.25})
+    finally:
+        link.close()
+
+
+@pytest.mark.realstack_quick
 def test_px4_upload_verify_rollback(px4: object, design_json: Path, tmp_path: Path) -> None:
     _upload_verify_rollback(px4.url, "px4", design_json, tmp_path,  # type: ignore[attr-defined]
                             "MC_ROLLRATE_P", 0.15, 0.9)

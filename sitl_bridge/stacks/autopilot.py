@@ -32,6 +32,7 @@ from .authority import ardupilot_authority, px4_authority
 from .cascadecheck import check_axes, overall
 from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
+from .px4 import SAVE_TIMEOUT_S
 from .stepid import LoopModel
 
 __all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back"]
@@ -200,6 +201,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                      allow_out_of_range=True,
                      rollback_path=out / f"rollback{params_path.suffix}",
                      progress=lambda m: say("upload: " + m))
+        uploaded_at = time.time()
         if not rep.ok:
             raise StackError(f"parameter upload failed: {rep.message}")
         summary["upload"] = rep.message
@@ -209,6 +211,11 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         if stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
             link.close()
             link = None
+            # PX4 saves on a worker thread after acknowledging: stopping it before the
+            # file is written loses the upload (it then boots with its defaults)
+            if not sp.wait_saved(uploaded_at):  # type: ignore[attr-defined]
+                say("px4 did not write parameters.bson within "
+                    f"{SAVE_TIMEOUT_S:g} s; restarting anyway (the read-back will tell)")
             say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")
             sp.restart()  # type: ignore[attr-defined]
             link, info = _connect(sp.url, 60.0, stop)

@@ -8,6 +8,7 @@ PATH; a user's own ``build/px4_sitl_default`` works the same way.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 from mavquad.airframe import Airframe
@@ -23,6 +24,12 @@ GCS_PORT = 14550
 BOOT_TIMEOUT_S = 60.0
 #: SDLOG_PROFILE bits: 1 default topics, 16 high rate.
 SDLOG_PROFILE = 17
+#: PX4's parameter autosave runs at most this long after a change (300 ms delay, one save per
+#: 2 s: ``src/lib/parameters/autosave.cpp``), with a margin, s.
+AUTOSAVE_WINDOW_S = 2.5
+#: ``parameters.bson`` unchanged for this long counts as written, s.
+SAVE_QUIET_S = 0.5
+SAVE_TIMEOUT_S = 15.0
 
 
 def px4_root(sitl: Path) -> Path:
@@ -74,6 +81,34 @@ class Px4Sitl:
         self.proc = StackProcess("px4", [str(bin_dir / "px4"), "-d", "-i", str(self.instance),
                                          str(self.root / "etc")], self.cwd, env)
         self.proc.wait_for_output(READY, timeout_s)
+
+    def wait_saved(self, changed_at_s: float, timeout_s: float = SAVE_TIMEOUT_S) -> bool:
+        """Wait until PX4 has written the parameters changed up to ``changed_at_s`` (wall
+        clock, ``time.time()``) to ``parameters.bson``; False if it did not within
+        ``timeout_s``.
+
+        PX4 acknowledges MAV_CMD_PREFLIGHT_STORAGE before it saves, on a worker thread, and
+        its autosave runs 0.3-2 s after a change (``src/lib/parameters/autosave.cpp``:
+        300 ms delay, at most one save per 2 s); a save still scheduled when PX4 stops is
+        lost (no save at shutdown), and the file is rewritten in place. So: past the
+        autosave's window after the last change, the file written since that change and
+        its size unchanged over :data:`SAVE_QUIET_S`."""
+        path = self.cwd / "parameters.bson"
+        deadline = time.monotonic() + timeout_s
+        last: tuple[float, int] | None = None
+        while time.monotonic() < deadline:
+            quiet = time.time() - changed_at_s >= AUTOSAVE_WINDOW_S
+            try:
+                st = path.stat()
+                now = (st.st_mtime, st.st_size)
+            except FileNotFoundError:
+                now = None
+            if quiet and now is not None and now[0] >= changed_at_s and now[1] > 0 \
+                    and now == last:
+                return True
+            last = now
+            time.sleep(SAVE_QUIET_S)
+        return False
 
     def restart(self, timeout_s: float = BOOT_TIMEOUT_S) -> None:
         """Stop and start again in the same cwd: parameters.bson is reloaded, and the
