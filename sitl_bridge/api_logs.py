@@ -130,6 +130,19 @@ class LogCheck:
 
         return self.result if isinstance(self.result, CheckResult) else self.result.check
 
+    @property
+    def promise(self) -> str:
+        """Did the design's promise hold on what flew: "kept", "missed" or "undecided"
+        (every retained pole within the radius of its desired pole and the residues left of
+        gamma, at 3 sigma). PASS means "kept" with the model valid."""
+        return self.result.promise
+
+    @property
+    def model_validity(self) -> str:
+        """Does the model explain this flight: "explained", "not explained" or
+        "undecided". A verdict is INCONCLUSIVE unless it is "explained"."""
+        return self.result.model_validity
+
     def to_json(self) -> dict[str, Any]:
         """The ``check-log --json`` document (a dict of JSON types)."""
         return self.result.to_json()

@@ -208,6 +208,10 @@ def segments_of(log: FlightLog, with_times: bool = False) -> Any:
     return (segs, dt, times) if with_times else (segs, dt)
 
 
+#: How a verdict reads as the design's promise.
+PROMISE_WORDS = {"PASS": "kept", "FAIL": "missed", "INCONCLUSIVE": "undecided"}
+
+
 @dataclass
 class CheckResult:
     """The verdict of a pole check: PASS, FAIL or INCONCLUSIVE, with the evidence."""
@@ -231,10 +235,27 @@ class CheckResult:
     mode: str = ""
     z: float = Z_DEFAULT
 
+    @property
+    def promise(self) -> str:
+        """"kept" / "missed" / "undecided": the design's retained poles within the radius
+        and the residues left of gamma, on what flew (the verdict, once the model fits)."""
+        return PROMISE_WORDS[self.verdict]
+
+    @property
+    def model_validity(self) -> str:
+        """"explained" / "not explained" / "undecided": whether the fitted model explains
+        the flight (its residual against the measured noise: the "model fit" check)."""
+        fit = [c for c in self.checks if c.get("check") == "model fit"]
+        if not fit:
+            return "undecided"
+        return "explained" if fit[-1]["ok"] else "not explained"
+
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
         return {
             "verdict": self.verdict,
+            "promise": self.promise,
+            "model_validity": self.model_validity,
             "reasons": self.reasons,
             "checks": self.checks,
             "mode": self.mode,

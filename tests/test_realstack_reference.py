@@ -131,3 +131,19 @@ def test_reference_log_plot_draws_the_identified_poles(tmp_path: Path) -> None:
     assert fit.poles.size >= 3
     for z in fit.poles:  # every identified pole is a marker at its place
         assert np.min(np.hypot(drawn[:, 0] - z.real, drawn[:, 1] - z.imag)) < 1e-9
+
+
+def test_every_log_type_carries_both_answers() -> None:
+    """#27: LogCheck and check-log --json carry the promise and the model's validity beside
+    the verdict, on our MCAP records and on the real stacks' logs alike."""
+    from sitl_bridge import check_log
+
+    cases = {LOGS / "flight_correct.mcap": ("PASS", "kept", "explained"),
+             LOGS / "flight_mistuned.mcap": ("FAIL", "missed", "explained"),
+             REFERENCE[0]: ("PASS", "kept", "explained"),
+             REFERENCE[1]: ("FAIL", "missed", "explained")}
+    for log, want in cases.items():
+        c = check_log(log, design=None if log.suffix == ".mcap" else DESIGN)
+        assert (c.verdict, c.promise, c.model_validity) == want, log.name
+        doc = c.to_json()
+        assert (doc["verdict"], doc["promise"], doc["model_validity"]) == want, log.name

@@ -61,6 +61,25 @@ class RealCheck:
     radius: float | None = None
     gamma: float | None = None
 
+    @property
+    def promise(self) -> str:
+        """"kept" (every axis kept it), "missed" (an axis missed it) or "undecided"."""
+        if self.cascade:
+            words = [a.as_dict()["promise"] for a in self.cascade]
+            return ("missed" if "missed" in words else
+                    "kept" if all(w == "kept" for w in words) else "undecided")
+        return self.check.promise if self.check is not None else "undecided"
+
+    @property
+    def model_validity(self) -> str:
+        """"explained" (the loop flew as its parameters predict, every axis), "not explained"
+        (on an axis) or "undecided"."""
+        if self.cascade:
+            words = [a.as_dict()["model_validity"] for a in self.cascade]
+            return ("not explained" if "not explained" in words else
+                    "explained" if all(w == "explained" for w in words) else "undecided")
+        return self.check.model_validity if self.check is not None else "undecided"
+
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` document."""
         def plist(p: np.ndarray | None) -> list[list[float]] | None:
@@ -86,6 +105,7 @@ class RealCheck:
             doc[key] = inner.get(key, [])
         if self.check is not None:
             doc["check"] = inner
+        doc["promise"], doc["model_validity"] = self.promise, self.model_validity
         if self.cascade:
             axes = [a.as_dict() for a in self.cascade]
             doc["identification"] = ("cascade fit with the logged attitude setpoint as the "
