@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
+from .loopsettings import written_settings
 from .paramfile import ParamFile
 from .params import REAL32, Flavor, definitions
 
@@ -166,4 +167,11 @@ def export_paramfile(design: LoadedDesign, flavor: Flavor, tool_version: str
     for name, value in params.items():
         pf.values[name] = value
         pf.types[name] = REAL32
+    loop = written_settings(flavor)
+    pf.comments.insert(-1, "loop settings the design assumes (stock values differ): "
+                       + "; ".join(f"{s.name} {s.assumed:g} (stock {s.stock:g})"
+                                   for s in loop.values()))
+    for s in loop.values():
+        pf.values[s.name] = s.assumed
+        pf.types[s.name] = s.ptype
     return pf, issues

@@ -86,6 +86,15 @@ def _ardupilot() -> list[ParamDef]:
     return out
 
 
+def _loop(flavor: Flavor) -> list[ParamDef]:
+    """The loop settings of :mod:`sitl_bridge.loopsettings`, at the stack's stock values, so
+    that uploads and their checks behave as on the stack. Our vehicle's own loop runs none of
+    these filters: its cascade is the design's loop (the lumped lag they stand for)."""
+    from .loopsettings import LOOP_SETTINGS
+
+    return [ParamDef(s.name, s.stock, 0.0, None, s.ptype) for s in LOOP_SETTINGS[flavor]]
+
+
 def _sim() -> list[ParamDef]:
     return [ParamDef("SIM_WDOG_S", 0.2, 0.02, 10.0, units="s"),
             ParamDef("SIM_NOISE_ATT", 0.002, 0.0, 0.5, units="rad"),
@@ -96,9 +105,9 @@ def _sim() -> list[ParamDef]:
 def definitions(flavor: Flavor) -> list[ParamDef]:
     """Every parameter the vehicle of ``flavor`` serves, in index order."""
     if flavor == "px4":
-        return _px4() + _sim()
+        return _px4() + _loop("px4") + _sim()
     if flavor == "ardupilot":
-        return _ardupilot() + _sim()
+        return _ardupilot() + _loop("ardupilot") + _sim()
     raise ValueError(f"unknown flavor {flavor!r}; use px4 or ardupilot")
 
 

@@ -22,6 +22,7 @@ from .client import VehicleInfo, command, identify, wait_for
 from .errors import LinkTimeout, VehicleRefused
 from .gains import AXIS_NAMES
 from .link import Link, mavlink
+from .loopsettings import loop_mismatches
 from .paramfile import ParamFile, format_of, write_params
 from .paramguard import check_against_design, range_problems
 from .params import Flavor
@@ -284,9 +285,10 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     Nothing is sent to the vehicle before the rollback copy is saved and every check passed:
     every value finite (always), inside the stack's documented range (unless
     ``allow_out_of_range``), every name on the vehicle's parameter list, and with a design
-    the gains inside its certified box (unless ``force``). On PX4 the upload ends once the
-    vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after the
-    last change).
+    the gains inside its certified box and the vehicle's loop settings the ones the design
+    assumed (:mod:`sitl_bridge.loopsettings`; both unless ``force``). On PX4 the upload ends
+    once the vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after
+    the last change).
     """
     say = progress or (lambda _m: None)
     names = list(pf.values)
@@ -347,6 +349,11 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     merged.update(pf.values)
     if design is not None and all(n in merged for n in _mapping_names(info.flavor)):
         problems = check_against_design(merged, design, info.flavor)
+        # the loop the design assumed: what this upload does not set must already be so
+        loop = loop_mismatches(listed.values, info.flavor, pf.values)
+        if loop:
+            problems.append("the vehicle's loop is not the one the design assumed: "
+                            + "; ".join(loop))
         if problems and not force:
             return _refuse_all(report, "refused before sending anything: "
                                + "; ".join(problems) + " (use --force to upload anyway)")

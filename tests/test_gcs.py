@@ -121,8 +121,8 @@ def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) ->
     assert len(gaps) > 150  # 10 s of vehicle time at 20 Hz
     # the GCS's 20 Hz on its own link (on the 4 ms control grid: 48 and 52 ms alternate)
     assert abs(float(np.mean(gaps)) - 50.0) < 1.0
-    assert count == 23
-    assert len(names) == 23
+    assert count == 25  # 18 gains and the yaw weight, 2 loop settings, 4 of the simulator
+    assert len(names) == 25
     assert echo.param_value == pytest.approx(0.35)
     n_att = int(out.split(" ATTITUDE received")[0].split()[-1])
     assert n_att > 2400  # the streamer kept its 250 Hz on the API link
@@ -229,7 +229,7 @@ def test_mavproxy_detects_downloads_and_sets(tmp_path: Path) -> None:
         mp = _MAVProxy(gport, tmp_path)
         try:
             assert mp.wait_for("Detected vehicle 1:1", 30)
-            assert mp.wait_for("Received 23 parameters", 30)
+            assert mp.wait_for("Received 25 parameters", 30)
             mp.send("param set SIM_WDOG_S 0.35")
             conn = _gcs(api)
             try:  # read it back on the other link until MAVProxy's set has landed
@@ -260,7 +260,7 @@ def test_mavproxy_with_the_signing_key(tmp_path: Path) -> None:
             assert not mp.wait_for("Detected vehicle", 3)  # unsigned: the vehicle stays silent
             mp.send("signing key staple")
             assert mp.wait_for("Detected vehicle 1:1", 30)
-            assert mp.wait_for("Received 23 parameters", 30)
+            assert mp.wait_for("Received 25 parameters", 30)
             mp.send("param set SIM_WDOG_S 0.33")
             shown = False
             deadline = time.monotonic() + DEADLINE_S

@@ -126,10 +126,17 @@ def test_export_paramfile_header_values_and_issues(flavor: str) -> None:
         want[prefix + "FF"] = 0.0
         if not ap:
             want[prefix + "K"] = 1.0
+    types = dict.fromkeys(want, mavlink.MAV_PARAM_TYPE_REAL32)
+    # then the loop settings the design assumes where the stack's stock value differs (#27)
+    loop = ({"ATC_RATE_FF_ENAB": (0.0, mavlink.MAV_PARAM_TYPE_INT32),
+             "ATC_RAT_YAW_FLTE": (0.0, mavlink.MAV_PARAM_TYPE_REAL32)} if ap else
+            {"MC_YAW_TQ_CUTOFF": (0.0, mavlink.MAV_PARAM_TYPE_REAL32)})
+    for name, (value, ptype) in loop.items():
+        want[name], types[name] = value, ptype
     assert list(pf.values) == list(want)
     for name, value in want.items():
         assert pf.values[name] == pytest.approx(value, rel=1e-12), name
-    assert pf.types == dict.fromkeys(want, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert pf.types == types
     angle_hi = 12.0  # both stacks document 12 for the roll angle gain
     assert [(i.name, i.hi) for i in issues] == [(names[0][0], angle_hi)]
     assert pf.comments == [
@@ -141,6 +148,9 @@ def test_export_paramfile_header_values_and_issues(flavor: str) -> None:
         "mapping: P_angle = k_angle / k_rate (1/s); P_rate = arm * k_rate / max torque "
         "(normalized torque per rad/s); I = D = FF = 0"
         + (" (ArduPilot I at its minimum 0.01)" if ap else ""),
+        "loop settings the design assumes (stock values differ): "
+        + ("ATC_RATE_FF_ENAB 0 (stock 1); ATC_RAT_YAW_FLTE 0 (stock 2.5)" if ap else
+           "MC_YAW_TQ_CUTOFF 0 (stock 2)"),
         f"range issues: 1; {names[0][0]}",
     ]
     assert pf.header_value("flavor") == flavor

@@ -258,7 +258,7 @@ def test_readme_fleet_example_rolls_a_real_px4_back(px4: object, design_json: Pa
                          capture_output=True, text=True, timeout=300, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
     lines = run.stdout.splitlines()
-    assert lines[0].startswith("a: 19 parameters set and verified"), lines
+    assert lines[0].startswith("a: 20 parameters set and verified"), lines
     assert lines[2].startswith("c: upload failed and the old values were restored"), lines
     assert lines[3:5] == ["a: rolled back", "b: rolled back"]
     assert lines[-3:] == [f"{v}: MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_P = 0.15" for v in "abc"]

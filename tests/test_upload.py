@@ -13,9 +13,12 @@ from pymavlink import mavutil
 from sitl_procs import free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
+from sitl_bridge.client import identify
 from sitl_bridge.gains import k_to_params
+from sitl_bridge.link import open_link
 from sitl_bridge.paramfile import ParamFile, read_params, write_params
 from sitl_bridge.params import definitions
+from sitl_bridge.upload import read_param, set_param
 
 
 def bridge(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -61,6 +64,7 @@ def test_export_carries_design_identity(exported: Path, design_json: Path) -> No
     assert pf.header_value("mavquad design sha256") == design_hash(doc)
     d = design_from_dict(doc)
     want = k_to_params(d.k, d.airframe, "px4")
+    want["MC_YAW_TQ_CUTOFF"] = 0.0  # the loop setting the design assumes (stock 2 Hz)
     assert set(pf.values) == set(want)
     for n, v in want.items():
         assert pf.values[n] == pytest.approx(v, rel=1e-7)  # float32 in the file
@@ -85,14 +89,14 @@ def test_full_upload_and_verify(exported: Path, design_json: Path) -> None:
         out = bridge("params", "upload", str(exported), "--connect", f"udpout:127.0.0.1:{port}",
                      "--design", str(design_json))
         assert out.returncode == 0, out.stdout + out.stderr
-        assert "18 parameters set and verified" in out.stdout
+        assert "19 parameters set and verified" in out.stdout
         want = read_params(exported).values
         got = vehicle_params(port, list(want))
     for n, v in want.items():
         assert got[n] == pytest.approx(v, rel=1e-7, abs=0)
     rollback = read_params(exported.with_name("design.rollback.params"))
     assert rollback.values["MC_ROLLRATE_P"] == pytest.approx(0.15)  # the vehicle's old value
-    assert "18 parameters set (0 refused)" in sim.stdout
+    assert "19 parameters set (0 refused)" in sim.stdout
 
 
 def test_refused_value_is_rolled_back_and_reported(exported: Path, design_json: Path,
@@ -165,8 +169,8 @@ def test_a_design_whose_certificate_failed_is_not_uploaded_without_force(
             "certified for these poles on this plant)") in refused.stdout
     assert forced.returncode == 0, forced.stdout + forced.stderr
     assert "warning (--force): the design's certificate FAILED" in forced.stderr
-    assert "18 parameters set and verified" in forced.stdout
-    assert "18 parameters set (0 refused)" in sim.stdout  # the forced upload's, only
+    assert "19 parameters set and verified" in forced.stdout
+    assert "19 parameters set (0 refused)" in sim.stdout  # the forced upload's, only
 
 
 def test_download(tmp_path: Path) -> None:
@@ -178,7 +182,8 @@ def test_download(tmp_path: Path) -> None:
     pf = read_params(tmp_path / "all.parm")
     assert pf.values["ATC_ANG_RLL_P"] == pytest.approx(4.5)
     assert pf.values["SIM_CTRL_HZ"] == 250
-    assert len(pf.values) == 19
+    assert pf.values["ATC_RAT_YAW_FLTE"] == pytest.approx(2.5)  # a loop setting, stock
+    assert len(pf.values) == 28  # 15 gains, 9 loop settings, 4 of the simulator
 
 
 def test_ardupilot_flavor_upload_uses_c_cast(design_json: Path, tmp_path: Path) -> None:
@@ -222,8 +227,8 @@ def test_upload_while_a_ground_station_is_connected(exported: Path, design_json:
         finally:
             gcs.close()
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "18 parameters set and verified" in out.stdout
-    assert "18 parameters set (0 refused)" in sim.stdout
+    assert "19 parameters set and verified" in out.stdout
+    assert "19 parameters set (0 refused)" in sim.stdout
     assert seen == names  # the GCS got its whole list, an upload on the other link meanwhile
 
 
@@ -251,10 +256,10 @@ def test_out_of_range_is_refused_by_the_upload_not_the_vehicle(exported: Path,
                        "--design", str(design_json), "--force", "--allow-out-of-range")
         got = vehicle_params(port, ["MC_YAWRATE_K"])
     assert asked.returncode == 0, asked.stdout + asked.stderr
-    assert "18 parameters set and verified" in asked.stdout
+    assert "19 parameters set and verified" in asked.stdout
     assert "saved by the vehicle" in asked.stdout  # a PX4 is asked to persist
     assert got["MC_YAWRATE_K"] == pytest.approx(7.5)  # real-stack semantics: accepted
-    assert "18 parameters set (0 refused)" in sim.stdout
+    assert "19 parameters set (0 refused)" in sim.stdout
 
 
 def test_unknown_name_fails_before_anything_is_sent(exported: Path, design_json: Path,
@@ -268,7 +273,7 @@ def test_unknown_name_fails_before_anything_is_sent(exported: Path, design_json:
         out = bridge("params", "upload", str(path), "--connect", f"udpout:127.0.0.1:{port}",
                      "--design", str(design_json))
     assert out.returncode == 5, out.stdout + out.stderr
-    assert "the vehicle has no parameter MC_NO_SUCH (its list has 23)" in out.stdout
+    assert "the vehicle has no parameter MC_NO_SUCH (its list has 25)" in out.stdout
     assert "0 parameters set (0 refused)" in sim.stdout
 
 
@@ -297,3 +302,34 @@ def test_silent_udpout_gets_the_first_client_hint(tmp_path: Path) -> None:
     assert "udpin:127.0.0.1:14550" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.params").exists()
+
+
+def test_an_upload_refuses_a_vehicle_whose_loop_is_not_the_designs(exported: Path,
+                                                                  design_json: Path) -> None:
+    """#27: the export carries the loop settings the design assumes where the stock value
+    differs (MC_YAW_TQ_CUTOFF 0: PX4's 2 Hz yaw-torque low-pass moved the yaw pair 0.54);
+    the ones it leaves at their stock value are checked on the vehicle first. A vehicle
+    whose gyro filter was moved to 80 Hz is refused before anything is sent, the setting
+    named; --force uploads anyway, with the warning."""
+    assert read_params(exported).values["MC_YAW_TQ_CUTOFF"] == 0.0
+    port = free_udp_port()
+    with running_sim(port) as sim:
+        url = f"udpout:127.0.0.1:{port}"
+        link = open_link(url)
+        try:
+            info = identify(link, 5.0)
+            set_param(link, info, "IMU_GYRO_CUTOFF", 80.0, read_param(link, info,
+                                                                       "IMU_GYRO_CUTOFF")[1])
+        finally:
+            link.close()
+        out = bridge("params", "upload", str(exported), "--connect", url, "--design",
+                     str(design_json))
+        assert out.returncode == 5, out.stdout + out.stderr
+        assert ("refused before sending anything: the vehicle's loop is not the one the design "
+                "assumed: IMU_GYRO_CUTOFF is 80 on the vehicle; the design assumed 40") \
+            in out.stdout
+        forced = bridge("params", "upload", str(exported), "--connect", url, "--design",
+                        str(design_json), "--force")
+        assert forced.returncode == 0, forced.stdout + forced.stderr
+        assert "warning (--force): the vehicle's loop is not the one" in forced.stderr
+    assert "20 parameters set (0 refused)" in sim.stdout  # the filter's, the forced upload's

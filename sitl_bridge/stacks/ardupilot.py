@@ -21,7 +21,7 @@ from mavquad.airframe import Airframe
 from .jsonsim import PORT, SPIN_MAX, SPIN_MIN, THST_EXPO, airframe_json
 from .launch import SitlMissing, StackProcess, temp_cwd
 
-__all__ = ["ArduPilotSitl", "ardupilot_root", "AIRFRAME_DEFAULTS", "LOOP_PARAMS"]
+__all__ = ["ArduPilotSitl", "ardupilot_root", "AIRFRAME_DEFAULTS"]
 
 #: Lat, lon, altitude (m), heading (deg): ArduPilot's usual test site at 0 m.
 HOME = "-35.363261,149.165230,0,0"
@@ -30,10 +30,6 @@ AIRFRAME_DEFAULTS = {"FRAME_CLASS": 1, "FRAME_TYPE": 1, "MOT_BAT_VOLT_MAX": 0,
                      "MOT_THST_EXPO": THST_EXPO, "MOT_SPIN_MIN": SPIN_MIN,
                      "MOT_SPIN_MAX": SPIN_MAX, "MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000,
                      "LOG_DISARMED": 1, "LOG_BITMASK": 180223}
-#: Loop shaping the design does not model, turned off for the check flight: the rate
-#: feedforward (otherwise ATC_INPUT_TC's 0.15 s input shaping dominates the response) and the
-#: 2.5 Hz yaw error filter.
-LOOP_PARAMS = {"ATC_RATE_FF_ENAB": 0, "ATC_RAT_YAW_FLTE": 0}
 BASE_PORT = 5760
 
 
@@ -56,8 +52,10 @@ class ArduPilotSitl:
         self.proc: StackProcess | None = None
 
     def runtime_params(self) -> dict[str, float]:
-        """Set over MAVLink after boot (shown in the summary as flown)."""
-        return dict(LOOP_PARAMS)
+        """Set over MAVLink after boot (shown in the summary as flown): nothing beyond the
+        design's export, which carries the loop settings the design assumes
+        (:mod:`sitl_bridge.loopsettings`: ATC_RATE_FF_ENAB 0, ATC_RAT_YAW_FLTE 0)."""
+        return {}
 
     def start(self, timeout_s: float = 60.0) -> None:
         """Start the physics, then ArduCopter; wait until its MAVLink port is up."""

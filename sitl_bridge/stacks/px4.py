@@ -49,13 +49,14 @@ def stack_params(af: Airframe) -> dict[str, float]:
     """Everything besides the design's gains that the check flight sets on PX4.
 
     SIH_* give the airframe; MPC_THR_HOVER matches the hover thrust; COM_RC_IN_MODE 4 (no
-    RC); MC_YAW_TQ_CUTOFF 0 removes the 2 Hz yaw-torque low-pass the design does not model;
-    MC_AT_EN 0 keeps autotune off; SDLOG_PROFILE adds the high-rate topics (attitude, its
-    setpoint, angular velocity and torque setpoint at their full rate) to the default set, so
-    the ULog itself can be checked (it takes effect at the next boot: :meth:`Px4Sitl.restart`).
+    RC); SDLOG_PROFILE adds the high-rate topics (attitude, its setpoint, angular velocity
+    and torque setpoint at their full rate) to the default set, so the ULog itself can be
+    checked (it takes effect at the next boot: :meth:`Px4Sitl.restart`). The loop settings
+    the design assumes (MC_YAW_TQ_CUTOFF 0) are in the design's export
+    (:mod:`sitl_bridge.loopsettings`), as a user's upload to a stock vehicle has them.
     """
     return {**sih_params(af), "MPC_THR_HOVER": HOVER_THRUST, "COM_RC_IN_MODE": 4,
-            "MC_YAW_TQ_CUTOFF": 0.0, "SDLOG_PROFILE": SDLOG_PROFILE}
+            "SDLOG_PROFILE": SDLOG_PROFILE}
 
 
 class Px4Sitl:
