@@ -20,8 +20,9 @@ the actuator's angular acceleration ``a`` (rad/s^2) sampled at ``k T``:
    order), the command ``c = g_rate (e + (I / P) xi)`` (rad/s^2: the rate P times the
    torque authority over the inertia), the output low-pass;
 5. the command, held over the period, drives the actuator lag and the rigid body: exactly
-   (zero-order hold of ``a' = (c - a) / tau``) or as a simulator steps it (forward Euler of
-   the lag at the loop rate, as PX4's SIH does).
+   (zero-order hold of ``a' = (c - a) / tau``) or as PX4's SIH steps it at the loop rate:
+   the lag by forward Euler, the rate from the new acceleration, the attitude from the old
+   rate (``src/modules/simulation/simulator_sih/sih.cpp``).
 
 With every element off and ``d = 0`` this is the design's own sampled loop
 (:func:`mavquad.plant.closed_loop_poles` on that axis), pole for pole.
@@ -108,9 +109,8 @@ class AxisLoop:
         Steps by which the attitude the rate target is computed from is older than the
         rate the rate loop measures (the loop order).
     motor : {"zoh", "euler"}
-        The actuator lag exactly under a zero-order hold, or stepped by forward Euler at
-        the loop rate (``a += T / tau (c - a)``, then the body), as PX4's SIH steps its
-        motors.
+        The actuator lag exactly under a zero-order hold, or as PX4's SIH steps it at the
+        loop rate: ``a += T / tau (c - a)``, ``omega += T a``, ``theta += T omega_old``.
     """
 
     rate_hz: float
@@ -228,13 +228,13 @@ def loop_matrix(loop: AxisLoop, g_angle_1_s2: float, g_rate_1_s: float, lag_s: f
         for r in range(3):
             f[body[r]] = phi[r, 0] * theta + phi[r, 1] * omega + phi[r, 2] * unit("a") \
                 + gam[r, 0] * c
-    else:  # forward Euler at the loop rate: the lag, then the body from the new value
+    else:  # SIH's step (simulator_sih/sih.cpp): the motors by forward Euler, the torque
+        # from the new motor values, then the attitude and the rate each from the old rate
         k = t / lag_s
         a_next = (1 - k) * unit("a") + k * c
-        omega_next = omega + t * a_next
         f[ix["a"]] = a_next
-        f[ix["omega"]] = omega_next
-        f[ix["theta"]] = theta + t * omega_next
+        f[ix["omega"]] = omega + t * a_next
+        f[ix["theta"]] = theta + t * omega
     return f
 
 

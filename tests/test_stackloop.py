@@ -91,9 +91,8 @@ def _simulate(loop: AxisLoop, g_a: float, g_r: float, tau: float, steps: int) ->
         if loop.motor == "zoh":
             x = (e_big @ np.r_[x, cf])[:3]
         else:
-            a = x[2] + t / tau * (cf - x[2])
-            om_n = x[1] + t * a
-            x = np.array([x[0] + t * om_n, om_n, a])
+            a = x[2] + t / tau * (cf - x[2])  # SIH: the motors first, then the body
+            x = np.array([x[0] + t * x[1], x[1] + t * a, a])  # attitude from the old rate
     return np.array(out)
 
 
@@ -122,16 +121,21 @@ def test_the_matrix_is_the_loop_stepped_by_hand(loop: AxisLoop) -> None:
 
 def test_px4s_stock_loop_explains_the_poles_identified_on_px4_sih() -> None:
     """README ("Real PX4 and ArduPilot in the loop"): flown with logs/design-px4.json, PX4
-    v1.17.0 SIH gave pitch -2.95 (sigma 0.009) and yaw -2.02 +- 2.00i (0.007) where the
-    design's loop says -3 and -2 +- 2i. PX4's loop as it runs (the 40 Hz gyro biquad at
-    250 Hz, the rate loop on the previous step's attitude, SIH's Euler-stepped motors with
-    SIH_T_TAU 0.02) puts them within 0.01 and 0.02 of what flew; the design's loop within
-    0.05 and 0.02."""
-    loop = AxisLoop(250.0, gyro_lp_hz=40.0, angle_delay_steps=1, motor="euler")
+    v1.17.0 SIH gave pitch -2.95 (sigma 0.009), yaw -2.02 +- 2.00i (0.007) and roll -9.44
+    (0.28) where the design's loop says -3, -2 +- 2i and -11.42. PX4's loop as it runs (the
+    40 Hz gyro biquad at SIH's 250 Hz, SIH's step with SIH_T_TAU 0.02) puts pitch within
+    0.01, yaw within 0.01 and roll within 1 sigma of what flew. The rate loop on the
+    previous step's attitude (one step of delay, which the lockstep order might suggest)
+    fits worse: pitch -3.007, roll -11.7; the design's loop is 0.05 off on pitch."""
+    loop = AxisLoop(250.0, gyro_lp_hz=40.0, motor="euler")
     pitch = loop_poles(loop, *_axis_gains(1), 0.02)[-1]
     yaw = loop_poles(loop, *_axis_gains(2), 0.02)[-1]
+    roll = loop_poles(loop, *_axis_gains(0), 0.02)[-1]
     assert abs(pitch - (-2.95)) < 0.01
-    assert abs(yaw - (-2.02 + 2.00j)) < 0.02
+    assert abs(yaw - (-2.02 + 2.00j)) < 0.01
+    assert abs(roll - (-9.44)) < 0.28
+    delayed = AxisLoop(250.0, gyro_lp_hz=40.0, angle_delay_steps=1, motor="euler")
+    assert abs(loop_poles(delayed, *_axis_gains(1), 0.02)[-1] - (-2.95)) > 0.05
     design_pitch = loop_poles(AxisLoop(250.0), *_axis_gains(1), 0.02)[-1]
     assert abs(design_pitch - (-3.0)) < 1e-6
     assert abs(design_pitch - (-2.95)) > 0.04
