@@ -38,6 +38,9 @@ DEFAULT_TIMEOUT_S = 0.25
 DEFAULT_RETRIES = 20
 #: PX4 saves its parameters about 2-3 s after the last change (measured, v1.17.0 SITL).
 PX4_AUTOSAVE_S = 3.5
+#: PX4's autosave runs at most this long after a change (300 ms delay, one save per 2 s:
+#: ``src/lib/parameters/autosave.cpp``), with a margin, s.
+AUTOSAVE_WINDOW_S = 2.5
 _INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
 _INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
@@ -266,7 +269,11 @@ def _persist(link: Link, info: VehicleInfo, timeout_s: float, retries: int,
     try:
         command(link, info, mavlink.MAV_CMD_PREFLIGHT_STORAGE, [1.0], timeout_s,
                 max(3, retries // 4))
-        return "saved by the vehicle (MAV_CMD_PREFLIGHT_STORAGE)"
+        # PX4 accepts before its worker saves (written within ~10 ms here: measured on the
+        # v1.17.0 SITL), and its autosave rewrites the file in place 0.3-2 s after the last
+        # change (src/lib/parameters/autosave.cpp): a power cycle during that rewrite loses it
+        return (f"saved by the vehicle (MAV_CMD_PREFLIGHT_STORAGE; allow it "
+                f"{AUTOSAVE_WINDOW_S:g} s before a power cycle)")
     except (VehicleRefused, LinkTimeout) as exc:
         say(f"the vehicle did not confirm a save ({exc}); waiting {PX4_AUTOSAVE_S:g} s for "
             "PX4's own save after the last change")

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mavquad.airframe import Airframe
 
+from ..upload import AUTOSAVE_WINDOW_S
 from .authority import HOVER_THRUST, sih_params
 from .launch import SitlMissing, StackProcess, temp_cwd
 
@@ -24,9 +25,6 @@ GCS_PORT = 14550
 BOOT_TIMEOUT_S = 60.0
 #: SDLOG_PROFILE bits: 1 default topics, 16 high rate.
 SDLOG_PROFILE = 17
-#: PX4's parameter autosave runs at most this long after a change (300 ms delay, one save per
-#: 2 s: ``src/lib/parameters/autosave.cpp``), with a margin, s.
-AUTOSAVE_WINDOW_S = 2.5
 #: ``parameters.bson`` unchanged for this long counts as written, s.
 SAVE_QUIET_S = 0.5
 SAVE_TIMEOUT_S = 15.0
