@@ -111,9 +111,10 @@ unit: $(STAMP)
 # The numeric tests (design, certificate, identification and fits, pole checks) under each
 # OpenBLAS kernel setting, one after another, with a line per kernel: OPENBLAS_CORETYPE
 # changes the kernel on any x86-64 machine, and CI's machine may pick another than yours.
-# Not part of `make test` (whose tests/test_kernels.py compares the fits across the five).
+# Then tests/test_kernels.py once: the fits and pole checks compared across the five (it runs
+# in `make test` too). Not part of `make test` itself.
 KERNELS ?= unset Haswell Zen Sandybridge Prescott
-KERNEL_TESTS ?= tests/test_kernels.py tests/test_mutants_axisfit.py tests/test_identify.py \
+KERNEL_TESTS ?= tests/test_mutants_axisfit.py tests/test_identify.py tests/test_stackloop.py \
 	tests/test_mutants_identify.py tests/test_mutants_flownid.py tests/test_flown.py \
 	tests/test_mutants_flown.py tests/test_verdict.py tests/test_mutants_verdict.py \
 	tests/test_certify.py tests/test_mutants_certify.py tests/test_retention.py \
@@ -134,6 +135,11 @@ test-kernels: $(STAMP)
 		printf '%-12s %-12s %4s s  %s\n' "$$k" "$$arch" "$$(( $$(date +%s) - start ))" \
 			"$$line" >>$$report; [ $$r = 0 ] || rc=1; \
 	done; \
+	unset OPENBLAS_CORETYPE; echo "== the fits compared across the five (tests/test_kernels.py)"; \
+	start=$$(date +%s); out=$$($(BIN)/python -m pytest -q tests/test_kernels.py 2>&1); r=$$?; \
+	echo "$$out" | tail -n 15; [ $$r = 0 ] || rc=1; \
+	printf '%-12s %-12s %4s s  %s\n' "across" "all five" "$$(( $$(date +%s) - start ))" \
+		"$$(echo "$$out" | grep -E '(passed|failed|error)' | tail -n 1)" >>$$report; \
 	echo "== per kernel (setting, OpenBLAS's kernel, wall time, result):"; cat $$report; \
 	rm -rf $$report $$shared; exit $$rc
 
