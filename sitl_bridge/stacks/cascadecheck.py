@@ -56,6 +56,7 @@ class CascadeAxis:
     verdict: Verdict
     #: the design's claimed retained poles, and gamma, on what flew
     promise: Verdict
+    #: what the stack adds, as the flown parameters configure it (the prediction's)
     model: LoopModel
     window_s: tuple[float, float]
     error: str = ""
@@ -157,11 +158,11 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
     """Fit and decide every window ``(axis, start s, end s)`` of a flight or log.
 
     Angles (rad; yaw unwrapped here), body rates (rad/s) and the setpoint (rad) at their
-    own times (s, one clock). ``models``: what the stack adds, as the design's parameters
-    configure it; ``flown_models``: as the parameters actually flown configure it (the fit's
-    structure and the model validity's prediction; default ``models``), e.g. a mistuned rate
-    P changes ArduPilot's I / P; ``flown_k``: the K (3x6) the flown parameters give (default
-    the design's)."""
+    own times (s, one clock). ``flown_models``: what the stack adds, as the parameters
+    actually flown configure it (the fit's structure and the model validity's prediction),
+    e.g. a mistuned rate P changes ArduPilot's I / P; ``models``: the same as the design's
+    parameters configure it, used where ``flown_models`` is not given; ``flown_k``: the K
+    (3x6) the flown parameters give (default the design's)."""
     e = np.asarray(euler_rad, dtype=float).reshape(-1, 3).copy()
     e[:, 2] = np.unwrap(e[:, 2])
     se = np.asarray(sp_euler_rad, dtype=float).reshape(-1, 3).copy()
@@ -171,7 +172,6 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
     gamma = float(design.doc.get("gamma", -np.inf))
     out = []
     for axis, start, end in windows:
-        model = (models or {}).get(axis, LoopModel())
         flown = (flown_models or models or {}).get(axis, LoopModel())
         g_a, g_r, tau = design_loop(design, axis)
         fg_a, fg_r, _ = design_loop(design, axis, flown_k)
@@ -188,7 +188,7 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
         if fit is None or not np.all(np.isfinite(fit.sigma)):
             none = Verdict("INCONCLUSIVE", [], [err or f"{AXES[axis]}: the fit's covariance "
                                                 "is singular (not excited)"])
-            out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, none, none, model,
+            out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, none, none, flown,
                                    (start, end), err, none))
             continue
         validity = decide(_targets(predicted, retained, gamma), fit.poles, fit.sigma, radius,
@@ -204,7 +204,7 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
                                f"{VALIDITY_WORDS[validity.verdict]}), so its poles say "
                                "nothing of the design's promise"] + validity.reasons,
                               promise.z)
-        out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, verdict, promise, model,
+        out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, verdict, promise, flown,
                                (start, end), "", validity))
     return out
 
