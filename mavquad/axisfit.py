@@ -75,8 +75,9 @@ class AxisFit:
         Signal-to-noise ratio of the fitted response (RMS over the noise RMS, rate channel).
     nfev : int
         Evaluations of the projected cost over both passes of the fit (:func:`fit_axis`,
-        Notes): the lag scan's and Brent's (``known_input``), or the least squares' own, its
-        finite-difference Jacobian not counted (scipy's convention; ``state_feedback``).
+        Notes): the lag scan's and Brent's (``known_input``), or the first pass's lag scan
+        and each least-squares run's own, its finite-difference Jacobian not counted
+        (scipy's convention; ``state_feedback``).
     converged : bool
         Whether every pass stopped on its tolerance, not on its evaluation budget (100 per
         least-squares pass by default, 500 Brent iterations): a fit that did not converge
@@ -382,7 +383,11 @@ def fit_axis(angle_rad: ArrayLike, rate_rad_s: ArrayLike, dt_s: float, *,
     mode each pass evaluates the cost at 15 lags evenly spaced in log over
     :data:`LAG_BOUNDS_S` and refines between the lowest one's neighbours (the first, when
     several tie) by bounded Brent to 1e-7 in log tau; in ``state_feedback`` mode it runs
-    :func:`scipy.optimize.least_squares` (trust region, at most ``max_nfev`` evaluations).
+    :func:`scipy.optimize.least_squares` (trust region, at most ``max_nfev`` evaluations),
+    and the first pass also evaluates the cost at those 15 lags with the starting gains and,
+    when the lowest lies more than half a scan step from the starting lag, runs the least
+    squares from there too, keeping the lower end: a start in another valley of the lag
+    (one outside the range is clipped onto its edge) reaches the same optimum.
     """
     y = np.column_stack([np.asarray(angle_rad, dtype=float).ravel(),
                          np.asarray(rate_rad_s, dtype=float).ravel()])
