@@ -197,6 +197,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         say(f"{stack} up after {time.monotonic() - t0:.1f} s; connecting on {sp.url}")
         link, info = _connect(sp.url, 60.0, stop)
         set_params(link, info, extra, say)
+        upload_started = time.time()
         rep = upload(link, pf, design=design, force=rate_p_scale != 1.0,
                      allow_out_of_range=True,
                      rollback_path=out / f"rollback{params_path.suffix}",
@@ -213,7 +214,8 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
             link = None
             # PX4 saves on a worker thread after acknowledging: stopping it before the
             # file is written loses the upload (it then boots with its defaults)
-            if not sp.wait_saved(uploaded_at):  # type: ignore[attr-defined]
+            if not sp.wait_saved(uploaded_at,  # type: ignore[attr-defined]
+                                 written_after_s=upload_started):
                 say("px4 did not write parameters.bson within "
                     f"{SAVE_TIMEOUT_S:g} s; restarting anyway (the read-back will tell)")
             say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")

@@ -81,18 +81,21 @@ class Px4Sitl:
                                          str(self.root / "etc")], self.cwd, env)
         self.proc.wait_for_output(READY, timeout_s)
 
-    def wait_saved(self, changed_at_s: float, timeout_s: float = SAVE_TIMEOUT_S) -> bool:
+    def wait_saved(self, changed_at_s: float, timeout_s: float = SAVE_TIMEOUT_S, *,
+                   written_after_s: float | None = None) -> bool:
         """Wait until PX4 has written the parameters changed up to ``changed_at_s`` (wall
         clock, ``time.time()``) to ``parameters.bson``; False if it did not within
-        ``timeout_s``.
+        ``timeout_s``. ``written_after_s`` (default ``changed_at_s``): a write since then
+        counts (an upload's own save request may write before it returns).
 
         PX4 acknowledges MAV_CMD_PREFLIGHT_STORAGE before it saves, on a worker thread, and
         its autosave runs 0.3-2 s after a change (``src/lib/parameters/autosave.cpp``:
         300 ms delay, at most one save per 2 s); a save still scheduled when PX4 stops is
         lost (no save at shutdown), and the file is rewritten in place. So: past the
-        autosave's window after the last change, the file written since that change and
-        its size unchanged over :data:`SAVE_QUIET_S`."""
+        autosave's window after the last change, the file written since ``written_after_s``
+        and unchanged over :data:`SAVE_QUIET_S`."""
         path = self.cwd / "parameters.bson"
+        since = changed_at_s if written_after_s is None else written_after_s
         deadline = time.monotonic() + timeout_s
         last: tuple[float, int] | None = None
         while time.monotonic() < deadline:
@@ -102,8 +105,7 @@ class Px4Sitl:
                 now = (st.st_mtime, st.st_size)
             except FileNotFoundError:
                 now = None
-            if quiet and now is not None and now[0] >= changed_at_s and now[1] > 0 \
-                    and now == last:
+            if quiet and now is not None and now[0] >= since and now[1] > 0 and now == last:
                 return True
             last = now
             time.sleep(SAVE_QUIET_S)
