@@ -147,3 +147,19 @@ def test_every_log_type_carries_both_answers() -> None:
         assert (c.verdict, c.promise, c.model_validity) == want, log.name
         doc = c.to_json()
         assert (doc["verdict"], doc["promise"], doc["model_validity"]) == want, log.name
+
+
+def test_px4_sih_predictions_come_from_the_stack_loop() -> None:
+    """#27: on a PX4 SIH log (SIH_T_TAU among its parameters) the model validity predicts
+    with PX4's loop as it runs (mavquad.stackloop: the 40 Hz gyro biquad, SIH's step), which
+    puts the yaw pair at -2.019 +- 1.992i, 0.018 from the identified -2.011 +- 2.008i; the
+    ArduPilot log keeps the lumped cascade."""
+    _, doc = _check(REFERENCE[0], DESIGN)
+    axis = doc["axes"][0]
+    assert axis["prediction_model"].startswith("the stack's loop as it runs")
+    pred = np.array([complex(*p) for p in axis["predicted_poles"]])
+    assert np.min(np.abs(pred - (-2.019 + 1.992j))) < 2e-3
+    ident = np.array([complex(*p) for p in axis["identified_poles"]])
+    assert np.min(np.abs(ident - (-2.019 + 1.992j))) < 0.02
+    _, ap = _check(REFERENCE[1], DESIGN)
+    assert ap["axes"][0]["prediction_model"].startswith("the lumped cascade")

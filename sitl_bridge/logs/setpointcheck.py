@@ -23,7 +23,7 @@ from mavquad.design import LoadedDesign
 
 from ..gains import k_to_params, params_to_k
 from ..params import Flavor
-from ..stacks.autopilot import FILTER_PARAMS, loop_models
+from ..stacks.autopilot import FILTER_PARAMS, loop_models, stack_loops
 from ..stacks.cascadecheck import CascadeAxis, check_axes
 from .convert import open_source
 
@@ -93,4 +93,5 @@ def check_setpoint_log(t_state_s: NDArray[np.float64], states: NDArray[np.float6
     return check_axes(np.asarray(t_state_s, dtype=float), x[:, [0, 2, 4]], x[:, [1, 3, 5]],
                       t_sp_s, sp_rad, windows, design, loop_models(flavor, designed),
                       flown_models=loop_models(flavor, dict(params)),
-                      flown_k=params_to_k({**designed, **params}, design.airframe, flavor))
+                      flown_k=params_to_k({**designed, **params}, design.airframe, flavor),
+                      stack_loops=stack_loops(flavor, {**designed, **params}))

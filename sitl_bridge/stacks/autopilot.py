@@ -11,13 +11,14 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from mavquad.design import LoadedDesign, design_hash
+from mavquad.stackloop import AxisLoop
 
 from .. import __version__
 from ..client import VehicleInfo, identify
@@ -35,7 +36,7 @@ from .launch import StackError, sitl_dir
 from .px4 import SAVE_TIMEOUT_S
 from .stepid import LoopModel
 
-__all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back"]
+__all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back", "stack_loops"]
 
 #: As check-log: 0 PASS, 1 FAIL, 3 INCONCLUSIVE (2: unusable input, raised before).
 EXIT_CODES = {"PASS": 0, "FAIL": 1, "INCONCLUSIVE": 3}
@@ -101,6 +102,39 @@ def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
         out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
+    return out
+
+
+#: PX4 SIH's step: its 250 Hz loop (IMU_INTEG_RATE 250 in SITL: simulator_sih/sih.cpp).
+SIH_RATE_HZ = 250.0
+
+
+def stack_loops(stack: Flavor, values: Mapping[str, float]
+                ) -> dict[int, tuple[AxisLoop, float]] | None:
+    """Each axis' loop as the stack runs it (:mod:`mavquad.stackloop`) with the actuator lag
+    it flies, where that model has been shown to explain flights; None elsewhere (the check
+    then predicts with :func:`loop_models`'s lumped cascade).
+
+    PX4 with its SIH simulator (``SIH_T_TAU`` among the parameters): the IMU_GYRO_CUTOFF
+    biquad at SIH's 250 Hz, ``MC_YAW_TQ_CUTOFF`` on yaw, the rate integral after the output
+    (``rate_control.cpp``), SIH's Euler-stepped motors with ``SIH_T_TAU``. On an
+    autopilot flight of logs/design-px4.json it put pitch, yaw and roll 0.008, 0.008 and
+    0.06 from the identified poles, where the lumped cascade is 0.036, 0.022 and 1.34 off
+    (README, "Real PX4 and ArduPilot in the loop"). ArduPilot's loop with its filters is
+    0.07-0.11 off and not yet understood: None.
+    """
+    if stack != "px4" or "SIH_T_TAU" not in values:
+        return None
+    lag = float(values["SIH_T_TAU"])
+    if not lag > 0:
+        return None
+    out = {}
+    for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
+        p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
+        out[axis] = (AxisLoop(SIH_RATE_HZ, gyro_lp_hz=float(values.get("IMU_GYRO_CUTOFF", 0.0)),
+                              output_lp_hz=float(values.get("MC_YAW_TQ_CUTOFF", 0.0))
+                              if axis == 2 else 0.0,
+                              i_over_p_1_s=i / p if p > 0 else 0.0, motor="euler"), lag)
     return out
 
 
@@ -256,7 +290,8 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                         loop_models(stack, model_values),
                         flown_models=loop_models(stack, {**model_values, **pf.values}),
                         flown_k=params_to_k({**model_values, **pf.values}, design.airframe,
-                                            stack))
+                                            stack),
+                        stack_loops=stack_loops(stack, {**extra, **model_values, **pf.values}))
     summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
                                  "angle P -> rate P (+I, filters) -> lag -> airframe, "
                                  "decided by mavquad.verdict.decide at 3 sigma")

@@ -24,6 +24,7 @@ sigma that would decide it).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mavquad.design import LoadedDesign
+from mavquad.stackloop import AxisLoop, loop_poles
 from mavquad.verdict import Verdict, decide
 
 from .cascadefit import CascadeFit, cascade_poles, fit_cascade
@@ -62,6 +64,8 @@ class CascadeAxis:
     error: str = ""
     #: the identified poles against the flown parameters' prediction
     validity: Verdict | None = None
+    #: the stack's loop as it runs that made the prediction (None: the lumped cascade)
+    loop: AxisLoop | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -78,6 +82,10 @@ class CascadeAxis:
             "model_validity": VALIDITY_WORDS[
                 (self.validity or self.promise).verdict],
             "model_validity_reasons": (self.validity or self.promise).reasons,
+            "prediction_model": ("the lumped cascade (sitl_bridge.stacks.cascadefit)"
+                                 if self.loop is None else
+                                 f"the stack's loop as it runs (mavquad.stackloop): "
+                                 f"{self.loop}"),
             "stack_model": {"gyro_lp_hz": self.model.gyro_lp_hz,
                             "target_lp_hz": self.model.target_lp_hz,
                             "i_over_p_1_s": round(self.model.i_over_p_1_s, 6)},
@@ -154,7 +162,9 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
                sp_euler_rad: NDArray[np.float64], windows: list[tuple[int, float, float]],
                design: LoadedDesign, models: dict[int, LoopModel] | None = None,
                fit_lag: bool = False, flown_models: dict[int, LoopModel] | None = None,
-               flown_k: NDArray[np.float64] | None = None) -> list[CascadeAxis]:
+               flown_k: NDArray[np.float64] | None = None,
+               stack_loops: Mapping[int, tuple[AxisLoop, float]] | None = None
+               ) -> list[CascadeAxis]:
     """Fit and decide every window ``(axis, start s, end s)`` of a flight or log.
 
     Angles (rad; yaw unwrapped here), body rates (rad/s) and the setpoint (rad) at their
@@ -162,7 +172,9 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
     actually flown configure it (the fit's structure and the model validity's prediction),
     e.g. a mistuned rate P changes ArduPilot's I / P; ``models``: the same as the design's
     parameters configure it, used where ``flown_models`` is not given; ``flown_k``: the K
-    (3x6) the flown parameters give (default the design's)."""
+    (3x6) the flown parameters give (default the design's); ``stack_loops``: per axis the
+    stack's loop as it runs and its actuator lag (:mod:`mavquad.stackloop`), which then
+    makes the model validity's prediction in place of the lumped cascade."""
     e = np.asarray(euler_rad, dtype=float).reshape(-1, 3).copy()
     e[:, 2] = np.unwrap(e[:, 2])
     se = np.asarray(sp_euler_rad, dtype=float).reshape(-1, 3).copy()
@@ -175,7 +187,12 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
         flown = (flown_models or models or {}).get(axis, LoopModel())
         g_a, g_r, tau = design_loop(design, axis)
         fg_a, fg_r, _ = design_loop(design, axis, flown_k)
-        predicted = cascade_poles(fg_a, fg_r, tau, flown)
+        loop: AxisLoop | None = None
+        if stack_loops is not None and axis in stack_loops:
+            loop, lag_s = stack_loops[axis]
+            predicted = loop_poles(loop, fg_a, fg_r, lag_s)
+        else:
+            predicted = cascade_poles(fg_a, fg_r, tau, flown)
         lag_only = cascade_poles(g_a, g_r, tau, LoopModel())
         retained = _retained(design, axis)
         fit, err = None, ""
@@ -189,7 +206,7 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
             none = Verdict("INCONCLUSIVE", [], [err or f"{AXES[axis]}: the fit's covariance "
                                                 "is singular (not excited)"])
             out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, none, none, flown,
-                                   (start, end), err, none))
+                                   (start, end), err, none, loop))
             continue
         validity = decide(_targets(predicted, retained, gamma), fit.poles, fit.sigma, radius,
                           gamma)
@@ -205,7 +222,7 @@ def check_axes(t_s: NDArray[np.float64], euler_rad: NDArray[np.float64],
                                "nothing of the design's promise"] + validity.reasons,
                               promise.z)
         out.append(CascadeAxis(AXES[axis], fit, predicted, lag_only, verdict, promise, flown,
-                               (start, end), "", validity))
+                               (start, end), "", validity, loop))
     return out
 
 
