@@ -37,7 +37,6 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .axisfit import axis_transition
 from .errors import DesignInputError
 
 __all__ = ["AxisLoop", "MotorModel", "loop_matrix", "loop_poles", "lowpass_alpha",
@@ -224,6 +223,10 @@ def loop_matrix(loop: AxisLoop, g_angle_1_s2: float, g_rate_1_s: float, lag_s: f
         f[ix["cf"]] = c
     body = [ix["theta"], ix["omega"], ix["a"]]
     if loop.motor == "zoh":
+        # here, not at import: the fit's module imports scipy, and `check-log` on a bad file
+        # answers before any heavy import (tests/test_cli_imports.py)
+        from .axisfit import axis_transition
+
         phi, gam = axis_transition(lag_s, t)
         for r in range(3):
             f[body[r]] = phi[r, 0] * theta + phi[r, 1] * omega + phi[r, 2] * unit("a") \
