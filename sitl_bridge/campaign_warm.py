@@ -283,7 +283,7 @@ def _new_flight(link: Any, info: Any, job: dict[str, Any], af: Any) -> None:
     from .link import mavlink
     from .params import REAL32, definitions
     from .upload import set_param
-    from .vehicle import MAV_CMD_NEW_FLIGHT
+    from .sim import MAV_CMD_NEW_FLIGHT
 
     h = af.jr_kg_m2 * af.omega_r_rad_s
     for attempt in range(20):

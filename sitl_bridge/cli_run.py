@@ -32,7 +32,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from mavquad.errors import MavquadError
 
     from .link import open_link
-    from .vehicle import Vehicle, VehicleConfig
+    from .sim import Vehicle, VehicleConfig
 
     try:
         af = Airframe.paper() if args.airframe is None else load_airframe(args.airframe)

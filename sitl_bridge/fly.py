@@ -40,7 +40,7 @@ from .lean import SetActuatorControlTarget
 from .link import Link, mavlink
 from .recorder_proc import RecorderClient as Recorder
 from .upload import read_param, set_param
-from .vehicle import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE
+from .sim import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE
 
 __all__ = ["FlightResult", "fly"]
 
