@@ -198,7 +198,7 @@ MUTATE_MODULES = mavquad/charpoly.py mavquad/kharitonov.py mavquad/retention.py 
 	mavquad/airframe.py mavquad/response.py mavquad/stacks.py mavquad/_checks.py \
 	mavquad/design.py mavquad/api.py mavquad/audit.py mavquad/plots.py mavquad/errors.py \
 	mavquad/__init__.py mavquad/cli.py \
-	sitl_bridge/gains.py
+	sitl_bridge/params/gains.py
 mutate: $(STAMP)
 	UV_PROJECT_ENVIRONMENT=$(VENV) $(UV) sync --quiet --locked --extra test --extra mutate \
 		--python $(PYTHON)

@@ -10,10 +10,10 @@ first result and the flights a minute after it, so any campaign's length can be 
 Flies the same seeded flights (10 s, recorded, pole-checked) four times, each into a fresh
 directory:
 
-* **plain loop, cold** and **plain loop, warm**: :func:`sitl_bridge.campaign.run_campaign`
+* **plain loop, cold** and **plain loop, warm**: :func:`sitl_bridge.campaign.run.run_campaign`
   with no client, in this process: cold starts a vehicle, a streamer and a recorder per
   flight (the named baseline), warm keeps one vehicle and streamer and one recording child
-  (:mod:`sitl_bridge.campaign_warm`);
+  (:mod:`sitl_bridge.campaign.warm`);
 * **Dask, 2 workers, cold** and **warm**: a ``LocalCluster`` as ``sitl-bridge campaign``
   makes one (flights pinned to the worker's CPU; warm workers run 2 tasks, so a flight's
   check overlaps the next flight).
@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sitl_bridge.campaign import CampaignConfig, run_campaign
+from sitl_bridge.campaign.run import CampaignConfig, run_campaign
 
 
 def _design(path: str | None, tmp: Path) -> Path:

@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from sitl_bridge.link import mavlink
+from sitl_bridge.link.transport import mavlink
 from sitl_bridge.logs.convert import import_log
 
 ROOT = Path(__file__).resolve().parents[1]

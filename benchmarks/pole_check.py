@@ -24,8 +24,8 @@ from sim_flight import prbs_nm, simulate  # noqa: E402
 
 from mavquad.design import design_from_dict  # noqa: E402
 from mavquad.flownid import identify_flown, regress_gains  # noqa: E402
+from sitl_bridge.check.poles import predicted_poles  # noqa: E402
 from sitl_bridge.fly import RESETS_DEFAULT  # noqa: E402
-from sitl_bridge.logcheck import predicted_poles  # noqa: E402
 
 INIT = (0.3, -0.2, 0.1)
 

@@ -1,14 +1,14 @@
 """The recorder child's cost per lockstep flight, beside the bare mcap writer, in one run.
 
 What a recorded lockstep flight sends down the recorder pipe each 4 ms period (the streamer's
-:class:`~sitl_bridge.recorder_proc.RecordForwarder`): the ATTITUDE frame received, the
+:class:`~sitl_bridge.record.child.RecordForwarder`): the ATTITUDE frame received, the
 SET_ACTUATOR_CONTROL_TARGET frame sent, a state, a torque setpoint and an excitation record,
 and a HEARTBEAT a second. The child's path (``recorder_proc._copy``: read the pipe, decode,
 JSON-encode, write the MCAP with zstd chunks) is timed on that stream as CPU seconds
 (``time.process_time``), beside a bare ``mcap`` Writer given the same messages already
 encoded. ``sustains`` = simulated s / child CPU s: the real-time factor above which the child,
 on a core of its own, falls behind the flight (the streamer then keeps the records in its
-backlog instead of waiting: see ``sitl_bridge/recorder_proc.py``).
+backlog instead of waiting: see ``sitl_bridge/record/child.py``).
 
 Run:  .venv/bin/python benchmarks/recorder_child.py [--seconds 60] [--repeat 3]
 """
@@ -24,10 +24,10 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from sitl_bridge import recorder_proc as rp
-from sitl_bridge.lean import Attitude, SetActuatorControlTarget
-from sitl_bridge.link import mavlink
-from sitl_bridge.record import Recorder
+from sitl_bridge.link.lean import Attitude, SetActuatorControlTarget
+from sitl_bridge.link.transport import mavlink
+from sitl_bridge.record import child as rp
+from sitl_bridge.record.writer import Recorder
 
 PERIOD_S = 0.004  # 250 Hz control
 

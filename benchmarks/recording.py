@@ -1,9 +1,9 @@
 """Recorder throughput against the bare mcap writer/reader, and check-log speed.
 
 * write: the same MAVLink traffic (ATTITUDE, ATTITUDE_QUATERNION, SET_ACTUATOR_CONTROL_TARGET
-  at 250 Hz, HIGHRES_IMU at 50 Hz) through ``sitl_bridge.record.Recorder`` and through a
+  at 250 Hz, HIGHRES_IMU at 50 Hz) through ``sitl_bridge.record.writer.Recorder`` and through a
   bare ``mcap`` Writer given the same JSON payloads, zstd both; messages per second.
-* read: ``sitl_bridge.logcheck.read_log`` against a bare ``mcap`` reader loop over the
+* read: ``sitl_bridge.check.poles.read_log`` against a bare ``mcap`` reader loop over the
   same file.
 * check-log: seconds of ``read_log`` + ``check_flight`` per flight minute at 250 Hz (the
   5 s reference flight in logs/ repeated, one reset each).
@@ -23,9 +23,9 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from sitl_bridge.link import mavlink
-from sitl_bridge.logcheck import check_flight, read_log
-from sitl_bridge.record import Recorder
+from sitl_bridge.check.poles import check_flight, read_log
+from sitl_bridge.link.transport import mavlink
+from sitl_bridge.record.writer import Recorder
 
 ROOT = Path(__file__).resolve().parents[1]
 

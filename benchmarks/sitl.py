@@ -100,7 +100,7 @@ s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0))
 if work:
     from pymavlink.dialects.v20 import common as mavlink
     from mavquad.airframe import Airframe
-    from sitl_bridge.physics import BodyParams, initial_state, make_stepper
+    from sitl_bridge.sim.physics import BodyParams, initial_state, make_stepper
     class Out:
         def write(self, b): self.b = bytes(b)
     out = Out()

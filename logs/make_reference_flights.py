@@ -23,7 +23,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from mavquad.design import design_from_dict
-from sitl_bridge.gains import k_to_params
+from sitl_bridge.params.gains import k_to_params
 
 HERE = Path(__file__).resolve().parent
 

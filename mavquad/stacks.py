@@ -1,14 +1,14 @@
 """Documented ranges of the flight stacks' cascade gains, as design constraints.
 
 A decoupled K maps onto a stack's angle P (``k_angle / k_rate``, 1/s) and rate P
-(``arm * k_rate / tmax``, normalized torque per rad/s) per axis (see ``sitl_bridge.gains``).
+(``arm * k_rate / tmax``, normalized torque per rad/s) per axis (see ``sitl_bridge.params.gains``).
 A stack documents a range for each; a design meant for that stack can be asked to stay in
 them (``mavquad design --stack ardupilot``), and when a desired pole cannot be retained
 within them the design says which parameter it would need and where.
 
 Sources: ArduPilot Copter parameter documentation (ATC_ANG_*_P 3-12, ATC_RAT_RLL/PIT_P
 0.01-0.5, ATC_RAT_YAW_P 0.1-2.5); PX4 parameter reference (MC_ROLL_P / MC_PITCH_P 0-12,
-MC_YAW_P 0-5, MC_*RATE_P as served by ``sitl_bridge.params``). ``tests/test_stacks.py``
+MC_YAW_P 0-5, MC_*RATE_P as served by ``sitl_bridge.params.definitions``). ``tests/test_stacks.py``
 checks them against the bridge's parameter server.
 """
 

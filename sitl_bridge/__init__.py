@@ -34,19 +34,19 @@ __version__ = "0.1.0"
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "Connection": "api", "connect": "api", "load_design": "api", "Flight": "api",
-    "fly_design": "api",
-    "ParamExport": "api_params", "export_params": "api_params", "load_params": "api_params",
-    "save_params": "api_params", "upload_params": "api_params",
-    "rollback_params": "api_params", "download_params": "api_params",
-    "SimVehicle": "api_sim",
-    "PoleCheck": "api_logs", "LogCheck": "api_logs", "check_log": "api_logs",
-    "import_log": "api_logs", "CampaignTable": "api_logs", "run_campaign": "api_logs",
-    "UploadReport": "upload", "ParamOutcome": "upload", "ParamFile": "paramfile",
-    "FlightResult": "fly", "VehicleInfo": "client", "ImportReport": "logs.convert",
+    "Connection": "api.core", "connect": "api.core", "load_design": "api.core",
+    "Flight": "api.core", "fly_design": "api.core",
+    "ParamExport": "api.params", "export_params": "api.params", "load_params": "api.params",
+    "save_params": "api.params", "upload_params": "api.params",
+    "rollback_params": "api.params", "download_params": "api.params",
+    "SimVehicle": "api.sim",
+    "PoleCheck": "api.logs", "LogCheck": "api.logs", "check_log": "api.logs",
+    "import_log": "api.logs", "CampaignTable": "api.logs", "run_campaign": "api.logs",
+    "UploadReport": "params.upload", "ParamOutcome": "params.upload", "ParamFile": "params.files",
+    "FlightResult": "fly", "VehicleInfo": "link.client", "ImportReport": "logs.convert",
     "BridgeError": "errors", "InputError": "errors", "LinkError": "errors",
     "LinkTimeout": "errors", "VehicleRefused": "errors", "RecordingError": "errors",
-    "LogError": "logcheck", "ParamFileError": "paramfile", "CampaignError": "campaign",
+    "LogError": "check.poles", "ParamFileError": "params.files", "CampaignError": "campaign.run",
 }
 
 __all__ = [
@@ -88,9 +88,9 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from .api import Connection, Flight, connect, fly_design, load_design
-    from .api_logs import CampaignTable, LogCheck, PoleCheck, check_log, import_log, run_campaign
-    from .api_params import (
+    from .api.core import Connection, Flight, connect, fly_design, load_design
+    from .api.logs import CampaignTable, LogCheck, PoleCheck, check_log, import_log, run_campaign
+    from .api.params import (
         ParamExport,
         download_params,
         export_params,
@@ -99,9 +99,9 @@ if TYPE_CHECKING:
         save_params,
         upload_params,
     )
-    from .api_sim import SimVehicle
-    from .campaign import CampaignError
-    from .client import VehicleInfo
+    from .api.sim import SimVehicle
+    from .campaign.run import CampaignError
+    from .check.poles import LogError
     from .errors import (
         BridgeError,
         InputError,
@@ -111,10 +111,10 @@ if TYPE_CHECKING:
         VehicleRefused,
     )
     from .fly import FlightResult
-    from .logcheck import LogError
+    from .link.client import VehicleInfo
     from .logs.convert import ImportReport
-    from .paramfile import ParamFile, ParamFileError
-    from .upload import ParamOutcome, UploadReport
+    from .params.files import ParamFile, ParamFileError
+    from .params.upload import ParamOutcome, UploadReport
 
 
 def __getattr__(name: str) -> Any:

@@ -63,13 +63,13 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     from mavquad.plots import write_figures
 
     from . import __version__
+    from .check.poles import check_flight, format_table, plot_check, read_log
     from .fly import fly
-    from .gains import export_paramfile
-    from .link import open_link
-    from .logcheck import check_flight, format_table, plot_check, read_log
-    from .paramfile import ParamFile, write_params
-    from .recorder_proc import RecorderClient
-    from .upload import rollback_path_for, upload
+    from .link.transport import open_link
+    from .params.files import ParamFile, write_params
+    from .params.gains import export_paramfile
+    from .params.upload import rollback_path_for, upload
+    from .record.child import RecorderClient
 
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()

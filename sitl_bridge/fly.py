@@ -18,7 +18,7 @@ A gap of :data:`OUTAGE_MS` or more in the telemetry is recorded as an event too.
 If the recorder fails (a full disk), streaming stops at once: the vehicle's watchdog puts it
 in its onboard level hold, and :class:`~sitl_bridge.errors.RecordingError` says what failed.
 
-Onboard: the design's K is mapped to the flavor's parameters (:mod:`sitl_bridge.gains`),
+Onboard: the design's K is mapped to the flavor's parameters (:mod:`sitl_bridge.params.gains`),
 set with PARAM_SET and each echo verified; then the vehicle flies itself.
 """
 
@@ -33,13 +33,13 @@ from typing import Any, Literal
 
 from mavquad.design import LoadedDesign
 
-from .client import command, identify
 from .errors import LinkTimeout, RecordingError, VehicleRefused
-from .gains import k_to_params
-from .lean import SetActuatorControlTarget
-from .link import Link, mavlink
-from .recorder_proc import RecorderClient as Recorder
-from .upload import read_param, set_param
+from .link.client import command, identify
+from .link.lean import SetActuatorControlTarget
+from .link.transport import Link, mavlink
+from .params.gains import k_to_params
+from .params.upload import read_param, set_param
+from .record.child import RecorderClient as Recorder
 from .sim import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE
 
 __all__ = ["FlightResult", "fly"]

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from mavquad.airframe import Airframe
-from sitl_bridge.gains import k_to_params
-from sitl_bridge.physics import euler_rates
+from sitl_bridge.params.gains import k_to_params
+from sitl_bridge.sim.physics import euler_rates
 
 TEMPLATE = Path(__file__).resolve().parent / "data" / "px4_sitl_trimmed.ulg"
 ANGLE_NOISE_RAD = 0.0005  # a quarter of our vehicle's: one free transient then decides

@@ -4,7 +4,7 @@ The lockstep loop of ``sitl-bridge sim`` + ``fly`` without the processes: every 
 measured state (true state plus the vehicle's white noise, 0.002 rad and 0.01 rad/s) is
 sampled, the command ``-K y`` (offboard, from the measurement) or ``-K x`` (onboard, from
 the true state) plus an optional known excitation is held for the period, and the rigid body
-(:func:`sitl_bridge.physics.make_stepper`, RK4 at 1 kHz, 20 ms actuator lag, saturation)
+(:func:`sitl_bridge.sim.physics.make_stepper`, RK4 at 1 kHz, 20 ms actuator lag, saturation)
 advances. Truth is known: the design's K on the airframe.
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from mavquad.airframe import Airframe
-from sitl_bridge.physics import BodyParams, euler_of, initial_state, make_stepper
+from sitl_bridge.sim.physics import BodyParams, euler_of, initial_state, make_stepper
 
 NOISE = (0.002, 0.01, 0.002, 0.01, 0.002, 0.01)
 

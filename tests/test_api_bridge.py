@@ -72,7 +72,7 @@ def test_every_public_name_exists_and_is_documented(pkg: object) -> None:
 
 
 def test_public_names_survive_their_modules_being_imported() -> None:
-    # sitl_bridge.upload and sitl_bridge.fly are modules: a public name equal to a submodule
+    # sitl_bridge.params.upload and sitl_bridge.fly are modules: a public name equal to a submodule
     # would be replaced by the module once it is imported
     code = ("import importlib, pkgutil, sitl_bridge, mavquad\n"
             "for pkg in (sitl_bridge, mavquad):\n"

@@ -9,10 +9,10 @@ import pytest
 from mavquad.airframe import Airframe
 from mavquad.design import design_from_dict
 from sitl_bridge.errors import LinkError
-from sitl_bridge.gains import k_to_params, params_to_k
-from sitl_bridge.link import open_link, parse_url
-from sitl_bridge.onboard import Cascade, CascadeGains
-from sitl_bridge.params import INT32, REAL32, ParamStore, definitions
+from sitl_bridge.link.transport import open_link, parse_url
+from sitl_bridge.params.definitions import INT32, REAL32, ParamStore, definitions
+from sitl_bridge.params.gains import k_to_params, params_to_k
+from sitl_bridge.sim.onboard import Cascade, CascadeGains
 
 AF = Airframe.paper()
 
@@ -83,7 +83,8 @@ def test_port_in_use_is_a_clear_error() -> None:
 
 
 def test_cli_upload_defaults_are_the_uploaders() -> None:
-    from sitl_bridge import cli, upload
+    from sitl_bridge import cli
+    from sitl_bridge.params import upload
 
     assert (cli.DEFAULT_TIMEOUT_S, cli.DEFAULT_RETRIES) == (upload.DEFAULT_TIMEOUT_S,
                                                             upload.DEFAULT_RETRIES)
@@ -91,7 +92,7 @@ def test_cli_upload_defaults_are_the_uploaders() -> None:
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_store_follows_the_real_stack_unless_strict(flavor: str) -> None:
-    from sitl_bridge.params import store_for
+    from sitl_bridge.params.definitions import store_for
 
     rate_p = "MC_ROLLRATE_P" if flavor == "px4" else "ATC_RAT_RLL_P"
     lax = store_for(flavor)  # type: ignore[arg-type]

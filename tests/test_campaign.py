@@ -15,9 +15,9 @@ from sitl_procs import bridge
 
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
-from sitl_bridge.campaign import predicted_poles
-from sitl_bridge.campaign_report import BINS, summarize
-from sitl_bridge.vary import VaryError, airframe_for, parse_spec, sample
+from sitl_bridge.campaign.report import BINS, summarize
+from sitl_bridge.campaign.run import predicted_poles
+from sitl_bridge.campaign.vary import VaryError, airframe_for, parse_spec, sample
 
 SPEC = "ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.015:0.025,loss=0:0.03"
 
@@ -283,7 +283,7 @@ def test_theory_boundary_is_where_the_predicted_residues_cross_gamma(
         loaded_design: LoadedDesign) -> None:
     from dataclasses import replace
 
-    from sitl_bridge.campaign_report import theory_boundary
+    from sitl_bridge.campaign.report import theory_boundary
 
     dim = parse_spec("lag=0:0.2", loaded_design.airframe)[0]
     lo, hi, c = theory_boundary(loaded_design, dim)
@@ -325,8 +325,8 @@ def test_the_default_campaign_varies_the_certified_set() -> None:
     import inspect
 
     from sitl_bridge import run_campaign
+    from sitl_bridge.campaign.vary import DEFAULT_SPEC
     from sitl_bridge.cli import build_parser
-    from sitl_bridge.vary import DEFAULT_SPEC
 
     assert DEFAULT_SPEC == "certified"
     args = build_parser().parse_args(["campaign", "--design", "d.json", "--out", "o"])

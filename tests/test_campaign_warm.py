@@ -9,8 +9,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from mavquad.design import design_from_dict
-from sitl_bridge.campaign import CampaignConfig, plan_flights
-from sitl_bridge.campaign_warm import close_warm, run_flight_warm
+from sitl_bridge.campaign.run import CampaignConfig, plan_flights
+from sitl_bridge.campaign.warm import close_warm, run_flight_warm
 
 #: Every varied quantity a warm worker sets between flights (loss flies cold).
 SPEC = "ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.015:0.025"
@@ -65,10 +65,11 @@ def test_the_warm_streamer_does_not_import_what_only_its_children_need() -> None
     import sys
 
     # the streamer's modules and what serve() imports itself
-    probe = ("import sys, sitl_bridge.campaign_warm, sitl_bridge.campaign_post, "
-             "sitl_bridge.cli, sitl_bridge.client, sitl_bridge.fly, sitl_bridge.link; "
+    probe = ("import sys, sitl_bridge.campaign.warm, sitl_bridge.campaign.post, "
+             "sitl_bridge.cli, sitl_bridge.link.client, sitl_bridge.fly, "
+             "sitl_bridge.link.transport; "
              "print(sorted(m for m in ('scipy.stats', 'scipy.optimize', "
-             "'sitl_bridge.logcheck') if m in sys.modules))")
+             "'sitl_bridge.check.poles') if m in sys.modules))")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          timeout=60, check=True)
     assert run.stdout.strip() == "[]"

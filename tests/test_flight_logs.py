@@ -19,10 +19,10 @@ from pymavlink import mavutil
 from sitl_procs import bridge, free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
-from sitl_bridge.gains import k_to_params, params_to_k
-from sitl_bridge.link import mavlink
-from sitl_bridge.logcheck import LogError, read_log
-from sitl_bridge.record import Recorder
+from sitl_bridge.check.poles import LogError, read_log
+from sitl_bridge.link.transport import mavlink
+from sitl_bridge.params.gains import k_to_params, params_to_k
+from sitl_bridge.record.writer import Recorder
 
 
 def run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:

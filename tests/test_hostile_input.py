@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from sitl_procs import bridge, fly, free_udp_port, running_relay, running_sim
 
-from sitl_bridge.fuzz import GROUND_MESSAGES, KINDS, hostile_frames
-from sitl_bridge.link import mavlink
+from sitl_bridge.link.fuzz import GROUND_MESSAGES, KINDS, hostile_frames
+from sitl_bridge.link.transport import mavlink
 
 FRAMES = 100_000
 #: The streamer test injects at 20,000 frames/s at most and counts what the relay really sent:

@@ -174,7 +174,7 @@ def test_axis_fit_refuses_bad_input() -> None:
 @pytest.fixture(scope="module")
 def flown_k(loaded_design):  # type: ignore[no-untyped-def]
     """The default design (made for the flown plant), with the truth of its nine poles."""
-    from sitl_bridge.logcheck import predicted_poles
+    from sitl_bridge.check.poles import predicted_poles
 
     return loaded_design, predicted_poles(loaded_design)
 

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_bridge.lean import Attitude, SetActuatorControlTarget, decode_frame
-from sitl_bridge.link import Endpoint, Link
+from sitl_bridge.link.lean import Attitude, SetActuatorControlTarget, decode_frame
+from sitl_bridge.link.transport import Endpoint, Link
 
 _f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 _small = st.floats(min_value=-1.0, max_value=1.0, width=32)

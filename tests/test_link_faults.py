@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from sitl_procs import bridge, fly, free_udp_port, running_relay, running_sim
 
-from sitl_bridge.paramfile import read_params
+from sitl_bridge.params.files import read_params
 
 
 def _download(port: int, path: Path) -> dict[str, float]:

@@ -19,9 +19,9 @@ from mavquad.charpoly import GainStructure, closed_loop_polynomial
 from mavquad.kharitonov import box_search, family_interval, kharitonov_test
 from mavquad.model import UncertaintySet, input_matrix, nominal_a
 from mavquad.retention import DesignSpec, vertex_box_ok, vertex_half_width
-from sitl_bridge.gains import AXIS_NAMES, k_to_params, params_to_k
-from sitl_bridge.onboard import Cascade, CascadeGains
-from sitl_bridge.upload import check_against_design
+from sitl_bridge.params.gains import AXIS_NAMES, k_to_params, params_to_k
+from sitl_bridge.params.upload import check_against_design
+from sitl_bridge.sim.onboard import Cascade, CascadeGains
 
 AF = Airframe.paper()
 B = AF.b()

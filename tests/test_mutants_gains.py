@@ -1,5 +1,5 @@
-"""Tests written against the mutants of ``sitl_bridge/gains.py`` that no fast test reached
-(#17, ``make mutate MODULE=sitl_bridge/gains.py``): ``check_ranges``, ``RangeIssue`` and
+"""Tests written against the mutants of ``sitl_bridge/params/gains.py`` that no fast test reached
+(#17, ``make mutate MODULE=sitl_bridge/params/gains.py``): ``check_ranges``, ``RangeIssue`` and
 ``export_paramfile`` were tested only through a computed design (9 s). Here they get
 hand-made parameter sets and a design document typed by hand (no design run). References:
 the documented ranges (PX4 and ArduPilot parameter references, as in ``params.py``) read
@@ -20,7 +20,7 @@ from mavquad.airframe import Airframe
 from mavquad.charpoly import GainStructure
 from mavquad.design import LoadedDesign
 from mavquad.model import UncertaintySet
-from sitl_bridge.gains import RangeIssue, check_ranges, export_paramfile
+from sitl_bridge.params.gains import RangeIssue, check_ranges, export_paramfile
 
 AF = Airframe.paper()
 ARM, TMAX = AF.arm_m, AF.max_torque_nm

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sitl_bridge.paramfile import ParamFile, ParamFileError, read_params, write_params
+from sitl_bridge.params.files import ParamFile, ParamFileError, read_params, write_params
 
 QGC = """# Onboard parameters for Vehicle 1
 #

@@ -10,7 +10,7 @@ from scipy.linalg import expm
 
 from mavquad.airframe import Airframe
 from mavquad.model import linearise
-from sitl_bridge.physics import (
+from sitl_bridge.sim.physics import (
     BodyParams,
     euler_of,
     euler_rates,

@@ -8,11 +8,11 @@ from __future__ import annotations
 import pytest
 from sitl_procs import free_udp_port, running_sim
 
-from sitl_bridge.client import identify
-from sitl_bridge.link import open_link
+from sitl_bridge.link.client import identify
+from sitl_bridge.link.transport import open_link
+from sitl_bridge.params.upload import read_param, set_param
 from sitl_bridge.stacks.autopilot import read_back
 from sitl_bridge.stacks.launch import StackError
-from sitl_bridge.upload import read_param, set_param
 
 
 def test_read_back_passes_what_was_set_and_names_what_was_not() -> None:

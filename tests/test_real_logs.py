@@ -23,12 +23,12 @@ from sitl_procs import bridge
 
 from mavquad.airframe import Airframe
 from mavquad.design import design_from_dict
-from sitl_bridge.gains import k_to_params
-from sitl_bridge.link import mavlink
+from sitl_bridge.link.transport import mavlink
 from sitl_bridge.logs.convert import LogFacts, import_log, load_flight_log
 from sitl_bridge.logs.detect import LogFormatError, detect_format
 from sitl_bridge.logs.precheck import precheck
 from sitl_bridge.logs.stackparams import closed_loop_poles, log_gains, param_differences
+from sitl_bridge.params.gains import k_to_params
 
 DATA = Path(__file__).resolve().parent / "data"
 ULOG = DATA / "px4_sitl_trimmed.ulg"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl_bridge.paramfile import read_params
+from sitl_bridge.params.files import read_params
 from sitl_bridge.stacks.launch import SitlMissing, sitl_dir
 
 pytestmark = [pytest.mark.slow]
@@ -77,7 +77,7 @@ def _upload_verify_rollback(url: str, flavor: str, design_json: Path, tmp_path: 
     # the guard: the real stack would accept this, the upload refuses before sending
     bad = read_params(params)
     bad.values[probe] = out_of_range
-    from sitl_bridge.paramfile import write_params
+    from sitl_bridge.params.files import write_params
 
     bad_path = tmp_path / f"bad{params.suffix}"
     write_params(bad_path, bad)
@@ -113,10 +113,10 @@ def test_px4_keeps_an_upload_across_a_restart_once_it_wrote_it(px4: object) -> N
     parameters.bson before restarting, then reads every value back: both hold here."""
     import time
 
-    from sitl_bridge.client import identify
-    from sitl_bridge.link import open_link
+    from sitl_bridge.link.client import identify
+    from sitl_bridge.link.transport import open_link
+    from sitl_bridge.params.upload import read_param, set_param
     from sitl_bridge.stacks.autopilot import read_back
-    from sitl_bridge.upload import read_param, set_param
 
     link = open_link(px4.url)  # type: ignore[attr-defined]
     try:

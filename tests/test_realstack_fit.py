@@ -1,4 +1,4 @@
-"""The real-stack identification (:mod:`sitl_bridge.stacks.cascadefit`) on responses with
+"""The real-stack identification (:mod:`sitl_bridge.check.cascadefit`) on responses with
 known truth: a cascade like ArduPilot's (rate integral, 20 Hz gyro and target filters)
 simulated exactly between setpoint steps at arbitrary times, sampled at 200 Hz with white
 measurement noise. No binaries needed."""
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from sitl_bridge.stacks.cascadecheck import check_axes, overall
-from sitl_bridge.stacks.cascadefit import cascade_matrices, cascade_poles, fit_cascade
-from sitl_bridge.stacks.stepid import LoopModel
+from sitl_bridge.check.cascadecheck import check_axes, overall
+from sitl_bridge.check.cascadefit import cascade_matrices, cascade_poles, fit_cascade
+from sitl_bridge.check.stepid import LoopModel
 
 #: The paper design's pitch loop (g_angle 1/s^2, g_rate 1/s) with the 22 ms equivalent lag.
 G_A, G_R, TAU = 25.6188, 11.3427, 0.022

@@ -111,7 +111,7 @@ def test_reference_log_plot_draws_the_identified_poles(tmp_path: Path) -> None:
     from matplotlib.image import imread
 
     from sitl_bridge import check_log
-    from sitl_bridge.logreport import plot_cascade
+    from sitl_bridge.check.report import plot_cascade
 
     png = tmp_path / "check.png"
     res = subprocess.run([sys.executable, "-m", "sitl_bridge.cli", "check-log",

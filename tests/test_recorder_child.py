@@ -1,5 +1,5 @@
 """The recorder child's templated fast path writes the same MCAP messages as its ordinary
-path (pymavlink-like ``to_dict`` + ``json.dumps`` in :class:`sitl_bridge.record.Recorder`),
+path (pymavlink-like ``to_dict`` + ``json.dumps`` in :class:`sitl_bridge.record.writer.Recorder`),
 on real pipe records with hostile values: NaN, infinities, -0.0, float32 extremes, zero and
 maximal time fields, frames that are not hot messages, garbage, a record cut short."""
 
@@ -14,10 +14,10 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-from sitl_bridge import recorder_proc as rp
-from sitl_bridge.lean import Attitude, SetActuatorControlTarget
-from sitl_bridge.link import mavlink
-from sitl_bridge.record import Recorder
+from sitl_bridge.link.lean import Attitude, SetActuatorControlTarget
+from sitl_bridge.link.transport import mavlink
+from sitl_bridge.record import child as rp
+from sitl_bridge.record.writer import Recorder
 
 
 def _value(rng: random.Random) -> float:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl_bridge.logcheck import check_flight, read_log
+from sitl_bridge.check.poles import check_flight, read_log
 
 LOGS = Path(__file__).resolve().parents[1] / "logs"
 

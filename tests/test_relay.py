@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sitl_procs import fly, free_udp_port, running_relay, running_sim
 
-from sitl_bridge.relay import Impairments
+from sitl_bridge.link.relay import Impairments
 
 
 def test_impairments_are_validated() -> None:

@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 from sitl_procs import bridge, fly, free_udp_port, running_sim
 
-from sitl_bridge.client import command, identify, wait_for
 from sitl_bridge.errors import LinkError
-from sitl_bridge.link import Link, load_signing_key, mavlink, open_link
-from sitl_bridge.upload import read_param, set_param
+from sitl_bridge.link.client import command, identify, wait_for
+from sitl_bridge.link.transport import Link, load_signing_key, mavlink, open_link
+from sitl_bridge.params.upload import read_param, set_param
 
 
 @pytest.fixture

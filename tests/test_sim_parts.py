@@ -6,7 +6,7 @@ from __future__ import annotations
 import random
 
 from mavquad.airframe import Airframe
-from sitl_bridge.params import store_for
+from sitl_bridge.params.definitions import store_for
 from sitl_bridge.sim.body import Body
 from sitl_bridge.sim.config import Stats, VehicleConfig
 from sitl_bridge.sim.telemetry import _Noise

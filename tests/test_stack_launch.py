@@ -16,11 +16,11 @@ import pytest
 from scipy import optimize, signal
 
 from mavquad.airframe import Airframe
-from sitl_bridge.physics import initial_state
+from sitl_bridge.check.stepid import fit_axis
+from sitl_bridge.sim.physics import initial_state
 from sitl_bridge.stacks.authority import ardupilot_authority, px4_authority, sih_params
 from sitl_bridge.stacks.jsonsim import MAGIC, JsonPhysics, thrust_fraction
 from sitl_bridge.stacks.launch import SitlMissing, StackProcess, sitl_dir, stop_all
-from sitl_bridge.stacks.stepid import fit_axis
 
 
 def test_authority_matches_the_export_and_the_measured_allocation() -> None:

@@ -11,8 +11,8 @@ import pytest
 from mavquad.airframe import Airframe
 from mavquad.design import DesignResult, default_spec
 from mavquad.stacks import STACK_LIMITS
-from sitl_bridge.gains import check_ranges, k_to_params
-from sitl_bridge.params import definitions
+from sitl_bridge.params.definitions import definitions
+from sitl_bridge.params.gains import check_ranges, k_to_params
 
 
 @pytest.mark.parametrize("stack", ["px4", "ardupilot"])

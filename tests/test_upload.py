@@ -13,12 +13,12 @@ from pymavlink import mavutil
 from sitl_procs import free_udp_port, running_sim
 
 from mavquad.design import design_from_dict
-from sitl_bridge.client import identify
-from sitl_bridge.gains import k_to_params
-from sitl_bridge.link import open_link
-from sitl_bridge.paramfile import ParamFile, read_params, write_params
-from sitl_bridge.params import definitions
-from sitl_bridge.upload import read_param, set_param
+from sitl_bridge.link.client import identify
+from sitl_bridge.link.transport import open_link
+from sitl_bridge.params.definitions import definitions
+from sitl_bridge.params.files import ParamFile, read_params, write_params
+from sitl_bridge.params.gains import k_to_params
+from sitl_bridge.params.upload import read_param, set_param
 
 
 def bridge(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -278,8 +278,8 @@ def test_unknown_name_fails_before_anything_is_sent(exported: Path, design_json:
 
 
 def test_non_finite_values_are_never_sent(exported: Path, tmp_path: Path) -> None:
-    from sitl_bridge.link import open_link
-    from sitl_bridge.upload import upload
+    from sitl_bridge.link.transport import open_link
+    from sitl_bridge.params.upload import upload
 
     pf = read_params(exported)
     pf.values["MC_ROLL_P"] = float("inf")  # a PX4 would accept it, then fail to save

@@ -9,8 +9,8 @@ import pytest
 
 from mavquad.design import DesignResult, design_from_dict, design_to_dict
 from mavquad.retention import retention_margins
-from sitl_bridge.campaign import predicted_poles
-from sitl_bridge.vary import VaryError, airframe_for, certified_spec, parse_spec, sample
+from sitl_bridge.campaign.run import predicted_poles
+from sitl_bridge.campaign.vary import VaryError, airframe_for, certified_spec, parse_spec, sample
 
 
 @pytest.fixture(scope="module")

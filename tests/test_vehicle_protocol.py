@@ -12,7 +12,7 @@ import pytest
 from pymavlink import mavutil
 from sitl_procs import Sim, free_udp_port, running_sim
 
-from sitl_bridge.params import definitions
+from sitl_bridge.params.definitions import definitions
 
 mavlink = mavutil.mavlink
 

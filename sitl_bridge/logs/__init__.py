@@ -1,5 +1,5 @@
 """Flight-log formats: recognising them by content and reading them (PX4 ULog, ArduPilot
-DataFlash, ground-station tlog) into MCAP and into :class:`sitl_bridge.logcheck.FlightLog`.
+DataFlash, ground-station tlog) into MCAP and into :class:`sitl_bridge.check.poles.FlightLog`.
 
 * :mod:`.detect`: the format from the file's first bytes, never its name.
 * :mod:`.ulog`, :mod:`.dataflash`, :mod:`.tlog`: one reader per format (pyulog, pymavlink's

@@ -1,5 +1,5 @@
 """``log import`` (a ULog, DataFlash log or tlog to MCAP) and loading any log as a
-:class:`~sitl_bridge.logcheck.FlightLog` with the facts the precheck needs.
+:class:`~sitl_bridge.check.poles.FlightLog` with the facts the precheck needs.
 
 An import writes ``<out>.partial`` and renames it only when complete: a file that cannot be
 read leaves nothing behind. Metadata records written besides the recorder's:
@@ -26,7 +26,7 @@ import numpy as np
 
 from mavquad.airframe import Airframe
 
-from ..logcheck import FlightLog, read_log
+from ..check.poles import FlightLog, read_log
 from .dataflash import open_dataflash
 from .detect import LogFormatError, detect_format
 from .source import LogSource, Signals, flown_intervals, span_in

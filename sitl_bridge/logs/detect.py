@@ -19,7 +19,7 @@ import struct
 from pathlib import Path
 from typing import Literal
 
-from ..logcheck import LogError
+from ..check.poles import LogError
 
 __all__ = ["LogFormat", "LogFormatError", "detect_format", "FORMAT_NAMES"]
 

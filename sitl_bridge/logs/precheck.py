@@ -13,7 +13,7 @@ Each reason says what is missing and what would decide it. The rules, with their
   flying (a vehicle sitting still identifies nothing);
 * what the identification models: with the attitude setpoint logged and a design to
   check, the setpoint is the known input of the stack's cascade (:mod:`.setpointcheck`) and
-  its moves are the excitation; otherwise :func:`sitl_bridge.logcheck.check_flight` fits free
+  its moves are the excitation; otherwise :func:`sitl_bridge.check.poles.check_flight` fits free
   responses, so a log without resets must show the attitude setpoint held (within
   ``MAX_SETPOINT_SPAN_RAD`` peak to peak on every axis) while flying; a setpoint that moves,
   or is not logged, makes the motion a forced response the fit would misread.

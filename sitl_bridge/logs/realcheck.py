@@ -1,5 +1,5 @@
 """The pole check of a real-stack log: vehicle kind, the gains its parameters fly, the
-precheck, and only then :func:`sitl_bridge.logcheck.check_flight` on the flown segments.
+precheck, and only then :func:`sitl_bridge.check.poles.check_flight` on the flown segments.
 
 Verdicts: PASS / FAIL come from ``check_flight``; INCONCLUSIVE when the precheck finds
 the log cannot decide (with each reason), or when no design is given (the poles the log's
@@ -18,8 +18,8 @@ import numpy as np
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
-from ..logcheck import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
-from ..stacks.cascadecheck import CascadeAxis, overall
+from ..check.cascadecheck import CascadeAxis, overall
+from ..check.poles import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
 from .convert import LogFacts
 from .precheck import FLYING_KINDS, MAX_SETPOINT_SPAN_RAD, Precheck, precheck
 from .setpointcheck import (
@@ -109,7 +109,7 @@ class RealCheck:
         if self.cascade:
             axes = [a.as_dict() for a in self.cascade]
             doc["identification"] = ("cascade fit with the logged attitude setpoint as the "
-                                     "input (sitl_bridge.stacks.cascadefit)")
+                                     "input (sitl_bridge.check.cascadefit)")
             doc["axes"] = axes
             doc["identified_poles"] = [p for a in axes for p in a.get("identified_poles", [])]
             doc["sigma"] = [s for a in axes for s in a.get("identified_sigma", [])]

@@ -1,5 +1,5 @@
 """The pole check of a real-stack log whose attitude setpoint moves: the setpoint is the
-known input of the stack's cascade (:mod:`sitl_bridge.stacks.cascadefit`).
+known input of the stack's cascade (:mod:`sitl_bridge.check.cascadefit`).
 
 A PX4 ULog (``vehicle_attitude_setpoint``, high-rate logging) or an ArduPilot DataFlash log
 (``ANG``/``ATT`` ``Des*``, fast attitude logging) records the setpoint its attitude
@@ -21,10 +21,10 @@ from numpy.typing import NDArray
 
 from mavquad.design import LoadedDesign
 
-from ..gains import k_to_params, params_to_k
-from ..params import Flavor
+from ..check.cascadecheck import CascadeAxis, check_axes
+from ..params.definitions import Flavor
+from ..params.gains import k_to_params, params_to_k
 from ..stacks.autopilot import FILTER_PARAMS, loop_models, stack_loops
-from ..stacks.cascadecheck import CascadeAxis, check_axes
 from .convert import open_source
 
 __all__ = ["setpoint_series", "excited_windows", "check_setpoint_log", "MOVE_RAD", "MOVE_S",

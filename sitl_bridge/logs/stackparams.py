@@ -1,5 +1,5 @@
 """The gains a log's own parameters fly: PX4 ``MC_*`` / ArduPilot ``ATC_*`` read from the
-log, inverted through an airframe to K (:func:`sitl_bridge.gains.params_to_k`, linear regime,
+log, inverted through an airframe to K (:func:`sitl_bridge.params.gains.params_to_k`, linear regime,
 I / D / FF ignored), and the closed-loop poles of that K on the design model (7)-(8)."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from mavquad.design import LoadedDesign
 from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant
 from mavquad.plant import closed_loop_poles as plant_poles
 
-from ..gains import AXIS_NAMES, k_to_params, params_to_k
-from ..params import Flavor
+from ..params.definitions import Flavor
+from ..params.gains import AXIS_NAMES, k_to_params, params_to_k
 
 __all__ = ["stack_flavor", "log_gains", "closed_loop_poles", "param_differences",
            "REL_TOLERANCE"]

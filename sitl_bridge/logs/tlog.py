@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..link import read_tlog
+from ..link.transport import read_tlog
 from .detect import LogFormatError
 from .source import LogSource, Row, Signals, intervals_from_flags
 from .ulog import MAV_TYPE_KINDS, quat_to_euler

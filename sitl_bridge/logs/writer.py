@@ -19,7 +19,7 @@ from typing import IO, Any
 
 import orjson
 
-from ..record import STATE_FIELDS, TORQUE_FIELDS, Recorder, _dumps
+from ..record.writer import STATE_FIELDS, TORQUE_FIELDS, Recorder, _dumps
 
 __all__ = ["ImportRecorder", "McapSdkWriter"]
 
@@ -100,7 +100,7 @@ class McapSdkWriter:
 
 
 class ImportRecorder(Recorder):
-    """A :class:`~sitl_bridge.record.Recorder` that also writes foreign message types.
+    """A :class:`~sitl_bridge.record.writer.Recorder` that also writes foreign message types.
 
     Chunks are flushed only at the end (an import is not a live flight: ``fsync`` once).
 

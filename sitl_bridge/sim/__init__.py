@@ -2,7 +2,7 @@
 
 Identity sysid 1, compid 1 (autopilot). Control modes:
 
-* **onboard** (default): the PX4-style cascade of :mod:`sitl_bridge.onboard`, driven by the
+* **onboard** (default): the PX4-style cascade of :mod:`sitl_bridge.sim.onboard`, driven by the
   served parameters, holds level attitude: roll = pitch = 0 and yaw = the yaw at arming,
   0 after a reset (the paper's zero reference), the current yaw on entering failsafe;
 * **offboard torque**: ``SET_ACTUATOR_CONTROL_TARGET`` group 0, ``controls[0..2]`` =

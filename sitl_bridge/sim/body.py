@@ -8,11 +8,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from ..link import mavlink
-from ..onboard import Cascade, gains_from_params
-from ..params import ParamStore
-from ..physics import BodyParams, State, euler_of, initial_state, make_stepper
+from ..link.transport import mavlink
+from ..params.definitions import ParamStore
 from .config import Stats, VehicleConfig
+from .onboard import Cascade, gains_from_params
+from .physics import BodyParams, State, euler_of, initial_state, make_stepper
 
 __all__ = ["Body"]
 

@@ -18,8 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..link import Address, Link, mavlink
-from ..physics import BodyParams
+from ..link.transport import Address, Link, mavlink
 from .body import Body
 from .config import (
     DEFAULT_INTERVALS_S,
@@ -30,6 +29,7 @@ from .config import (
     VehicleConfig,
 )
 from .offboard import OffboardInput
+from .physics import BodyParams
 from .telemetry import Telemetry
 
 __all__ = ["Commands", "MAX_RESET_RATE_RAD_S"]

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 from mavquad.airframe import Airframe
 
-from ..link import mavlink
-from ..params import Flavor
+from ..link.transport import mavlink
+from ..params.definitions import Flavor
 
 __all__ = ["VehicleConfig", "Stats", "MAV_CMD_RESET_STATE", "MAV_CMD_NEW_FLIGHT",
            "DEFAULT_INTERVALS_S",
@@ -41,7 +41,7 @@ class VehicleConfig:
     #: lockstep: advance one period holding the setpoint after this much silence (0 = wait)
     lockstep_timeout_s: float = 0.0
     #: refuse out-of-range and non-finite PARAM_SET values; by default the vehicle accepts
-    #: what the flavor's real stack accepts (``sitl_bridge.params.store_for``)
+    #: what the flavor's real stack accepts (``sitl_bridge.params.definitions.store_for``)
     strict_params: bool = False
 
 

@@ -1,9 +1,9 @@
 """The vehicle's parameter server: PARAM_REQUEST_LIST / _READ, PARAM_SET with echo.
 
 PX4 encodes integer parameters bytewise in ``param_value``, ArduPilot casts them; a set is
-validated by the :class:`~sitl_bridge.params.ParamStore` and its result broadcast; a list is
-streamed a few values per loop turn (:meth:`ParamServer.drain`), and a flood of list
-requests is cut at :data:`LISTS_QUEUED` lists.
+validated by the :class:`~sitl_bridge.params.definitions.ParamStore` and its result
+broadcast; a list is streamed a few values per loop turn (:meth:`ParamServer.drain`), and a
+flood of list requests is cut at :data:`LISTS_QUEUED` lists.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from ..link import Address, Link, mavlink
-from ..params import INT32, ParamStore
+from ..link.transport import Address, Link, mavlink
+from ..params.definitions import INT32, ParamStore
 from .config import Stats, VehicleConfig
 
 __all__ = ["ParamServer", "PACE", "LISTS_QUEUED"]

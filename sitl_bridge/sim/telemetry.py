@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..lean import Attitude
-from ..link import Address, Link, mavlink
-from ..params import ParamStore
-from ..physics import euler_of
+from ..link.lean import Attitude
+from ..link.transport import Address, Link, mavlink
+from ..params.definitions import ParamStore
 from .body import Body
 from .config import AUTOPILOT, DEFAULT_INTERVALS_S, VehicleConfig
+from .physics import euler_of
 
 __all__ = ["Telemetry", "StreamTable"]
 

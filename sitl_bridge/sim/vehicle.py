@@ -20,15 +20,15 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ..gcs_protocol import data_stream_intervals, ftp_nak, ping_reply, timesync_reply
-from ..link import Address, Link, mavlink
-from ..params import store_for
-from ..physics import State
+from ..link.protocol import data_stream_intervals, ftp_nak, ping_reply, timesync_reply
+from ..link.transport import Address, Link, mavlink
+from ..params.definitions import store_for
 from .body import Body
 from .commands import Commands
 from .config import DEFAULT_INTERVALS_S, Stats, VehicleConfig
 from .offboard import OffboardInput
 from .param_server import ParamServer
+from .physics import State
 from .telemetry import Telemetry
 
 __all__ = ["Vehicle"]

@@ -7,5 +7,5 @@ physics) SITL binaries, started in a fresh temporary cwd and always stopped.
 * :mod:`.px4` and :mod:`.ardupilot` start each stack and give it the design's airframe.
 * :mod:`.authority` states the torque one unit of each stack's normalised rate-controller
   output is, from the airframe, for both the export and the stacks' physics.
-* :mod:`.jsonsim` is the ArduPilot JSON physics server built on :mod:`sitl_bridge.physics`.
+* :mod:`.jsonsim` is the ArduPilot JSON physics server built on :mod:`sitl_bridge.sim.physics`.
 """

@@ -54,7 +54,7 @@ class ArduPilotSitl:
     def runtime_params(self) -> dict[str, float]:
         """Set over MAVLink after boot (shown in the summary as flown): nothing beyond the
         design's export, which carries the loop settings the design assumes
-        (:mod:`sitl_bridge.loopsettings`: ATC_RATE_FF_ENAB 0, ATC_RAT_YAW_FLTE 0)."""
+        (:mod:`sitl_bridge.params.loopsettings`: ATC_RATE_FF_ENAB 0, ATC_RAT_YAW_FLTE 0)."""
         return {}
 
     def start(self, timeout_s: float = 60.0) -> None:

@@ -1,7 +1,7 @@
 """The torque one unit of each stack's normalised rate-controller output applies, derived from
 the airframe, and the stack physics that make it so.
 
-The export (:mod:`sitl_bridge.gains`) maps K to rate gains in "normalised torque per rad/s"
+The export (:mod:`sitl_bridge.params.gains`) maps K to rate gains in "normalised torque per rad/s"
 with one unit = the airframe's ``max_torque_<axis>_nm``. Each stack's physics is set so that
 its normalised output of 1 is exactly that torque, so export and flight agree:
 

@@ -21,20 +21,20 @@ from mavquad.design import LoadedDesign, design_hash
 from mavquad.stackloop import AxisLoop
 
 from .. import __version__
-from ..client import VehicleInfo, identify
+from ..check.cascadecheck import check_axes, overall
+from ..check.stepid import LoopModel
 from ..errors import LinkError, LinkTimeout, VehicleRefused
-from ..gains import AXIS_NAMES, export_paramfile, params_to_k
-from ..link import Link, open_link
-from ..paramfile import write_params
-from ..params import REAL32, Flavor
-from ..record import Recorder
-from ..upload import read_param, upload
+from ..link.client import VehicleInfo, identify
+from ..link.transport import Link, open_link
+from ..params.definitions import REAL32, Flavor
+from ..params.files import write_params
+from ..params.gains import AXIS_NAMES, export_paramfile, params_to_k
+from ..params.upload import read_param, upload
+from ..record.writer import Recorder
 from .authority import ardupilot_authority, px4_authority
-from .cascadecheck import check_axes, overall
 from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
 from .px4 import SAVE_TIMEOUT_S
-from .stepid import LoopModel
 
 __all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back", "stack_loops"]
 
@@ -181,7 +181,7 @@ def read_back(link: Link, info: VehicleInfo, values: dict[str, float],
 def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
                    overrides: dict[str, float] | None = None) -> Any:
     """``check-log``'s check of the autopilot's own log, or None when it cannot be read."""
-    from ..logcheck import LogError
+    from ..check.poles import LogError
     from ..logs.convert import load_flight_log
     from ..logs.realcheck import check_real_log
 
@@ -292,7 +292,7 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                         flown_k=params_to_k({**model_values, **pf.values}, design.airframe,
                                             stack),
                         stack_loops=stack_loops(stack, {**extra, **model_values, **pf.values}))
-    summary["identification"] = ("cascade fit (sitl_bridge.stacks.cascadefit): setpoint -> "
+    summary["identification"] = ("cascade fit (sitl_bridge.check.cascadefit): setpoint -> "
                                  "angle P -> rate P (+I, filters) -> lag -> airframe, "
                                  "decided by mavquad.verdict.decide at 3 sigma")
     summary["axes_mavlink"] = [c.as_dict() for c in checks]

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..client import VehicleInfo, command
 from ..errors import LinkTimeout, VehicleRefused
-from ..link import Link, mavlink
-from ..physics import euler_rates, quaternion_of
-from ..record import Recorder
-from ..upload import read_param, set_param
+from ..link.client import VehicleInfo, command
+from ..link.transport import Link, mavlink
+from ..params.upload import read_param, set_param
+from ..record.writer import Recorder
+from ..sim.physics import euler_rates, quaternion_of
 from .launch import StackError
 
 __all__ = ["Doublet", "FlightData", "DEFAULT_DOUBLETS", "set_params", "fly_check",

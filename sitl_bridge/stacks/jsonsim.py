@@ -1,4 +1,4 @@
-"""ArduPilot's JSON physics backend served by our rigid body (``sitl_bridge.physics``).
+"""ArduPilot's JSON physics backend served by our rigid body (``sitl_bridge.sim.physics``).
 
 ArduPilot SITL started with ``--model JSON:127.0.0.1`` sends, to UDP 127.0.0.1:9002, 40-byte
 packets ``<HHI16H`` (magic 18458, frame rate Hz, frame count, 16 PWM values in us) and waits
@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass
 
 from mavquad.airframe import Airframe
 
-from ..physics import BodyParams, initial_state, make_stepper
+from ..sim.physics import BodyParams, initial_state, make_stepper
 from .authority import G_M_S2, ardupilot_authority
 
 __all__ = ["MotorModel", "JsonPhysics", "serve", "PORT", "MAGIC", "thrust_fraction"]

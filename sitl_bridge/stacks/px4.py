@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mavquad.airframe import Airframe
 
-from ..upload import AUTOSAVE_WINDOW_S
+from ..params.upload import AUTOSAVE_WINDOW_S
 from .authority import HOVER_THRUST, sih_params
 from .launch import SitlMissing, StackProcess, temp_cwd
 
@@ -51,7 +51,7 @@ def stack_params(af: Airframe) -> dict[str, float]:
     and torque setpoint at their full rate) to the default set, so the ULog itself can be
     checked (it takes effect at the next boot: :meth:`Px4Sitl.restart`). The loop settings
     the design assumes (MC_YAW_TQ_CUTOFF 0) are in the design's export
-    (:mod:`sitl_bridge.loopsettings`), as a user's upload to a stock vehicle has them.
+    (:mod:`sitl_bridge.params.loopsettings`), as a user's upload to a stock vehicle has them.
     """
     return {**sih_params(af), "MPC_THR_HOVER": HOVER_THRUST, "COM_RC_IN_MODE": 4,
             "SDLOG_PROFILE": SDLOG_PROFILE}

@@ -1,0 +1,101 @@
+"""``sitl-bridge check-log`` and ``log info|import``: parsing and printing over
+:mod:`sitl_bridge.api.logs`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..api import core as api
+from .common import EXIT_INPUT, EXIT_OK
+
+#: check-log's exit code when the log cannot decide (0 PASS, 1 FAIL, 2 unusable input).
+EXIT_INCONCLUSIVE = 3
+
+
+def _cmd_check_log(args: argparse.Namespace) -> int:
+    from ..api.logs import check_log
+    from ..check.poles import CheckResult, format_table
+    from ..logs.realcheck import format_real
+
+    design = api.load_design(args.design) if args.design else None
+    lc = check_log(args.file, design=design, airframe=args.airframe)
+    if not isinstance(lc.result, CheckResult):  # a real stack's log
+        if args.plot and lc.plottable:
+            lc.plot(args.plot)
+        elif args.plot:
+            print(f"sitl-bridge check-log: no plot written: {lc.verdict}, nothing identified",
+                  file=sys.stderr)
+        print(json.dumps(lc.to_json(), indent=2) if args.json else format_real(lc.result))
+    else:
+        for w in lc.warnings:
+            print(f"sitl-bridge check-log: warning: {w}", file=sys.stderr)
+        if args.plot:
+            lc.plot(args.plot)
+        print(json.dumps(lc.to_json(), indent=2) if args.json else format_table(lc.result))
+    return {"PASS": EXIT_OK, "FAIL": 1}.get(lc.verdict, EXIT_INCONCLUSIVE)
+
+
+def _cmd_log(args: argparse.Namespace) -> int:
+    return int(args.log_func(args))
+
+
+def _log_info(args: argparse.Namespace) -> int:
+    from ..check.poles import LogError
+    from ..logs.convert import load_flight_log
+
+    try:
+        log, facts = load_flight_log(args.file)
+    except LogError as exc:
+        print(f"sitl-bridge log info: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    clean = ("closed cleanly" if log.closed_cleanly else
+             f"NOT closed cleanly (read {log.recovered_bytes} of {log.total_bytes} bytes)")
+    vspan = float(log.t_state_s[-1] - log.t_state_s[0]) if log.t_state_s.size else 0.0
+    print(f"{log.path}: {log.duration_s:.2f} s of log time ({vspan:.2f} s of vehicle time), "
+          f"{sum(log.counts.values())} messages, {clean}")
+    print(f"{'channel':<36}{'messages':>10}{'rate (Hz, log time)':>21}")
+    for topic in sorted(log.counts):
+        span = (log.last_ns[topic] - log.first_ns[topic]) / 1e9
+        rate = (log.counts[topic] - 1) / span if span > 0 else 0.0
+        print(f"{topic:<36}{log.counts[topic]:>10}{rate:>21.1f}")
+    d = log.metadata.get("mavquad.design")
+    if d:
+        print(f"design {d.get('design_hash', '?')[:16]}... (tool {d.get('tool_version')}): "
+              f"desired {d.get('desired_poles')}, gamma {d.get('gamma')}, radius "
+              f"{d.get('radius')}, airframe {d.get('airframe')}")
+    else:
+        print("no design recorded")
+    f = log.metadata.get("mavquad.flight")
+    if f:
+        print("flight: " + ", ".join(f"{k} {v}" for k, v in f.items()))
+    notes = [(t, name, text) for t, _pub, name, text in log.events
+             if name in ("link", "watchdog") or "failsafe" in text or "setpoints back" in text
+             or "disarmed" in text]
+    for t, name, text in notes:  # what the link did to the flight
+        print(f"  {(t - log.events[0][0]) / 1e9:8.2f} s  {name}: {text}")
+    if facts is not None:
+        from ..logs.convert import format_facts
+
+        print(format_facts(facts, log))
+    return EXIT_OK
+
+
+
+def _log_import(args: argparse.Namespace) -> int:
+    from ..api.logs import import_log
+    from ..check.poles import LogError
+
+    design = api.load_design(args.design) if args.design else None
+    try:
+        rep = import_log(args.file, args.output, design=design, airframe=args.airframe)
+    except LogError as exc:
+        print(f"sitl-bridge log import: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    extra = "" if rep.channels < 0 else (f" ({rep.channels} channels, {rep.state_samples} "
+                                         f"states, {rep.torque_samples} controller outputs)")
+    print(f"{rep.messages} messages imported to {args.output}{extra}")
+    for note in rep.notes:
+        print(f"note: {note}")
+    return EXIT_OK

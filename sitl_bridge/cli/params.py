@@ -1,0 +1,87 @@
+"""``sitl-bridge params export|upload|download``: parsing and printing over
+:mod:`sitl_bridge.api.core`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..api import core as api
+from ..api import params as api_params
+from .common import EXIT_INPUT, EXIT_LINK, EXIT_OK, EXIT_REFUSED, _key
+
+
+def _cmd_params(args: argparse.Namespace) -> int:
+    return int(args.params_func(args))
+
+
+def _params_export(args: argparse.Namespace) -> int:
+    from ..params.files import format_of
+    from ..params.guard import failed_certificate
+
+    design = api.load_design(args.design)
+    format_of(args.output)
+    ex = api_params.export_params(design, args.flavor)
+    why = failed_certificate(design)
+    if why is not None:
+        print(f"sitl-bridge params export: warning: {args.design}: the design's certificate "
+              f"FAILED ({why}): these gains are not guaranteed to keep its promise (an upload "
+              "with --design refuses them without --force)", file=sys.stderr)
+    for issue in ex.issues:
+        print(f"sitl-bridge params export: {'error' if args.strict else 'warning'}: {issue}",
+              file=sys.stderr)
+    if ex.issues and args.strict:
+        print(f"sitl-bridge params export: --strict: {len(ex.issues)} value(s) out of range, "
+              "nothing written", file=sys.stderr)
+        return EXIT_INPUT
+    api_params.save_params(ex, args.output)
+    print(f"{len(ex.values)} {args.flavor} parameters written to {args.output}")
+    for name, value in ex.values.items():
+        print(f"  {name:<16} {value:.7g}")
+    return EXIT_OK
+
+
+def _params_upload(args: argparse.Namespace) -> int:
+    from mavquad.design import design_hash
+
+    from ..params.upload import rollback_path_for
+
+    path = Path(args.file)
+    pf = api_params.load_params(path)
+    design = api.load_design(args.design) if args.design else None
+    if design is not None:
+        want = pf.header_value("mavquad design sha256")
+        if want and want != design_hash(design.doc):
+            print(f"sitl-bridge params upload: warning: {path} was exported from design "
+                  f"{want[:12]}..., not from {args.design}", file=sys.stderr)
+    with api.connect(args.connect, signing_key=_key(args)) as conn:
+        report = api_params.upload_params(conn, pf, design=design, force=args.force,
+                            allow_out_of_range=args.allow_out_of_range, timeout_s=args.timeout,
+                            retries=args.retries, rollback_path=rollback_path_for(path),
+                            progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+    print(report.table())
+    print(report.message)
+    if report.ok:
+        return EXIT_OK
+    if report.failure_kind == "link" or any(o.state in ("unknown", "restore-failed")
+                                            for o in report.outcomes):
+        return EXIT_LINK
+    return EXIT_REFUSED
+
+
+def _params_download(args: argparse.Namespace) -> int:
+    from ..params.files import format_of
+
+    format_of(args.output)
+
+    def progress(n: int, total: int) -> None:
+        print(f"\r  {n}/{total} parameters", end="", file=sys.stderr, flush=True)
+
+    with api.connect(args.connect, signing_key=_key(args)) as conn:
+        pf = api_params.download_params(conn, timeout_s=args.timeout, retries=args.retries,
+                          heartbeat_timeout_s=args.heartbeat_timeout, progress=progress)
+    print(file=sys.stderr)
+    api_params.save_params(pf, args.output)
+    print(f"{len(pf.values)} parameters written to {args.output}")
+    return EXIT_OK

@@ -1,0 +1,449 @@
+"""MAVLink parameter protocol client: read, set with verified echo, retry, roll back.
+
+Written to the MAVLink parameter protocol so that it works against PX4 and ArduPilot too:
+the parameter encoding is chosen from the heartbeat's autopilot field (PX4: bytewise, the
+float field carries an integer's bytes; ArduPilot: C cast), every PARAM_SET is sent with the
+type the vehicle reports, and float32 echoes are compared bytewise.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mavquad.design import LoadedDesign
+
+from ..errors import LinkTimeout, VehicleRefused
+from ..link.client import VehicleInfo, command, identify, wait_for
+from ..link.transport import Link, mavlink
+from .definitions import Flavor
+from .files import ParamFile, format_of, write_params
+from .gains import AXIS_NAMES
+from .guard import check_against_design, range_problems
+from .loopsettings import loop_mismatches
+
+__all__ = ["read_param", "set_param", "download_all", "adaptive_timeout",
+           "ParamOutcome", "UploadReport", "upload", "check_against_design",
+           "rollback_path_for", "range_problems", "PX4_AUTOSAVE_S"]
+
+#: Per request: how long to wait for the answer (s), and how often to ask. 20 tries of
+#: 0.25 s ride out 30 % loss each way (a try fails with p = 0.51; twenty with p = 1.4e-6)
+#: and declare a dead link after 5 s.
+DEFAULT_TIMEOUT_S = 0.25
+DEFAULT_RETRIES = 20
+#: PX4 saves its parameters about 2-3 s after the last change (measured, v1.17.0 SITL).
+PX4_AUTOSAVE_S = 3.5
+#: PX4's autosave runs at most this long after a change (300 ms delay, one save per 2 s:
+#: ``src/lib/parameters/autosave.cpp``), with a margin, s.
+AUTOSAVE_WINDOW_S = 2.5
+_INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
+_INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
+def _decode(info: VehicleInfo, raw: float, ptype: int) -> float:
+    if info.bytewise and ptype in _INT_FMT:
+        return float(struct.unpack(_INT_FMT[ptype], struct.pack("<f", raw)[: struct.calcsize(
+            _INT_FMT[ptype])])[0])
+    return float(raw)
+
+
+def _encode(info: VehicleInfo, value: float, ptype: int) -> float:
+    if info.bytewise and ptype in _INT_FMT:
+        raw = struct.pack(_INT_FMT[ptype], int(value)).ljust(4, b"\x00")
+        return float(struct.unpack("<f", raw)[0])
+    return float(value)
+
+
+def _f32(v: float) -> bytes:
+    return struct.pack("<f", v)
+
+
+def _name_of(msg: Any) -> str:
+    pid = msg.param_id
+    return pid.rstrip("\x00") if isinstance(pid, str) else pid.decode().rstrip("\x00")
+
+
+def _await_value(link: Link, name: str | None, index: int | None, timeout_s: float) -> Any:
+    return wait_for(link, lambda m: m.get_type() == "PARAM_VALUE" and (
+        (name is not None and _name_of(m) == name)
+        or (index is not None and m.param_index == index)), timeout_s)
+
+
+def read_param(link: Link, info: VehicleInfo, name: str,
+               timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES
+               ) -> tuple[float, int]:
+    """Current (value, MAV_PARAM_TYPE) of a parameter, by name.
+
+    Raises
+    ------
+    LinkTimeout
+        No PARAM_VALUE after ``retries`` requests (or the vehicle has no such parameter).
+    """
+    for _ in range(retries):
+        link.send(link.mav.param_request_read_encode(info.sysid, info.compid, name.encode(), -1))
+        msg = _await_value(link, name, None, timeout_s)
+        if msg is not None:
+            if msg.param_index == 65535 and msg.param_value != msg.param_value:
+                raise VehicleRefused(f"{name}: the vehicle has no such parameter")
+            return _decode(info, msg.param_value, msg.param_type), int(msg.param_type)
+    raise LinkTimeout(f"{name}: no answer to PARAM_REQUEST_READ after {retries} tries "
+                      "(does the vehicle have this parameter?)")
+
+
+def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int,
+              timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> float:
+    """PARAM_SET and verify the echo (float32 bytewise); retried on timeout or mismatch.
+
+    Returns the value the vehicle echoed.
+
+    Raises
+    ------
+    VehicleRefused
+        Every echo carried another value (the vehicle refused it).
+    LinkTimeout
+        No echo at all.
+    """
+    raw = _encode(info, value, ptype)
+    echoed: Any = None
+    for _ in range(retries):
+        link.send(link.mav.param_set_encode(info.sysid, info.compid, name.encode(), raw, ptype))
+        msg = _await_value(link, name, None, timeout_s)
+        if msg is None:
+            continue
+        echoed = msg
+        if _f32(msg.param_value) == _f32(raw):
+            return _decode(info, msg.param_value, msg.param_type)
+    if echoed is not None:
+        got = _decode(info, echoed.param_value, echoed.param_type)
+        raise VehicleRefused(f"{name}: vehicle kept {got:.9g}, refused {value:.9g}")
+    raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
+
+
+def download_all(link: Link, info: VehicleInfo, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 retries: int = DEFAULT_RETRIES,
+                 progress: Callable[[int, int], None] | None = None) -> ParamFile:
+    """Every parameter of the vehicle (PARAM_REQUEST_LIST, then gaps by index)."""
+    values: dict[int, tuple[str, float, int]] = {}
+    count: int | None = None
+    asked = 0
+    idle_deadline = 0.0
+    while count is None or len(values) < count:
+        if time.monotonic() >= idle_deadline:
+            if count is not None or asked >= retries:
+                break  # the stream went quiet: fetch the gaps one by one
+            link.send(link.mav.param_request_list_encode(info.sysid, info.compid))
+            asked += 1
+            idle_deadline = time.monotonic() + max(timeout_s, 0.5)
+        for msg, _ in link.recv(0.05):
+            if msg.get_type() != "PARAM_VALUE" or msg.param_index == 65535:
+                continue
+            count = int(msg.param_count)
+            values[int(msg.param_index)] = (_name_of(msg),
+                                           _decode(info, msg.param_value, msg.param_type),
+                                           int(msg.param_type))
+            idle_deadline = time.monotonic() + timeout_s
+            if progress is not None:
+                progress(len(values), count)
+    if count is None:
+        raise LinkTimeout(f"no PARAM_VALUE in answer to {asked} PARAM_REQUEST_LIST")
+    for idx in [i for i in range(count) if i not in values]:
+        for _ in range(retries):
+            link.send(link.mav.param_request_read_encode(info.sysid, info.compid, b"", idx))
+            msg = _await_value(link, None, idx, timeout_s)
+            if msg is not None:
+                values[idx] = (_name_of(msg), _decode(info, msg.param_value, msg.param_type),
+                               int(msg.param_type))
+                if progress is not None:
+                    progress(len(values), count)
+                break
+        else:
+            raise LinkTimeout(f"parameter index {idx} of {count}: no answer after {retries} "
+                              "tries")
+    pf = ParamFile(sysid=info.sysid, compid=info.compid)
+    for idx in sorted(values):
+        name, value, ptype = values[idx]
+        pf.values[name] = value
+        pf.types[name] = ptype
+    return pf
+
+
+@dataclass
+class ParamOutcome:
+    """What happened to one parameter.
+
+    Attributes
+    ----------
+    name : str
+        The parameter.
+    old, new, final : float or None
+        Its value before the upload, the one asked for, the one it holds now (the stack's
+        units; None: unknown).
+    state : str
+        "unchanged", "set", "refused", "restored", "restore-failed", "mismatch" or
+        "unknown" (the link died before the answer).
+    """
+
+    name: str
+    old: float | None
+    new: float
+    final: float | None = None
+    state: str = "pending"  # unchanged, set, refused, restored, restore-failed, unknown
+
+
+@dataclass
+class UploadReport:
+    """The result of :func:`upload`, per parameter.
+
+    Attributes
+    ----------
+    ok : bool
+        Every value set and verified.
+    outcomes : list of ParamOutcome
+        One per parameter of the upload, in file order.
+    rollback_path : pathlib.Path or None
+        Where the old values were saved (None: refused before reading them).
+    message : str
+        One line: what happened.
+    failure_kind : str
+        "refused" (by the vehicle or the guard), "link", "mismatch"; "" when ok.
+    """
+
+    ok: bool
+    outcomes: list[ParamOutcome] = field(default_factory=list)
+    rollback_path: Path | None = None
+    message: str = ""
+    #: why it failed: "refused" (by the vehicle or the check), "link", "mismatch"; "" if ok
+    failure_kind: str = ""
+
+    def table(self) -> str:
+        """A fixed-width table for the terminal."""
+        rows = [f"{'parameter':<17}{'old':>14}{'new':>14}{'now':>14}  state"]
+        for o in self.outcomes:
+            def f(v: float | None) -> str:
+                return "?" if v is None else f"{v:.7g}"
+            rows.append(f"{o.name:<17}{f(o.old):>14}{f(o.new):>14}{f(o.final):>14}  {o.state}")
+        return "\n".join(rows)
+
+
+def adaptive_timeout(round_trip_s: float, timeout_s: float, retries: int
+                     ) -> tuple[float, int]:
+    """Per-try wait and tries for a link whose fastest answer took ``round_trip_s``.
+
+    Four round trips (at least 50 ms, at most ``timeout_s``) per try, and as many tries as
+    keep ``timeout_s * retries``, the time after which the link is declared dead.
+
+    >>> adaptive_timeout(0.04, 0.25, 20)
+    (0.16, 31)
+    >>> adaptive_timeout(0.001, 0.25, 20)
+    (0.05, 100)
+    >>> adaptive_timeout(0.3, 0.25, 20)
+    (0.25, 20)
+    """
+    per_try = min(timeout_s, max(0.05, 4.0 * round_trip_s))
+    return per_try, max(retries, int(round(timeout_s * retries / per_try)))
+
+
+def _mapping_names(flavor: Flavor) -> list[str]:
+    names = []
+    for angle, prefix in AXIS_NAMES[flavor]:
+        names += [angle, prefix + "P"] + ([prefix + "K"] if flavor == "px4" else [])
+    return names
+
+
+def _refuse_all(report: UploadReport, message: str) -> UploadReport:
+    for o in report.outcomes:
+        o.state, o.final = "unchanged", o.old
+    report.message = message
+    report.failure_kind = "refused"
+    return report
+
+
+def _persist(link: Link, info: VehicleInfo, timeout_s: float, retries: int,
+             say: Callable[[str], None]) -> str:
+    """Make a PX4 keep what was set: ask it to save; failing that, wait out its autosave."""
+    try:
+        command(link, info, mavlink.MAV_CMD_PREFLIGHT_STORAGE, [1.0], timeout_s,
+                max(3, retries // 4))
+        # PX4 accepts before its worker saves (written within ~10 ms here: measured on the
+        # v1.17.0 SITL), and its autosave rewrites the file in place 0.3-2 s after the last
+        # change (src/lib/parameters/autosave.cpp): a power cycle during that rewrite loses it
+        return (f"saved by the vehicle (MAV_CMD_PREFLIGHT_STORAGE; allow it "
+                f"{AUTOSAVE_WINDOW_S:g} s before a power cycle)")
+    except (VehicleRefused, LinkTimeout) as exc:
+        say(f"the vehicle did not confirm a save ({exc}); waiting {PX4_AUTOSAVE_S:g} s for "
+            "PX4's own save after the last change")
+        time.sleep(PX4_AUTOSAVE_S)
+        return f"left {PX4_AUTOSAVE_S:g} s for PX4's autosave"
+
+
+def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: bool = False,
+           allow_out_of_range: bool = False,
+           timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
+           rollback_path: Path,
+           heartbeat_timeout_s: float = 5.0,
+           progress: Callable[[str], None] | None = None) -> UploadReport:
+    """Upload a parameter file: read back-up, check, set and verify, re-read, roll back on failure.
+
+    Nothing is sent to the vehicle before the rollback copy is saved and every check passed:
+    every value finite (always), inside the stack's documented range (unless
+    ``allow_out_of_range``), every name on the vehicle's parameter list, and with a design
+    the gains inside its certified box and the vehicle's loop settings the ones the design
+    assumed (:mod:`sitl_bridge.params.loopsettings`; both unless ``force``). On PX4 the upload ends
+    once the vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after
+    the last change).
+    """
+    say = progress or (lambda _m: None)
+    names = list(pf.values)
+    bad = [f"{n} = {v} is not finite" for n, v in pf.values.items() if not math.isfinite(v)]
+    if bad:  # no vehicle refuses these (PX4 takes NaN and inf, then cannot save): we do
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
+                                                for n in names]),
+                           "refused before sending anything: " + "; ".join(bad))
+    info = identify(link, heartbeat_timeout_s)
+    say(f"vehicle {info.sysid}/{info.compid}: {info.flavor}, "
+        f"{'bytewise' if info.bytewise else 'C-cast'} parameter encoding")
+    out_of_range = range_problems(pf.values, info.flavor)
+    if out_of_range and not allow_out_of_range:
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
+                                                for n in names]),
+                           "refused before sending anything: " + "; ".join(out_of_range)
+                           + " (the vehicle would accept it; use --allow-out-of-range to "
+                           "upload anyway)")
+    if out_of_range:
+        say("warning (--allow-out-of-range): " + "; ".join(out_of_range))
+    listed = download_all(link, info, timeout_s, retries)
+    unknown = [n for n in names if n not in listed.values]
+    if unknown:
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, listed.values.get(n),
+                                                             pf.values[n]) for n in names]),
+                           f"refused before sending anything: the vehicle has no parameter "
+                           f"{', '.join(unknown)} (its list has {len(listed.values)})")
+    say(f"every name is on the vehicle's list of {len(listed.values)} parameters")
+    extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
+    current: dict[str, tuple[float, int]] = {}
+    fastest = timeout_s
+    base_timeout_s, base_retries = timeout_s, retries
+    for n in names + extra:
+        t0 = time.monotonic()
+        try:
+            current[n] = read_param(link, info, n, timeout_s, retries)
+        except VehicleRefused:
+            if n in pf.values:
+                raise
+        # wait per try a few round trips (not the full timeout: a lossy link then costs
+        # retries, not seconds), keeping the time before a link is declared dead
+        fastest = min(fastest, time.monotonic() - t0)
+        timeout_s, retries = adaptive_timeout(fastest, base_timeout_s, base_retries)
+    say(f"read {len(current)} current values (round trip {fastest * 1000:.0f} ms: "
+        f"{timeout_s * 1000:.0f} ms per try, up to {retries} tries)")
+    backup = ParamFile(sysid=info.sysid, compid=info.compid,
+                       comments=[f"rollback copy written by sitl-bridge before uploading "
+                                 f"{len(names)} parameters", f"vehicle: {info.flavor} "
+                                 f"sysid {info.sysid} compid {info.compid}",
+                                 f"time: {time.strftime('%Y-%m-%dT%H:%M:%S')}"])
+    for n in names:
+        backup.values[n], backup.types[n] = current[n]
+    write_params(rollback_path, backup)
+    say(f"rollback copy saved to {rollback_path}")
+    report = UploadReport(False, [ParamOutcome(n, current[n][0], pf.values[n]) for n in names],
+                          rollback_path)
+    merged = {n: v for n, (v, _t) in current.items()}
+    merged.update(pf.values)
+    if design is not None and all(n in merged for n in _mapping_names(info.flavor)):
+        problems = check_against_design(merged, design, info.flavor)
+        # the loop the design assumed: what this upload does not set must already be so
+        loop = loop_mismatches(listed.values, info.flavor, pf.values)
+        if loop:
+            problems.append("the vehicle's loop is not the one the design assumed: "
+                            + "; ".join(loop))
+        if problems and not force:
+            return _refuse_all(report, "refused before sending anything: "
+                               + "; ".join(problems) + " (use --force to upload anyway)")
+        if problems:
+            say("warning (--force): " + "; ".join(problems))
+    elif not force:
+        return _refuse_all(report, "refused before sending anything: no design to check the "
+                           "gains against (pass --design design.json, or --force)")
+    failure = ""
+    for o in report.outcomes:
+        ptype = current[o.name][1]
+        try:
+            o.final = set_param(link, info, o.name, o.new, ptype, timeout_s, retries)
+            o.state = "set"
+            say(f"{o.name} set to {o.final:.9g}")
+        except VehicleRefused as exc:
+            o.state, o.final = "refused", o.old
+            failure, report.failure_kind = str(exc), "refused"
+            break
+        except LinkTimeout as exc:
+            o.state = "unknown"
+            failure, report.failure_kind = str(exc), "link"
+            break
+    if not failure:
+        for o in report.outcomes:
+            try:
+                value, _t = read_param(link, info, o.name, timeout_s, retries)
+            except (LinkTimeout, VehicleRefused) as exc:
+                failure = f"verification read of {o.name} failed: {exc}"
+                report.failure_kind = "link" if isinstance(exc, LinkTimeout) else "refused"
+                o.state = "unknown"
+                break
+            o.final = value
+            ptype = current[o.name][1]
+            if _f32(_encode(info, value, ptype)) != _f32(_encode(info, o.new, ptype)):
+                failure = f"{o.name}: re-read {value:.9g}, expected {o.new:.9g}"
+                report.failure_kind = "mismatch"
+                o.state = "mismatch"
+                break
+    if not failure:
+        report.ok = True
+        report.message = f"{len(names)} parameters set and verified"
+        if info.flavor == "px4":
+            report.message += "; " + _persist(link, info, timeout_s, retries, say)
+        return report
+    say(f"upload failed ({failure}); restoring the rollback copy")
+    restore_ok = True
+    link_dead = False
+    for o in report.outcomes:
+        if o.state in ("pending",):
+            o.state, o.final = "unchanged", o.old
+            continue
+        if o.state == "refused":
+            continue
+        if link_dead:  # no use waiting out every parameter on a dead link
+            o.state = "restore-failed" if o.state != "unknown" else "unknown"
+            continue
+        try:
+            assert o.old is not None
+            o.final = set_param(link, info, o.name, o.old, current[o.name][1], timeout_s, retries)
+            o.state = "restored"
+            say(f"{o.name} restored to {o.final:.9g}")
+        except (VehicleRefused, LinkTimeout) as exc:
+            o.state = "restore-failed" if o.state != "unknown" else "unknown"
+            restore_ok = False
+            link_dead = isinstance(exc, LinkTimeout)
+    if restore_ok:
+        report.message = f"upload failed and the old values were restored and verified: {failure}"
+    else:
+        held = {"unchanged": "old", "restored": "old", "refused": "old",
+                "restore-failed": "NEW (set, not restored)", "unknown": "old or new (unknown)"}
+        odd = [f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes
+               if held.get(o.state) != "old"]
+        n_old = len(report.outcomes) - len(odd)
+        where = "; ".join(odd + ([f"the other {n_old}: old"] if n_old else []))
+        report.message = (f"upload failed and the restore did not complete: {failure}. "
+                          f"On the vehicle now: {where}. When the link is back, restore every "
+                          f"one of them with: sitl-bridge params upload {rollback_path} "
+                          f"--connect URL --force")
+    return report
+
+
+def rollback_path_for(path: Path) -> Path:
+    """Where the rollback copy of an upload of ``path`` goes (same format, beside it)."""
+    kind = format_of(path)
+    return path.with_name(f"{path.stem}.rollback.{kind}")
