@@ -34,7 +34,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from sitl_bridge.campaign.run import CampaignConfig, run_campaign
+from sitl_bridge.campaign.plan import CampaignConfig
+from sitl_bridge.campaign.run import run_campaign
 
 
 def _design(path: str | None, tmp: Path) -> Path:

@@ -37,7 +37,7 @@ def _stream(seconds: float) -> bytes:
     buf = io.BytesIO()
 
     def put(kind: int, t_ns: int, payload: bytes) -> None:
-        buf.write(rp._HEADER.pack(kind, t_ns, len(payload)))
+        buf.write(rp.HEADER.pack(kind, t_ns, len(payload)))
         buf.write(payload)
 
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

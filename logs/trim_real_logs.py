@@ -8,7 +8,7 @@ status), also the last sample before; of an ArduPilot DataFlash log (pymavlink's
 reads it; each kept record is written back byte for byte), the format, unit, parameter,
 version, text, arming and event records whole and ANG / RATE in the window. The values kept
 are the logged ones, unchanged. Used to make ``logs/px4-sih-design.ulg`` and
-``logs/ardupilot-json-design.bin`` from ``sitl-bridge autopilot`` flights (README).
+``logs/ardupilot-json-design.bin`` from ``sitl-bridge autopilot`` flights (docs/logs.md).
 """
 
 from __future__ import annotations

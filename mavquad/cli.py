@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
 from .airframe import Airframe, load_airframe
 from .errors import DesignInputError, MavquadError
 from .model import UncertaintyModel, UncertaintySet
+from .version import __version__
 
 EXIT_OK = 0
 EXIT_RUNTIME = 1

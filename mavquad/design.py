@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import __version__
 from .airframe import Airframe, airframe_from_mapping
 from .certify import CertificateResult, certify_box
 from .charpoly import GainStructure, closed_loop_polynomial
@@ -41,6 +40,7 @@ from .retention import (
     vertex_half_width,
 )
 from .spread import box_samples, box_vertices, pole_spread
+from .version import __version__
 
 __all__ = [
     "SCHEMA",
@@ -382,7 +382,7 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
 #: Default physical set of a flown-plant design (``mavquad design``, the demo): each inertia
 #: within +-1 %, actuator lag in [18, 22] ms around the airframe's 20 ms, gyroscopic |q| <= 0.6
 #: (the paper's (25)); measured: the default design certifies +-0.64 % on the free gains with
-#: it, and +-2 % inertia with a [15, 25] ms lag is infeasible at the radius 0.1 (README).
+#: it, and +-2 % inertia with a [15, 25] ms lag is infeasible at the radius 0.1 (docs/design.md).
 DEFAULT_INERTIA_REL = 0.01
 DEFAULT_LAG_SPREAD_S = 0.002
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from .version import __version__
 
 #: public name -> the module that defines it
 _EXPORTS = {
@@ -46,7 +46,7 @@ _EXPORTS = {
     "FlightResult": "fly", "VehicleInfo": "link.client", "ImportReport": "logs.convert",
     "BridgeError": "errors", "InputError": "errors", "LinkError": "errors",
     "LinkTimeout": "errors", "VehicleRefused": "errors", "RecordingError": "errors",
-    "LogError": "check.poles", "ParamFileError": "params.files", "CampaignError": "campaign.run",
+    "LogError": "errors", "ParamFileError": "errors", "CampaignError": "errors",
 }
 
 __all__ = [
@@ -100,20 +100,21 @@ if TYPE_CHECKING:
         upload_params,
     )
     from .api.sim import SimVehicle
-    from .campaign.run import CampaignError
-    from .check.poles import LogError
     from .errors import (
         BridgeError,
+        CampaignError,
         InputError,
         LinkError,
         LinkTimeout,
+        LogError,
+        ParamFileError,
         RecordingError,
         VehicleRefused,
     )
     from .fly import FlightResult
     from .link.client import VehicleInfo
     from .logs.convert import ImportReport
-    from .params.files import ParamFile, ParamFileError
+    from .params.files import ParamFile
     from .params.upload import ParamOutcome, UploadReport
 
 

@@ -14,11 +14,12 @@ import json
 import os
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+from . import procs
 
 __all__ = ["run_demo"]
 
@@ -33,21 +34,14 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def _vehicle(port: int, cpu: int | None, log: Path) -> Iterator[subprocess.Popen[bytes]]:
-    cmd = [sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
-           f"udpin:127.0.0.1:{port}", "--lockstep", *(["--cpu", str(cpu)] if cpu is not None
-                                                      else [])]
+    cmd = procs.sim_command("--lockstep", *(["--cpu", str(cpu)] if cpu is not None else []),
+                            listen=f"udpin:127.0.0.1:{port}")
     with open(log, "wb") as fh:
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+        proc = procs.start(cmd, stdout=fh, stderr=subprocess.STDOUT)
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            procs.stop(proc, 10.0)
 
 
 def _step(say: Callable[[str], None], text: str) -> float:
@@ -62,14 +56,15 @@ def run_demo(out: Path, say: Callable[[str], None]) -> dict[str, Any]:
     from mavquad.design import default_spec, design_from_dict, design_to_dict, run_design
     from mavquad.plots import write_figures
 
-    from . import __version__
-    from .check.poles import check_flight, format_table, plot_check, read_log
+    from .check.poles import check_flight, read_log
+    from .check.report import format_table, plot_check
     from .fly import fly
     from .link.transport import open_link
     from .params.files import ParamFile, write_params
     from .params.gains import export_paramfile
     from .params.upload import rollback_path_for, upload
     from .record.child import RecorderClient
+    from .version import __version__
 
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()

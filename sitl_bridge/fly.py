@@ -34,7 +34,7 @@ from typing import Any, Literal
 from mavquad.design import LoadedDesign
 
 from .errors import LinkTimeout, RecordingError, VehicleRefused
-from .link.client import command, identify
+from .link.client import VehicleInfo, command, identify
 from .link.lean import SetActuatorControlTarget
 from .link.transport import Link, mavlink
 from .params.gains import k_to_params
@@ -238,11 +238,13 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
         raise
 
 
-def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
-         init: tuple[float, float, float], rate_hz: float, heartbeat_timeout_s: float,
-         say: Callable[..., None], recorder: Recorder | None, upload_params: bool,
-         telemetry_timeout_s: float, excitation: float = 0.0, excitation_seed: int = 0,
-         resets: tuple[tuple[float, float, float], ...] = ()) -> FlightResult:
+def _prepare(design: LoadedDesign, link: Link, mode: Mode, init: tuple[float, float, float],
+             rate_hz: float, heartbeat_timeout_s: float, say: Callable[..., None],
+             recorder: Recorder | None, upload_params: bool
+             ) -> tuple[VehicleInfo, FlightResult, list[list[float]], Any, int]:
+    """Before the flight: find the vehicle, set its gains (onboard), ask for ATTITUDE alone at
+    ``rate_hz``, arm, reset to ``init``. Returns the vehicle, the result to fill, the
+    normalized gains, the torque limits and the vehicle time of the reset, ms."""
     info = identify(link, heartbeat_timeout_s)
     res = FlightResult(mode, info.flavor)
     say(f"vehicle found: {info.flavor}, sysid {info.sysid}")
@@ -268,6 +270,36 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
         recorder.event(f"reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad",
                        "info", "reset", t0_ms / 1000.0)
     say(f"armed; reset to roll {init[0]}, pitch {init[1]}, yaw {init[2]} rad at t = {t0_ms} ms")
+    return info, res, scaled, tmax, t0_ms
+
+
+def _finish(link: Link, info: VehicleInfo, res: FlightResult, mode: Mode,
+            say: Callable[..., None]) -> None:
+    """After the flight: disarm (its ack counts the setpoints the vehicle applied), and say
+    what was lost on the way."""
+    try:
+        ack = command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.25,
+                      retries=8)
+        res.setpoints_accepted = int(getattr(ack, "result_param2", 0) or 0)
+    except (LinkTimeout, VehicleRefused):
+        say("disarm was not acknowledged: the vehicle may still be armed", "warning")
+    if mode == "offboard" and res.setpoints_lost is not None:
+        share = 100.0 * res.setpoints_lost / max(1, res.setpoints_sent)
+        say(f"setpoints: {res.setpoints_sent} sent, {res.setpoints_accepted} applied by the "
+            f"vehicle, {res.setpoints_lost} lost or overtaken on the way ({share:.1f} %)",
+            "warning" if res.setpoints_lost else "info", "link")
+    if res.bad_telemetry:
+        say(f"{res.bad_telemetry} ATTITUDE messages ignored (not finite, or time leaps ahead)",
+            "warning", "link")
+
+
+def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
+         init: tuple[float, float, float], rate_hz: float, heartbeat_timeout_s: float,
+         say: Callable[..., None], recorder: Recorder | None, upload_params: bool,
+         telemetry_timeout_s: float, excitation: float = 0.0, excitation_seed: int = 0,
+         resets: tuple[tuple[float, float, float], ...] = ()) -> FlightResult:
+    info, res, scaled, tmax, t0_ms = _prepare(design, link, mode, init, rate_hz,
+                                              heartbeat_timeout_s, say, recorder, upload_params)
     wall0 = time.monotonic()
     last_rx = wall0
     last_ms: int | None = None
@@ -364,18 +396,5 @@ def _fly(design: LoadedDesign, link: Link, mode: Mode, duration_s: float,
 
     finally:
         res.wall_s = time.monotonic() - wall0
-    try:
-        ack = command(link, info, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [0.0], timeout_s=0.25,
-                      retries=8)
-        res.setpoints_accepted = int(getattr(ack, "result_param2", 0) or 0)
-    except (LinkTimeout, VehicleRefused):
-        say("disarm was not acknowledged: the vehicle may still be armed", "warning")
-    if mode == "offboard" and res.setpoints_lost is not None:
-        share = 100.0 * res.setpoints_lost / max(1, res.setpoints_sent)
-        say(f"setpoints: {res.setpoints_sent} sent, {res.setpoints_accepted} applied by the "
-            f"vehicle, {res.setpoints_lost} lost or overtaken on the way ({share:.1f} %)",
-            "warning" if res.setpoints_lost else "info", "link")
-    if res.bad_telemetry:
-        say(f"{res.bad_telemetry} ATTITUDE messages ignored (not finite, or time leaps ahead)",
-            "warning", "link")
+    _finish(link, info, res, mode, say)
     return res

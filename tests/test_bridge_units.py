@@ -9,8 +9,9 @@ import pytest
 from mavquad.airframe import Airframe
 from mavquad.design import design_from_dict
 from sitl_bridge.errors import LinkError
+from sitl_bridge.link.flavors import INT32, REAL32
 from sitl_bridge.link.transport import open_link, parse_url
-from sitl_bridge.params.definitions import INT32, REAL32, ParamStore, definitions
+from sitl_bridge.params.definitions import ParamStore, definitions
 from sitl_bridge.params.gains import k_to_params, params_to_k
 from sitl_bridge.sim.onboard import Cascade, CascadeGains
 

@@ -15,8 +15,8 @@ from sitl_procs import bridge
 
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
+from sitl_bridge.campaign.plan import predicted_poles
 from sitl_bridge.campaign.report import BINS, summarize
-from sitl_bridge.campaign.run import predicted_poles
 from sitl_bridge.campaign.vary import VaryError, airframe_for, parse_spec, sample
 
 SPEC = "ixx=10%,iyy=10%,izz=10%,arm=5%,omega_r=-0.6:0.6,noise=0.5:2,lag=0.015:0.025,loss=0:0.03"

@@ -9,7 +9,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from mavquad.design import design_from_dict
-from sitl_bridge.campaign.run import CampaignConfig, plan_flights
+from sitl_bridge.campaign.plan import CampaignConfig, plan_flights
 from sitl_bridge.campaign.warm import close_warm, run_flight_warm
 
 #: Every varied quantity a warm worker sets between flights (loss flies cold).

@@ -71,7 +71,7 @@ def _wait_gap_ms(conn: object, msg_type: str, at_least_ms: int) -> None:
 def test_ground_station_alongside_a_flight(design_json: Path, tmp_path: Path) -> None:
     """Lockstep, so the pole check judges the design and not this machine's scheduling: in
     real time on 2 cores, a second peer shifted the identified yaw poles by 0.2-0.3 rad/s
-    (see the README); rates are then in vehicle time (time_boot_ms)."""
+    (see docs/sitl.md); rates are then in vehicle time (time_boot_ms)."""
     api, gport = free_udp_port(), free_udp_port()
     log = tmp_path / "flight.mcap"
     with running_sim(api, "--lockstep", "--gcs", f"udpin:127.0.0.1:{gport}") as sim:

@@ -17,7 +17,7 @@ matrices typed here; Kharitonov's four polynomials of the box's coefficient rang
 Routh's array (``test_mutants._routh_stable``, exact rationals) and the largest passing box
 by bisection on that; the matching "each desired pole takes the nearest pole not yet taken"
 as a loop over Python complex numbers. The prose of each claim is compared word for word
-with the text written here (the README's "The paper, audited" says the same).
+with the text written here (docs/design.md, "The paper, audited", says the same).
 """
 
 from __future__ import annotations
@@ -321,7 +321,7 @@ def test_eq21_claim_a0_from_the_constant_terms(b: np.ndarray) -> None:
 def test_eq21_claim_of_table1_is_off_by_a_third() -> None:
     c = audit._claim_eq21(B_PAPER)
     assert c.holds is False
-    assert "8.825e+06 k3 k5, 1.317 x" in c.detail  # the README's figures
+    assert "8.825e+06 k3 k5, 1.317 x" in c.detail  # docs/design.md's figures
     c = audit._claim_eq21(B_A0_WITHIN)
     assert c.computed["ratio_to_printed"] == pytest.approx(1.03, rel=1e-12)
     assert c.holds is True

@@ -7,7 +7,8 @@ import os
 
 import pytest
 
-from sitl_bridge.cli import CPU_ANY, _lockstep_cpu, build_parser
+from sitl_bridge.cli import CPU_ANY, build_parser
+from sitl_bridge.procs import lockstep_cpu
 
 
 def test_cpu_argument(capsys: pytest.CaptureFixture[str]) -> None:
@@ -25,8 +26,8 @@ def test_cpu_argument(capsys: pytest.CaptureFixture[str]) -> None:
 def test_both_ends_of_a_port_pick_one_cpu_and_ports_spread_over_cpus() -> None:
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
-        assert _lockstep_cpu(14560) is None  # one CPU: nothing to choose
+        assert lockstep_cpu(14560) is None  # one CPU: nothing to choose
         return
-    picks = [_lockstep_cpu(port) for port in range(14560, 14560 + 4 * len(cpus))]
+    picks = [lockstep_cpu(port) for port in range(14560, 14560 + 4 * len(cpus))]
     assert set(picks) == set(cpus)  # every allowed CPU gets ports
-    assert picks == [_lockstep_cpu(port) for port in range(14560, 14560 + 4 * len(cpus))]
+    assert picks == [lockstep_cpu(port) for port in range(14560, 14560 + 4 * len(cpus))]

@@ -249,7 +249,7 @@ def test_check_log_on_the_stacks_own_log(flights: _Flights, stack: str, scale: f
 
 @pytest.mark.realstack_quick
 def test_readme_fleet_example_rolls_a_real_px4_back(px4: object, design_json: Path) -> None:
-    """The README's fleet upload with a real PX4 as vehicle a: it takes the out-of-range
+    """docs/api.md's fleet upload with a real PX4 as vehicle a: it takes the out-of-range
     value (real stacks take any), the strict simulated vehicle c refuses it, and the real
     PX4 is rolled back to the values it had (a fresh PX4's defaults, as our sim's)."""
     example = Path(__file__).resolve().parents[1] / "examples" / "upload_fleet.py"

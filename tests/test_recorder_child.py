@@ -34,7 +34,7 @@ def _stream(periods: int, seed: int) -> bytes:
     buf = io.BytesIO()
 
     def put(kind: int, t_ns: int, payload: bytes) -> None:
-        buf.write(rp._HEADER.pack(kind, t_ns, len(payload)))
+        buf.write(rp.HEADER.pack(kind, t_ns, len(payload)))
         buf.write(payload)
 
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -68,18 +68,18 @@ def _parser() -> Any:
 
 
 def _ordinary(data: bytes, path: Path) -> None:
-    """Every record through ``_record``, one by one (the path before the templates)."""
+    """Every record through ``write_record``, one by one (the path before the templates)."""
     rec = Recorder(path, flush_interval_s=1e9)
     parser = _parser()
     pos = 0
-    while pos + rp._HEADER.size <= len(data):
-        kind, log_ns, n = rp._HEADER.unpack_from(data, pos)
-        payload = data[pos + rp._HEADER.size:pos + rp._HEADER.size + n]
-        pos += rp._HEADER.size + n
+    while pos + rp.HEADER.size <= len(data):
+        kind, log_ns, n = rp.HEADER.unpack_from(data, pos)
+        payload = data[pos + rp.HEADER.size:pos + rp.HEADER.size + n]
+        pos += rp.HEADER.size + n
         if len(payload) < n:
             break
         try:
-            rp._record(rec, parser, kind, log_ns, payload)
+            rp.write_record(rec, parser, kind, log_ns, payload)
         except (mavlink.MAVError, ValueError, TypeError, OverflowError):
             continue
     rec.close()

@@ -1,4 +1,4 @@
-"""The reference flights kept in logs/ (the README's log-analysis examples use them)."""
+"""The reference flights kept in logs/ (docs/logs.md's examples use them)."""
 
 from __future__ import annotations
 

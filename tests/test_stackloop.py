@@ -120,7 +120,7 @@ def test_the_matrix_is_the_loop_stepped_by_hand(loop: AxisLoop) -> None:
 
 
 def test_px4s_stock_loop_explains_the_poles_identified_on_px4_sih() -> None:
-    """README ("Real PX4 and ArduPilot in the loop"): flown with logs/design-px4.json, PX4
+    """docs/stacks.md ("Each stack's loop as it runs"): flown with logs/design-px4.json, PX4
     v1.17.0 SIH gave pitch -2.95 (sigma 0.009), yaw -2.02 +- 2.00i (0.007) and roll -9.44
     (0.28) where the design's loop says -3, -2 +- 2i and -11.42. PX4's loop as it runs (the
     40 Hz gyro biquad at SIH's 250 Hz, SIH's step with SIH_T_TAU 0.02) puts pitch within

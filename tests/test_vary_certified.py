@@ -9,7 +9,7 @@ import pytest
 
 from mavquad.design import DesignResult, design_from_dict, design_to_dict
 from mavquad.retention import retention_margins
-from sitl_bridge.campaign.run import predicted_poles
+from sitl_bridge.campaign.plan import predicted_poles
 from sitl_bridge.campaign.vary import VaryError, airframe_for, certified_spec, parse_spec, sample
 
 

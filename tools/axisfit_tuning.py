@@ -9,7 +9,7 @@ known-input and state-feedback, 250 Hz and 50 Hz, far and slow starts) with the 
 the mutant, and prints per mutant the largest change over the flights: of any fitted value
 (relative to max(|value|, 1e-3)), in units of the original's sigma, of any sigma (relative),
 of the reported noise (relative) and of the evaluation count, and whether ``converged``
-changed. README, Testing, "Mutation testing" quotes its output. Not part of ``make test``.
+changed. docs/lab/2026-12-mutation-testing.md quotes its output. Not part of ``make test``.
 """
 
 from __future__ import annotations

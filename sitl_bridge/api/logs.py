@@ -165,8 +165,8 @@ class LogCheck:
         InputError
             Nothing was identified (a real-stack log the precheck stopped).
         """
-        from ..check.poles import CheckResult, plot_check
-        from ..check.report import plot_cascade
+        from ..check.poles import CheckResult
+        from ..check.report import plot_cascade, plot_check
 
         check = self.identified
         if check is not None:
@@ -414,7 +414,8 @@ def run_campaign(design: LoadedDesign | str | Path, out: str | Path, *, flights:
     CampaignError, InputError, LinkError
         Another campaign in ``out``, a bad setting or design, an unreachable scheduler.
     """
-    from ..campaign.run import CampaignConfig, prepare
+    from ..campaign.plan import CampaignConfig
+    from ..campaign.run import prepare
     from ..campaign.run import run_campaign as _run
 
     if workers is not None and workers < 1:

@@ -18,7 +18,7 @@ from .core import DEFAULT_RETRIES, DEFAULT_TIMEOUT_S, Connection, Progress, _des
 if TYPE_CHECKING:
     from mavquad.design import LoadedDesign
 
-    from ..params.definitions import Flavor
+    from ..link.flavors import Flavor
     from ..params.files import ParamFile
     from ..params.gains import RangeIssue
     from ..params.upload import UploadReport
@@ -67,8 +67,8 @@ def export_params(design: LoadedDesign | str | Path, flavor: Flavor = "px4") -> 
         The parameters and any out-of-range values (``sitl-bridge params export --strict``
         refuses those).
     """
-    from .. import __version__
     from ..params.gains import export_paramfile
+    from ..version import __version__
 
     if flavor not in ("px4", "ardupilot"):
         raise InputError(f"flavor {flavor!r}: choose 'px4' or 'ardupilot'")
@@ -263,9 +263,9 @@ def download_params(vehicle: Connection | str, *, timeout_s: float = DEFAULT_TIM
     LinkTimeout
         No heartbeat, or parameters that never came.
     """
-    from .. import __version__
     from ..link.client import identify
     from ..params.upload import download_all
+    from ..version import __version__
 
     with _opened(vehicle) as conn:
         info = identify(conn.link, heartbeat_timeout_s)

@@ -9,15 +9,13 @@ sitl_bridge.errors.InputError: SimVehicle: not started (use it in a with block, 
 
 from __future__ import annotations
 
-import signal
 import subprocess
-import sys
 import tempfile
-import time
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 
+from .. import procs
 from ..errors import InputError, LinkError
 
 __all__ = ["SimVehicle"]
@@ -123,24 +121,21 @@ class SimVehicle:
         self._dir = tempfile.TemporaryDirectory(prefix="mavquad-sim-")
         d = Path(self._dir.name)
         port_file = d / "port"
-        cmd = [sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen", "udpin:127.0.0.1:0",
-               "--port-file", str(port_file), *self.args]
+        cmd = procs.sim_command(*self.args, port_file=port_file)
         with open(d / "stdout", "wb") as out, open(d / "stderr", "wb") as err:
-            self._proc = subprocess.Popen(cmd, stdout=out, stderr=err, cwd=d,
-                                          stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + self.ready_timeout_s
+            self._proc = procs.start(cmd, stdout=out, stderr=err, cwd=d,
+                                     stdin=subprocess.DEVNULL)
         try:
-            while not port_file.exists():
-                if self._proc.poll() is not None:
-                    self.stop()
-                    last = (self.stderr.strip().splitlines() or ["(no output)"])[-1]
-                    raise LinkError(f"SimVehicle: sitl-bridge sim exited "
-                                    f"({self.returncode}): {last}")
-                if time.monotonic() > deadline:
+            try:
+                self._port = procs.wait_port_file(port_file, self._proc, self.ready_timeout_s)
+            except procs.ChildFailed as exc:
+                self.stop()
+                if exc.returncode is None:
                     raise LinkError(f"SimVehicle: not listening after "
-                                    f"{self.ready_timeout_s:g} s")
-                time.sleep(0.01)
-            self._port = int(port_file.read_text().strip())
+                                    f"{self.ready_timeout_s:g} s") from None
+                last = (self.stderr.strip().splitlines() or ["(no output)"])[-1]
+                raise LinkError(f"SimVehicle: sitl-bridge sim exited "
+                                f"({self.returncode}): {last}") from None
         except BaseException:
             self.stop()
             raise
@@ -156,14 +151,7 @@ class SimVehicle:
         """
         proc, self._proc = self._proc, None
         if proc is not None:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            self.returncode = proc.returncode
+            self.returncode = procs.stop(proc, STOP_TIMEOUT_S)
         if self._dir is not None:
             d = Path(self._dir.name)
             self.stdout = (d / "stdout").read_text(errors="replace")

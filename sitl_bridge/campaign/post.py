@@ -27,9 +27,10 @@ from typing import IO, Any
 from mavquad.design import design_from_dict
 
 from ..link.transport import mavlink
-from ..record.child import _HEADER, KIND_START, RecordForwarder, _read_exact, _record
+from ..record.child import HEADER, KIND_START, RecordForwarder, read_exact, write_record
 from ..record.writer import Recorder
-from .run import FlightPlan, _add_check, _add_theory, _base_row, _write_json_atomically
+from .plan import FlightPlan
+from .rows import add_check, add_theory, base_row, write_json_atomically
 from .vary import airframe_for
 
 __all__ = ["KIND_END", "PostClient", "main"]
@@ -42,17 +43,17 @@ def _copy_until_end(src: IO[bytes], rec: Recorder, parser: Any) -> dict[str, Any
     """Write every record of the pipe; the :data:`KIND_END` record's JSON (what the streamer
     says of the flight), or None if the pipe ended without it."""
     while True:
-        head = _read_exact(src, _HEADER.size)
+        head = read_exact(src, HEADER.size)
         if head is None:
             return None
-        kind, log_ns, n = _HEADER.unpack(head)
-        payload = _read_exact(src, n)
+        kind, log_ns, n = HEADER.unpack(head)
+        payload = read_exact(src, n)
         if payload is None:
             return None
         if kind == KIND_END:
             return dict(json.loads(payload))
         try:
-            _record(rec, parser, kind, log_ns, payload)
+            write_record(rec, parser, kind, log_ns, payload)
         except (mavlink.MAVError, ValueError, TypeError, OverflowError):
             continue  # a frame that cannot be represented is left out, not fatal
 
@@ -66,22 +67,22 @@ def check_and_write_row(job: dict[str, Any], mcap: Path, wall_s: float) -> dict[
                               source=job["design_path"])
     plan = FlightPlan(int(job["index"]), dict(job["point"]), int(job["seed"]))
     af = airframe_for(plan.point, design.airframe)
-    row = _base_row(plan, job.get("cpu"))
+    row = base_row(plan, job.get("cpu"))
     row["wall_s"] = round(wall_s, 3)
     row["warm"] = True
     row["held_periods"] = 0  # a warm flight has no lossy link, so no lockstep timeout
-    _add_theory(row, design, af)
+    add_theory(row, design, af)
     try:
         log = read_log(mcap)
         row["failsafes"] = sum(1 for _t, _p, _n, text in log.events
                                if text.startswith("failsafe:"))
         res = check_flight(log, design)
         row["status"], row["verdict"] = "ok", res.verdict
-        _add_check(row, res)
+        add_check(row, res)
     except LogError as exc:
         row["status"], row["detail"] = "check-failed", str(exc)
     # exclusive: a flight its supervisor gave up on (a timeout) has its row already
-    _write_json_atomically(Path(job["row"]), row, exclusive=True)
+    write_json_atomically(Path(job["row"]), row, exclusive=True)
     return row
 
 
@@ -91,14 +92,15 @@ class PostClient(RecordForwarder):
     on one pipe, and nothing waits at the end of a flight."""
 
     def __init__(self, cpu_away: bool, on_checked: Any) -> None:
-        from ..record.child import _away_from_us, _grow_pipe
+        from ..procs import away_from_us
+        from ..record.child import grow_pipe
 
         self.proc = subprocess.Popen([sys.executable, "-m", "sitl_bridge.campaign.post"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self.proc.stdin is not None
         if cpu_away:
-            _away_from_us(self.proc.pid)
-        _grow_pipe(self.proc.stdin.fileno())
+            away_from_us(self.proc.pid)
+        grow_pipe(self.proc.stdin.fileno())
         self._pipe: IO[bytes] = self.proc.stdin
         self.count = 0
         self._last_flush = time.monotonic()
@@ -127,13 +129,13 @@ class PostClient(RecordForwarder):
 
     def _send_framed(self, data: bytes, records: int) -> None:
         from ..errors import RecordingError
-        from ..record.child import _PIPE_FLUSH_S
+        from ..record.child import PIPE_FLUSH_S
 
         try:
             self._pipe.write(data)
             self.count += records
             now = time.monotonic()
-            if now - self._last_flush >= _PIPE_FLUSH_S:
+            if now - self._last_flush >= PIPE_FLUSH_S:
                 self._pipe.flush()
                 self._last_flush = now
         except (BrokenPipeError, ValueError):
@@ -172,11 +174,11 @@ def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the streamer decides when a flight ends
     src = sys.stdin.buffer
     while True:
-        head = _read_exact(src, _HEADER.size)
+        head = read_exact(src, HEADER.size)
         if head is None:
             return 0  # the worker stopped
-        kind, _t, n = _HEADER.unpack(head)
-        start = json.loads(_read_exact(src, n) or b"{}") if kind == KIND_START else {}
+        kind, _t, n = HEADER.unpack(head)
+        start = json.loads(read_exact(src, n) or b"{}") if kind == KIND_START else {}
         job = start.get("job")
         if not job:
             return 1

@@ -16,7 +16,8 @@ import numpy as np
 
 from mavquad.design import LoadedDesign, design_hash
 
-from .run import CSV_FIELDS, CampaignConfig
+from .plan import CampaignConfig
+from .rows import CSV_FIELDS
 from .vary import Dimension
 
 __all__ = ["summarize", "write_report", "BINS"]
@@ -93,7 +94,7 @@ def summarize(rows: Sequence[dict[str, Any]], dims: Sequence[Dimension],
 
 
 def _nominal_line(design: LoadedDesign) -> str:
-    from .run import predicted_poles
+    from .plan import predicted_poles
 
     pred = predicted_poles(design, design.airframe)
     worst = max(min(abs(p - d) for p in pred) for d in design.desired)
@@ -109,7 +110,7 @@ def theory_boundary(design: LoadedDesign, dim: Dimension, points: int = 241
     """
     from dataclasses import replace
 
-    from .run import predicted_poles
+    from .plan import predicted_poles
     from .vary import NAMES
 
     field = NAMES[dim.name][0]
@@ -170,8 +171,78 @@ def write_csv(rows: Sequence[dict[str, Any]], dims: Sequence[Dimension], path: P
             w.writerow(["" if flat.get(c) is None else flat.get(c, "") for c in cols])
 
 
+#: How many radii each retained pole's panel of ``poles.png`` spans either side of it.
+ZOOM_RADII = 3.0
+_VERDICT_COLOURS = {"PASS": "tab:green", "FAIL": "tab:red", "INCONCLUSIVE": "tab:orange"}
+
+
+def retained_panels(design: LoadedDesign) -> list[complex]:
+    """The desired poles ``poles.png`` zooms on: each real one, and the upper pole of each
+    conjugate pair (its lower twin mirrors it)."""
+    return [complex(d) for d in design.desired if complex(d).imag >= 0.0]
+
+
+def _flight_points(rows: Sequence[dict[str, Any]], desired: complex
+                   ) -> list[tuple[str, complex | None, float | None, complex | None]]:
+    """Per flight with a verdict: (verdict, identified pole, its sigma, predicted pole), the
+    ones nearest ``desired`` (the identified one from the row's retained matches, else from
+    all its identified poles, with no sigma; None where the row has none)."""
+    out = []
+    for r in rows:
+        verdict = r.get("verdict") or ""
+        if verdict not in _VERDICT_COLOURS:
+            continue
+        ident: complex | None = None
+        sigma: float | None = None
+        matches = [m for m in r.get("retained") or []
+                   if abs(complex(*m["designed"]) - desired) < 1e-9]
+        if matches:
+            ident, sigma = complex(*matches[0]["identified"]), float(matches[0]["sigma"])
+        elif r.get("ident_poles"):
+            ident = min((complex(*q) for q in r["ident_poles"]), key=lambda q: abs(q - desired))
+        pred = min((complex(*q) for q in r.get("pred_poles") or []),
+                   key=lambda q: abs(q - desired), default=None)
+        out.append((verdict, ident, sigma, pred))
+    return out
+
+
+def _plot_retained(ax: Any, rows: Sequence[dict[str, Any]], design: LoadedDesign,
+                   desired: complex) -> None:
+    """One retained pole at the scale of its radius: the radius circle, each flight's
+    identified pole with its 3-sigma bars (coloured by verdict) and its predicted pole."""
+    r = design.radius
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(desired.real + r * np.cos(t), desired.imag + r * np.sin(t), color="blue", lw=1.0)
+    ax.plot([desired.real], [desired.imag], marker="o", ms=3, color="blue")
+    points = _flight_points(rows, desired)
+    preds = np.array([p for _v, _i, _s, p in points if p is not None])
+    if preds.size:
+        ax.scatter(preds.real, preds.imag, s=18, marker="+", color="tab:blue", lw=0.7)
+    outside = 0
+    for verdict, ident, sigma, _pred in points:
+        if ident is None:
+            continue
+        if abs(ident - desired) > ZOOM_RADII * r:
+            outside += 1
+            continue
+        bar = None if sigma is None else 3.0 * sigma
+        ax.errorbar([ident.real], [ident.imag], xerr=bar, yerr=bar, fmt="x", ms=4, lw=0.6,
+                    capsize=1.5, color=_VERDICT_COLOURS[verdict])
+    span = ZOOM_RADII * r
+    ax.set_xlim(desired.real - span, desired.real + span)
+    ax.set_ylim(desired.imag - span, desired.imag + span)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=6)
+    ax.grid(True, lw=0.3)
+    note = f", {outside} beyond the panel" if outside else ""
+    ax.set_title(f"{desired.real:+.3g}{desired.imag:+.3g}i (radius {r:g}){note}", fontsize=7)
+
+
 def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path) -> None:
-    """Identified poles of every flight over the designed spread (Fig. 6, flown)."""
+    """Identified poles of every flight over the designed spread (Fig. 6, flown), and beside
+    it one panel per retained pole at the scale of the radius (:data:`ZOOM_RADII` radii
+    either side): the radius circle, each flight's identified pole with 3-sigma bars, its
+    predicted pole."""
     from matplotlib.figure import Figure
 
     from mavquad.model import input_matrix
@@ -183,15 +254,19 @@ def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path)
     gains = np.vstack([box_vertices(lo, hi), box_samples(lo, hi, 2000,
                                                          np.random.default_rng(0))])
     spread = pole_spread(design.structure, input_matrix(design.airframe.b()), gains).ravel()
-    fig = Figure(figsize=(7.0, 5.2))
-    ax = fig.add_subplot()
+    panels = retained_panels(design)
+    cols = 1 if len(panels) <= 3 else 2
+    rows_n = max(1, -(-len(panels) // cols))
+    fig = Figure(figsize=(7.0 + 2.6 * cols, max(5.2, 2.6 * rows_n)))
+    grid = fig.add_gridspec(rows_n, 2 + cols, width_ratios=[1.35, 1.35] + [1.0] * cols)
+    ax = fig.add_subplot(grid[:, :2])
     ax.scatter(spread.real, spread.imag, s=4, color="0.75", label="designed spread (certified "
                "box)")
     pred = np.array([complex(*p) for r in rows for p in (r.get("pred_poles") or [])])
     if pred.size:
         ax.scatter(pred.real, pred.imag, s=10, marker="+", color="tab:blue", lw=0.6,
                    label="predicted, each sampled plant")
-    for verdict, colour in (("PASS", "tab:green"), ("FAIL", "tab:red")):
+    for verdict, colour in _VERDICT_COLOURS.items():
         pts = np.array([complex(*p) for r in rows if r.get("verdict") == verdict
                         for p in (r.get("ident_poles") or [])])
         if pts.size:
@@ -210,6 +285,13 @@ def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path)
                  fontsize=9)
     ax.grid(True, lw=0.3)
     ax.legend(loc="upper left", fontsize=7)
+    for k, d in enumerate(panels):
+        _plot_retained(fig.add_subplot(grid[k // cols, 2 + k % cols]), rows, design, d)
+    if panels:
+        fig.text(0.99, 0.005, "each retained pole: radius circle; x identified (3-sigma bars, "
+                 "green PASS, red FAIL, orange INCONCLUSIVE); + predicted", fontsize=6,
+                 ha="right", va="bottom")
+    fig.tight_layout(rect=(0.0, 0.02, 1.0, 1.0))
     fig.savefig(path, dpi=110)
 
 

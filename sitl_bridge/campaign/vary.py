@@ -40,7 +40,7 @@ import numpy as np
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
-from ..errors import BridgeError
+from ..errors import VaryError
 
 __all__ = ["VaryError", "Dimension", "parse_spec", "sample", "airframe_for", "NAMES",
            "DEFAULT_SPEC", "certified_spec"]
@@ -56,10 +56,6 @@ NAMES: dict[str, tuple[str | None, str, bool]] = {
 #: design's certified set, so a correct design's first campaign shows what is certified
 #: (+-10 % inertia, the old default, lies ten times outside a default design's +-1 %).
 DEFAULT_SPEC = "certified"
-
-
-class VaryError(BridgeError, ValueError):
-    """A SPEC that cannot be sampled; the message names the item and what to write."""
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Warm campaign workers: one vehicle and one streamer kept across flights.
 
-A cold flight (:func:`sitl_bridge.campaign.run.run_flight`) starts a vehicle, a streamer and a
+A cold flight (:func:`sitl_bridge.campaign.cold.run_flight`) starts a vehicle, a streamer and a
 recorder and stops them: most of a 10 s lockstep flight's 3-5 s is spent starting Python
 processes. A warm worker starts them once:
 
@@ -38,19 +38,11 @@ from typing import Any
 
 from mavquad.design import design_from_dict
 
-from ..errors import BridgeError
-from .run import (
-    _LIVE,
-    _LIVE_LOCK,
-    _STOPPING,
-    CampaignConfig,
-    CampaignError,
-    FlightPlan,
-    _add_theory,
-    _base_row,
-    _write_json_atomically,
-    flight_as_result,
-)
+from .. import procs
+from ..errors import CampaignError, WarmError
+from .cold import flight_as_result
+from .plan import CampaignConfig, FlightPlan
+from .rows import add_theory, base_row, write_json_atomically
 from .vary import airframe_for
 
 __all__ = ["WarmWorker", "WarmError", "serve", "job_for", "run_flight_warm", "close_warm"]
@@ -61,10 +53,6 @@ _START_TIMEOUT_S = 60.0
 #: waits, and the streamer may wait on the recording child's full pipe (the recording and
 #: checks of earlier flights still being written).
 _TELEMETRY_TIMEOUT_S = 30.0
-
-
-class WarmError(BridgeError, RuntimeError):
-    """The warm streamer failed or stopped answering (the worker is started afresh)."""
 
 
 def job_for(plan: Any, cfg: Any, out: Path, cpu: int | None) -> dict[str, Any]:
@@ -176,11 +164,10 @@ def _warm_worker(out: Path, name: str, cpu: int | None) -> WarmWorker:
     with _WARM_LOCK:
         ww = _WARM.get(key)
         if ww is None or not ww.alive:
-            if _STOPPING.is_set():
+            if procs.stopping():
                 raise CampaignError("the campaign is stopping")
             ww = WarmWorker(out / "design.json", cpu, out / "flights" / f"warm_{name}.log")
-            with _LIVE_LOCK:
-                _LIVE.add(ww.proc)
+            procs.register(ww.proc)
             _WARM[key] = ww
         return ww
 
@@ -192,8 +179,7 @@ def close_warm(out: str | None = None) -> int:
         workers = [_WARM.pop(k) for k in keys]
     for ww in workers:
         ww.close()
-        with _LIVE_LOCK:
-            _LIVE.discard(ww.proc)
+        procs.unregister(ww.proc)
     return len(workers)
 
 
@@ -216,7 +202,7 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
         (out / "design.json").write_text(design_text)
     job = job_for(plan, cfg, out, cpu)
     row_path = Path(job["row"])
-    row = _base_row(plan, cpu)
+    row = base_row(plan, cpu)
     for attempt in (1, 2):
         for stale in (row_path, Path(job["mcap"])):
             stale.unlink(missing_ok=True)
@@ -234,7 +220,7 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
             row["wall_s"] = flown.get("wall_s")
         except WarmError as exc:
             timed_out = "within" in str(exc)
-            if ww.restarting and not timed_out and attempt == 1 and not _STOPPING.is_set():
+            if ww.restarting and not timed_out and attempt == 1 and not procs.stopping():
                 continue  # another flight's timeout restarted the worker under this one
             code = None
             if not timed_out:
@@ -246,7 +232,7 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
             # SIGTERM reach it with the campaign's process group, maybe before this worker
             # hears of it, or the campaign's end closes every worker (close_warm, which kills
             # a streamer slow to exit: -9); a rerun flies an interrupted flight again
-            if (_STOPPING.is_set() or (ww.closing and not ww.restarting)
+            if (procs.stopping() or (ww.closing and not ww.restarting)
                     or code in (0, 130, -signal.SIGTERM, -signal.SIGINT)):
                 row["status"] = "interrupted"
                 return row
@@ -258,12 +244,12 @@ def run_flight_warm(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out
                 row["status"], row["detail"] = "crashed", f"warm worker: {exc}"
         break
     design = design_from_dict(json.loads(design_text))
-    _add_theory(row, design, airframe_for(plan.point, design.airframe))
-    _write_json_atomically(row_path, row)
+    add_theory(row, design, airframe_for(plan.point, design.airframe))
+    write_json_atomically(row_path, row)
     return row
 
 
-def _warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
+def warm_flight_task(plan: FlightPlan, cfg: CampaignConfig, design_text: str, out_dir: str,
                       pin: bool) -> dict[str, Any]:
     """A warm flight on a Dask worker (or a loop's thread); any failure is its result."""
     return flight_as_result(run_flight_warm, plan, cfg, design_text, out_dir, pin)
@@ -279,9 +265,10 @@ def _emit(lock: threading.Lock, msg: dict[str, Any]) -> None:
 def _new_flight(link: Any, info: Any, job: dict[str, Any], af: Any) -> None:
     """MAV_CMD_USER_2 with the flight's body constants and seed; PARAM_SET of the noise."""
     from ..errors import LinkTimeout, VehicleRefused
-    from ..link.client import _MAV_RESULTS, wait_for
+    from ..link.client import MAV_RESULTS, wait_for
+    from ..link.flavors import REAL32
     from ..link.transport import mavlink
-    from ..params.definitions import REAL32, definitions
+    from ..params.definitions import definitions
     from ..params.upload import set_param
     from ..sim import MAV_CMD_NEW_FLIGHT
 
@@ -291,10 +278,11 @@ def _new_flight(link: Any, info: Any, job: dict[str, Any], af: Any) -> None:
             info.sysid, info.compid, 0, MAV_CMD_NEW_FLIGHT, attempt, 0, af.ixx_kg_m2,
             af.iyy_kg_m2, af.izz_kg_m2, h, int(job["seed"]), 0, af.actuator_tau_s))
         ack = wait_for(link, lambda m: m.get_type() == "COMMAND_ACK"
-                       and m.command == MAV_CMD_NEW_FLIGHT and m.result in _MAV_RESULTS, 0.25)
+                       and m.command == MAV_CMD_NEW_FLIGHT and m.result in MAV_RESULTS, 0.25)
         if ack is not None:
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise VehicleRefused(f"new flight refused with result {ack.result}")
+                raise VehicleRefused(f"new flight refused with result {ack.result}",
+                                     command=MAV_CMD_NEW_FLIGHT, result=int(ack.result))
             break
     else:
         raise LinkTimeout("new flight: no COMMAND_ACK after 20 tries")
@@ -308,14 +296,13 @@ def serve(design_path: str, cpu: int | None) -> int:
     """The warm streamer: start the vehicle, then fly each job line of stdin."""
     import signal
 
-    from ..cli import _lockstep_cpu
     from ..errors import LinkError, LinkTimeout, RecordingError, VehicleRefused
     from ..fly import fly
     from ..link.client import identify
     from ..link.transport import open_link
-    from ..record.child import _away_from_us
+    from ..procs import away_from_us, lockstep_cpu
+    from .plan import airframe_toml
     from .post import PostClient
-    from .run import _toml
 
     signal.signal(signal.SIGTERM, lambda *_a: sys.exit(0))
     out_lock = threading.Lock()
@@ -324,7 +311,7 @@ def serve(design_path: str, cpu: int | None) -> int:
     work.mkdir(exist_ok=True)
     tag = f"warm_{os.getpid()}"
     toml, port_file = work / f"{tag}.toml", work / f"{tag}.port"
-    toml.write_text(_toml(design.airframe))
+    toml.write_text(airframe_toml(design.airframe))
     port_file.unlink(missing_ok=True)
     pin = ["--cpu", str(cpu)] if cpu is not None else []
 
@@ -334,25 +321,19 @@ def serve(design_path: str, cpu: int | None) -> int:
     # the recording child first: its imports (~0.7 s) overlap the vehicle's start-up, not
     # the first flight (it is moved off this process's CPU once that is known)
     posts: list[PostClient] = [PostClient(False, checked)]
-    sim = subprocess.Popen([sys.executable, "-m", "sitl_bridge.cli", "sim", "--listen",
-                            "udpin:127.0.0.1:0", "--port-file", str(port_file), "--lockstep",
-                            "--airframe", str(toml), "--exit-with-parent", *pin],
+    sim = subprocess.Popen(procs.sim_command("--lockstep", "--airframe", str(toml),
+                                             "--exit-with-parent", *pin, port_file=port_file),
                            stdout=subprocess.DEVNULL, stderr=sys.stderr)
     post = posts[0]
     try:
-        deadline = time.monotonic() + _START_TIMEOUT_S
-        while True:
-            try:
-                port = int(port_file.read_text())
-                break
-            except (OSError, ValueError):
-                if sim.poll() is not None or time.monotonic() > deadline:
-                    raise LinkError(f"vehicle did not start (exit {sim.poll()})") from None
-                time.sleep(0.01)
-        mine = cpu if cpu is not None else _lockstep_cpu(port)
+        try:
+            port = procs.wait_port_file(port_file, sim, _START_TIMEOUT_S)
+        except procs.ChildFailed as exc:
+            raise LinkError(f"vehicle did not start ({exc})") from None
+        mine = cpu if cpu is not None else lockstep_cpu(port)
         if mine is not None:
             os.sched_setaffinity(0, {mine})
-            _away_from_us(post.proc.pid)
+            away_from_us(post.proc.pid)
         link = open_link(f"udpout:127.0.0.1:{port}")
         info = identify(link, 10.0)
         _emit(out_lock, {"kind": "ready", "index": -1, "port": port})

@@ -29,24 +29,19 @@ from mavquad.identify import MIN_SNR, Identification, excitation_snr, noise_leve
 from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant, closed_loop_poles
 from mavquad.verdict import Z_DEFAULT, decide
 
-from ..errors import BridgeError
+from ..errors import LogError
 from ..record.writer import STATE_FIELDS
-from .report import format_table, plot_check
 
 if TYPE_CHECKING:
     from mavquad.flownid import FlownIdentification
 
 __all__ = ["LogError", "FlightLog", "read_log", "CheckResult", "check_flight", "segments_of",
-           "design_of", "format_table", "plot_check", "predicted_poles"]
+           "design_of", "predicted_poles"]
 
 #: Gaps up to this many sample periods are filled by interpolation; longer ones split.
 _MAX_FILLED_GAP = 5.5
 #: The fitted model's residual may exceed the noise measured on the log by this factor.
 FIT_RATIO_MAX = 1.5
-
-
-class LogError(BridgeError, ValueError):
-    """The file is not a usable flight log (not MCAP, no state, no segment)."""
 
 
 @dataclass

@@ -11,6 +11,7 @@ import time
 from typing import Any
 
 from ..errors import LinkError
+from ..procs import CPU_ANY
 
 EXIT_OK, EXIT_INPUT, EXIT_NO_VEHICLE, EXIT_LINK, EXIT_REFUSED = 0, 2, 3, 4, 5
 EXIT_RECORD = 6
@@ -61,20 +62,6 @@ def _exit_with_parent(poll_s: float = PARENT_POLL_S) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _pin(cpu: int | None) -> None:
-    """Pin this process to one CPU (lockstep peers on one core skip cross-core wake-ups)."""
-    if cpu is None:
-        return
-    try:
-        os.sched_setaffinity(0, {cpu})
-    except (OSError, ValueError) as exc:
-        raise LinkError(f"--cpu {cpu}: cannot pin to that CPU ({exc})") from None
-
-
-#: ``--cpu any``: leave placement to the scheduler.
-CPU_ANY = -1
-
-
 def _cpu_arg(text: str) -> int:
     if text == "any":
         return CPU_ANY
@@ -85,25 +72,6 @@ def _cpu_arg(text: str) -> int:
     if cpu < 0:
         raise argparse.ArgumentTypeError(f"{cpu}: a CPU number is 0 or more")
     return cpu
-
-
-def _lockstep_cpu(port: int) -> int | None:
-    """The CPU a lockstep vehicle and its streamer both choose by default, from the UDP port
-    they share: one of the CPUs this process may use, ``port`` modulo their number (two
-    flights on two ports tend to use two cores). None on a single CPU."""
-    try:
-        allowed = sorted(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return None
-    return allowed[port % len(allowed)] if len(allowed) > 1 else None
-
-
-def _place(cpu: int | None, port: int | None) -> None:
-    """``--cpu N`` pins to N, ``--cpu any`` does not pin, no ``--cpu`` pins to
-    :func:`_lockstep_cpu` of ``port`` (None: no default placement)."""
-    if cpu == CPU_ANY:
-        return
-    _pin(cpu if cpu is not None else (None if port is None else _lockstep_cpu(port)))
 
 
 def _raise_interrupt(_signum: int, _frame: Any) -> None:

@@ -6,9 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from ..api import core as api
-from .common import EXIT_INPUT, EXIT_OK
+from .common import EXIT_INPUT, EXIT_OK, _Parser
 
 #: check-log's exit code when the log cannot decide (0 PASS, 1 FAIL, 2 unusable input).
 EXIT_INCONCLUSIVE = 3
@@ -16,7 +17,8 @@ EXIT_INCONCLUSIVE = 3
 
 def _cmd_check_log(args: argparse.Namespace) -> int:
     from ..api.logs import check_log
-    from ..check.poles import CheckResult, format_table
+    from ..check.poles import CheckResult
+    from ..check.report import format_table
     from ..logs.realcheck import format_real
 
     design = api.load_design(args.design) if args.design else None
@@ -99,3 +101,27 @@ def _log_import(args: argparse.Namespace) -> int:
     for note in rep.notes:
         print(f"note: {note}")
     return EXIT_OK
+
+
+def add_parsers(sub: Any) -> None:
+    """The parsers of ``check-log`` and ``log info|import``."""
+    ck = sub.add_parser("check-log", help="identify a flight's poles and compare with its design")
+    ck.add_argument("file")
+    ck.add_argument("--design", help="compare with this design instead of the recorded one")
+    ck.add_argument("--json", action="store_true")
+    ck.add_argument("--plot", help="write designed vs identified poles to this PNG")
+    ck.add_argument("--airframe", help="airframe TOML of the vehicle that flew a real-stack "
+                    "log (default: the design's, else Table I)")
+    ck.set_defaults(func=_cmd_check_log)
+    lg = sub.add_parser("log", help="inspect or import flight logs")
+    lsub = lg.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
+    li = lsub.add_parser("info", help="duration, channels, design, clean close")
+    li.add_argument("file")
+    li.set_defaults(func=_cmd_log, log_func=_log_info)
+    lim = lsub.add_parser("import", help="convert a PX4 .ulg, ArduPilot .bin or MAVLink "
+                          ".tlog to MCAP (format by content)")
+    lim.add_argument("file")
+    lim.add_argument("-o", "--output", required=True)
+    lim.add_argument("--design", help="attach this design to the log")
+    lim.add_argument("--airframe", help="airframe TOML: controller output in N m too")
+    lim.set_defaults(func=_cmd_log, log_func=_log_import)

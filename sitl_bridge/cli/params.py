@@ -6,10 +6,21 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..api import core as api
 from ..api import params as api_params
-from .common import EXIT_INPUT, EXIT_LINK, EXIT_OK, EXIT_REFUSED, _key
+from .common import (
+    _SIGNING_HELP,
+    DEFAULT_RETRIES,
+    DEFAULT_TIMEOUT_S,
+    EXIT_INPUT,
+    EXIT_LINK,
+    EXIT_OK,
+    EXIT_REFUSED,
+    _key,
+    _Parser,
+)
 
 
 def _cmd_params(args: argparse.Namespace) -> int:
@@ -85,3 +96,37 @@ def _params_download(args: argparse.Namespace) -> int:
     api_params.save_params(pf, args.output)
     print(f"{len(pf.values)} parameters written to {args.output}")
     return EXIT_OK
+
+
+def add_parsers(sub: Any) -> None:
+    """The parsers of ``params export|upload|download``."""
+    pp = sub.add_parser("params", help="export, upload and download parameters")
+    psub = pp.add_subparsers(dest="params_command", required=True, parser_class=_Parser)
+    pe = psub.add_parser("export", help="write a design's gains as PX4 or ArduPilot parameters")
+    pe.add_argument("design")
+    pe.add_argument("--flavor", choices=("px4", "ardupilot"), default="px4")
+    pe.add_argument("-o", "--output", required=True, help="FILE.params (QGC) or FILE.parm")
+    pe.add_argument("--strict", action="store_true", help="out-of-range values are errors")
+    pe.set_defaults(func=_cmd_params, params_func=_params_export)
+    pu = psub.add_parser("upload", help="set parameters on a vehicle, verified, with rollback")
+    pu.add_argument("file")
+    pu.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    pu.add_argument("--design", help="the design the file flies (checked before sending)")
+    pu.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="per request, s")
+    pu.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
+                    help="tries per request (a dead link is declared after timeout x retries)")
+    pu.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
+    pu.add_argument("--force", action="store_true",
+                    help="upload even outside the certified box or without --design")
+    pu.set_defaults(func=_cmd_params, params_func=_params_upload)
+    pu.add_argument("--allow-out-of-range", action="store_true",
+                    help="upload values outside the stack's documented ranges (the real "
+                    "stacks accept them; refused by default)")
+    pd = psub.add_parser("download", help="read every parameter into a file")
+    pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    pd.add_argument("-o", "--output", required=True)
+    pd.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S)
+    pd.add_argument("--retries", type=int, default=DEFAULT_RETRIES)
+    pd.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)
+    pd.add_argument("--heartbeat-timeout", type=float, default=5.0)
+    pd.set_defaults(func=_cmd_params, params_func=_params_download)

@@ -12,13 +12,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import LinkTimeout, VehicleRefused
-from ..params.definitions import Flavor
+from .flavors import Flavor
 from .transport import Link, mavlink
 
-__all__ = ["VehicleInfo", "identify", "wait_for", "command"]
+__all__ = ["VehicleInfo", "identify", "wait_for", "command", "MAV_RESULTS"]
 
 #: The MAV_RESULT values a COMMAND_ACK may carry (anything else is a corrupted frame).
-_MAV_RESULTS = frozenset(v for v, e in mavlink.enums["MAV_RESULT"].items()
+MAV_RESULTS = frozenset(v for v, e in mavlink.enums["MAV_RESULT"].items()
                          if not e.name.endswith("_ENUM_END"))
 
 
@@ -105,10 +105,11 @@ def command(link: Link, info: VehicleInfo, cmd: int, params: list[float],
     for attempt in range(retries):
         link.send(link.mav.command_long_encode(info.sysid, info.compid, cmd, attempt, *p))
         ack = wait_for(link, lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd
-                       and m.get_srcSystem() == info.sysid and m.result in _MAV_RESULTS
+                       and m.get_srcSystem() == info.sysid and m.result in MAV_RESULTS
                        and m.target_system in (0, link.source_system), timeout_s)
         if ack is not None:
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise VehicleRefused(f"command {cmd} refused with result {ack.result}")
+                raise VehicleRefused(f"command {cmd} refused with result {ack.result}",
+                                     command=cmd, result=int(ack.result))
             return ack
     raise LinkTimeout(f"command {cmd}: no COMMAND_ACK after {retries} tries")

@@ -29,12 +29,12 @@ from mavquad.airframe import Airframe
 from ..check.poles import FlightLog, read_log
 from .dataflash import open_dataflash
 from .detect import LogFormatError, detect_format
-from .source import LogSource, Signals, flown_intervals, span_in
+from .source import LogSource, _setpoint_span, import_metadata
 from .tlog import import_tlog, open_tlog
 from .ulog import open_ulog
 from .writer import ImportRecorder
 
-__all__ = ["LogFacts", "open_source", "import_log", "load_flight_log", "import_metadata",
+__all__ = ["LogFacts", "open_source", "import_log", "load_flight_log",
            "ImportReport"]
 
 _LEVELS = {"EMERGENCY": "fatal", "ALERT": "fatal", "CRITICAL": "fatal", "ERROR": "error",
@@ -96,40 +96,6 @@ def _facts(src: LogSource) -> LogFacts:
     return LogFacts(src.fmt, src.vehicle, src.vehicle_source, sig.armed_s, sig.airborne_s,
                     sig.airborne_source, sig.rates_hz, sig.state_source, sig.torque_source,
                     src.params, list(src.notes), torque, span, sig.setpoint_source, axis)
-
-
-_AXES = ("roll", "pitch", "yaw")
-
-
-def _setpoint_span(sig: Signals) -> tuple[float | None, str]:
-    """Largest peak-to-peak of the attitude setpoint while flying, rad, and its axis."""
-    if not sig.t_setpoint_s.size:
-        return None, ""
-    sp = sig.setpoint_rad.copy()
-    sp[:, 2] = np.unwrap(sp[:, 2])
-    got = span_in(sig.t_setpoint_s, sp, flown_intervals(sig.armed_s, sig.airborne_s))
-    return (None, "") if got is None else (got[0], _AXES[got[1]])
-
-
-def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, str],
-                    kind: tuple[str, str], sig: Signals, notes: list[str] | None = None
-                    ) -> dict[str, dict[str, str]]:
-    """The metadata records an import writes (see the module docstring)."""
-    span, axis = _setpoint_span(sig)
-    return {
-        "log.info": {"format": fmt, **{k: str(v) for k, v in info.items()}},
-        "log.parameters": {k: repr(float(v)) for k, v in params.items()},
-        "mavquad.import": {
-            "format": fmt, "vehicle": kind[0], "vehicle_source": kind[1],
-            "armed_s": json.dumps(sig.armed_s), "airborne_s": json.dumps(sig.airborne_s),
-            "airborne_source": sig.airborne_source, "rates_hz": json.dumps(sig.rates_hz),
-            "state_source": sig.state_source, "torque_source": sig.torque_source,
-            "notes": json.dumps(notes or []),
-            "setpoint_span_rad": json.dumps(span),
-            "setpoint_axis": axis,
-            "setpoint_source": sig.setpoint_source,
-        },
-    }
 
 
 @dataclass

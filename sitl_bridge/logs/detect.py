@@ -19,7 +19,7 @@ import struct
 from pathlib import Path
 from typing import Literal
 
-from ..check.poles import LogError
+from ..errors import LogFormatError
 
 __all__ = ["LogFormat", "LogFormatError", "detect_format", "FORMAT_NAMES"]
 
@@ -36,10 +36,6 @@ TLOG_FRAMES_CHECKED = 3
 FORMAT_NAMES = {"mcap": "MCAP", "ulog": "PX4 ULog", "dataflash": "ArduPilot DataFlash",
                 "tlog": "MAVLink tlog"}
 _HEAD_BYTES = 4096
-
-
-class LogFormatError(LogError):
-    """The file is none of the flight-log formats this tool reads."""
 
 
 def _mavlink_frame_len(buf: bytes, i: int) -> int | None:

@@ -19,7 +19,9 @@ from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
 from ..check.cascadecheck import CascadeAxis, overall
-from ..check.poles import CheckResult, FlightLog, LogError, check_flight, design_of, format_table
+from ..check.poles import CheckResult, FlightLog, LogError, check_flight, design_of
+from ..check.report import format_table
+from ..errors import UnsupportedVehicle
 from .convert import LogFacts
 from .precheck import FLYING_KINDS, MAX_SETPOINT_SPAN_RAD, Precheck, precheck
 from .setpointcheck import (
@@ -35,10 +37,6 @@ from .stackparams import closed_loop_poles, log_gains, param_differences
 __all__ = ["RealCheck", "UnsupportedVehicle", "check_real_log", "format_real", "INCONCLUSIVE"]
 
 INCONCLUSIVE = "INCONCLUSIVE"
-
-
-class UnsupportedVehicle(LogError):
-    """The log is of a vehicle the attitude model does not describe (fixed-wing, rover...)."""
 
 
 @dataclass
@@ -200,7 +198,7 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     # known-input fit needs) is exact only when the command is -K x; the synthetic ULog's PRBS
     # is 87-97 % of the command's rms and biased K by up to 1.5x (poles -3 and -2 +- 2i came
     # out as -3.21 +- 1.93i and -2.18), and a real stack's output also carries its I, D and
-    # filters (README, "Real flight logs"); the state-feedback fit of the free response is
+    # filters (docs/logs.md, "Real flight logs"); the state-feedback fit of the free response is
     # used
     res.check = check_flight(flown, design)
     res.verdict = res.check.verdict

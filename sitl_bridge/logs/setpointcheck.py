@@ -22,9 +22,9 @@ from numpy.typing import NDArray
 from mavquad.design import LoadedDesign
 
 from ..check.cascadecheck import CascadeAxis, check_axes
-from ..params.definitions import Flavor
+from ..check.stackloops import FILTER_PARAMS, loop_models, stack_loops
+from ..link.flavors import Flavor
 from ..params.gains import k_to_params, params_to_k
-from ..stacks.autopilot import FILTER_PARAMS, loop_models, stack_loops
 from .convert import open_source
 
 __all__ = ["setpoint_series", "excited_windows", "check_setpoint_log", "MOVE_RAD", "MOVE_S",

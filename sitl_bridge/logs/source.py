@@ -7,14 +7,15 @@ computer's clock for a tlog).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import json
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["LogSource", "Signals", "Row", "intervals_from_flags", "VehicleKind",
+__all__ = ["import_metadata", "LogSource", "Signals", "Row", "intervals_from_flags", "VehicleKind",
            "flown_intervals", "span_in"]
 
 #: One logged message: channel topic, time in us of the log clock, field values.
@@ -160,3 +161,37 @@ def span_in(t_s: np.ndarray, values: np.ndarray, intervals: list[tuple[float, fl
             if best is None or spans[j] > best[0]:
                 best = (float(spans[j]), j)
     return best
+
+
+_AXES = ("roll", "pitch", "yaw")
+
+
+def _setpoint_span(sig: Signals) -> tuple[float | None, str]:
+    """Largest peak-to-peak of the attitude setpoint while flying, rad, and its axis."""
+    if not sig.t_setpoint_s.size:
+        return None, ""
+    sp = sig.setpoint_rad.copy()
+    sp[:, 2] = np.unwrap(sp[:, 2])
+    got = span_in(sig.t_setpoint_s, sp, flown_intervals(sig.armed_s, sig.airborne_s))
+    return (None, "") if got is None else (got[0], _AXES[got[1]])
+
+
+def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, str],
+                    kind: tuple[str, str], sig: Signals, notes: list[str] | None = None
+                    ) -> dict[str, dict[str, str]]:
+    """The metadata records an import writes (see the module docstring)."""
+    span, axis = _setpoint_span(sig)
+    return {
+        "log.info": {"format": fmt, **{k: str(v) for k, v in info.items()}},
+        "log.parameters": {k: repr(float(v)) for k, v in params.items()},
+        "mavquad.import": {
+            "format": fmt, "vehicle": kind[0], "vehicle_source": kind[1],
+            "armed_s": json.dumps(sig.armed_s), "airborne_s": json.dumps(sig.airborne_s),
+            "airborne_source": sig.airborne_source, "rates_hz": json.dumps(sig.rates_hz),
+            "state_source": sig.state_source, "torque_source": sig.torque_source,
+            "notes": json.dumps(notes or []),
+            "setpoint_span_rad": json.dumps(span),
+            "setpoint_axis": axis,
+            "setpoint_source": sig.setpoint_source,
+        },
+    }

@@ -14,7 +14,7 @@ from mavquad.design import LoadedDesign
 from mavquad.plant import DEFAULT_RATE_HZ, FlownPlant
 from mavquad.plant import closed_loop_poles as plant_poles
 
-from ..params.definitions import Flavor
+from ..link.flavors import Flavor
 from ..params.gains import AXIS_NAMES, k_to_params, params_to_k
 
 __all__ = ["stack_flavor", "log_gains", "closed_loop_poles", "param_differences",

@@ -186,7 +186,7 @@ def import_tlog(path: str | Path, out: str | Path, design_doc: Mapping[str, Any]
             raise LogFormatError(f"{p}: no MAVLink messages (not a tlog?)")
         sig = col.signals()
         kind = col.kind()
-        from .convert import import_metadata
+        from .source import import_metadata
 
         for name, meta in import_metadata("tlog", col.params, {}, kind, sig).items():
             rec.add_metadata(name, meta)

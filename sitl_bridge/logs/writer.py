@@ -19,7 +19,7 @@ from typing import IO, Any
 
 import orjson
 
-from ..record.writer import STATE_FIELDS, TORQUE_FIELDS, Recorder, _dumps
+from ..record.writer import STATE_FIELDS, TORQUE_FIELDS, Recorder, dumps
 
 __all__ = ["ImportRecorder", "McapSdkWriter"]
 
@@ -160,7 +160,7 @@ class ImportRecorder(Recorder):
         try:
             data = orjson.dumps(values)
         except orjson.JSONEncodeError:
-            data = _dumps(values)
+            data = dumps(values)
         self.row_json(topic, data, t_ns)
 
     def row_json(self, topic: str, data: bytes, t_ns: int) -> None:

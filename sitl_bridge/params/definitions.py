@@ -16,17 +16,12 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
-from typing import Literal
+
+from ..link.flavors import FLAVORS, INT32, REAL32, Flavor
+from .loopsettings import LOOP_SETTINGS
 
 __all__ = ["ParamDef", "ParamStore", "definitions", "FLAVORS", "Flavor", "REAL32", "INT32",
            "SIM_PREFIX", "store_for"]
-
-Flavor = Literal["px4", "ardupilot"]
-FLAVORS: tuple[Flavor, ...] = ("px4", "ardupilot")
-
-#: MAV_PARAM_TYPE values used here.
-REAL32 = 9
-INT32 = 6
 
 
 @dataclass(frozen=True)
@@ -90,8 +85,6 @@ def _loop(flavor: Flavor) -> list[ParamDef]:
     """The loop settings of :mod:`sitl_bridge.params.loopsettings`, at the stack's stock values, so
     that uploads and their checks behave as on the stack. Our vehicle's own loop runs none of
     these filters: its cascade is the design's loop (the lumped lag they stand for)."""
-    from .loopsettings import LOOP_SETTINGS
-
     return [ParamDef(s.name, s.stock, 0.0, None, s.ptype) for s in LOOP_SETTINGS[flavor]]
 
 

@@ -16,8 +16,9 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BridgeError
-from .definitions import REAL32, as_float32
+from ..errors import ParamFileError
+from ..link.flavors import REAL32
+from .definitions import as_float32
 
 __all__ = ["ParamFileError", "ParamFile", "read_params", "write_params", "format_of",
            "MAX_NAME_LEN"]
@@ -27,10 +28,6 @@ MAX_NAME_LEN = 16
 _TYPES = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10}
 _INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
 _NAME_RE = re.compile(r"^[A-Za-z0-9_]+$")
-
-
-class ParamFileError(BridgeError, ValueError):
-    """A parameter file is malformed; the message names the file and line."""
 
 
 @dataclass

@@ -26,7 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 from mavquad.airframe import Airframe
 from mavquad.design import LoadedDesign
 
-from .definitions import REAL32, Flavor, definitions
+from ..link.flavors import REAL32, Flavor
+from .definitions import definitions
 from .files import ParamFile
 from .loopsettings import written_settings
 

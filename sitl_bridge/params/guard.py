@@ -12,7 +12,8 @@ import numpy as np
 from mavquad.design import LoadedDesign
 from mavquad.model import input_matrix, nominal_a
 
-from .definitions import SIM_PREFIX, Flavor, definitions
+from ..link.flavors import Flavor
+from .definitions import SIM_PREFIX, definitions
 from .gains import params_to_k
 
 __all__ = ["check_against_design", "failed_certificate", "range_problems"]

@@ -2,7 +2,7 @@
 
 A design's loop is its K on the flown plant, with the stack's filters and loop order folded
 into one lumped lag. That loop was measured on each real stack with the settings below
-(README, "Real PX4 and ArduPilot in the loop"). Two kinds:
+(docs/stacks.md, "What a verdict means"). Two kinds:
 
 * **written**: the design assumes another value than the stack's stock one, so every
   parameter export carries it, and a stock vehicle that takes the export runs the loop the
@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from .definitions import INT32, REAL32, Flavor
+from ..link.flavors import INT32, REAL32, Flavor
 
 __all__ = ["LoopSetting", "LOOP_SETTINGS", "written_settings", "loop_mismatches"]
 

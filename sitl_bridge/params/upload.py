@@ -20,8 +20,8 @@ from mavquad.design import LoadedDesign
 
 from ..errors import LinkTimeout, VehicleRefused
 from ..link.client import VehicleInfo, command, identify, wait_for
+from ..link.flavors import Flavor
 from ..link.transport import Link, mavlink
-from .definitions import Flavor
 from .files import ParamFile, format_of, write_params
 from .gains import AXIS_NAMES
 from .guard import check_against_design, range_problems
@@ -89,7 +89,7 @@ def read_param(link: Link, info: VehicleInfo, name: str,
         msg = _await_value(link, name, None, timeout_s)
         if msg is not None:
             if msg.param_index == 65535 and msg.param_value != msg.param_value:
-                raise VehicleRefused(f"{name}: the vehicle has no such parameter")
+                raise VehicleRefused(f"{name}: the vehicle has no such parameter", param=name)
             return _decode(info, msg.param_value, msg.param_type), int(msg.param_type)
     raise LinkTimeout(f"{name}: no answer to PARAM_REQUEST_READ after {retries} tries "
                       "(does the vehicle have this parameter?)")
@@ -120,7 +120,8 @@ def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int
             return _decode(info, msg.param_value, msg.param_type)
     if echoed is not None:
         got = _decode(info, echoed.param_value, echoed.param_type)
-        raise VehicleRefused(f"{name}: vehicle kept {got:.9g}, refused {value:.9g}")
+        raise VehicleRefused(f"{name}: vehicle kept {got:.9g}, refused {value:.9g}",
+                             param=name)
     raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
 
 
@@ -296,8 +297,52 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     assumed (:mod:`sitl_bridge.params.loopsettings`; both unless ``force``). On PX4 the upload ends
     once the vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after
     the last change).
+
+    The phases, each its own function: :func:`_preflight` (what can be refused from the file
+    and the vehicle's list alone), :func:`_read_current` (the values it replaces, and the
+    link's round trip), the rollback copy, :func:`_design_problems`, :func:`_set_and_verify`
+    and, on failure, :func:`_roll_back`.
     """
     say = progress or (lambda _m: None)
+    names = list(pf.values)
+    pre = _preflight(link, pf, allow_out_of_range, heartbeat_timeout_s, timeout_s, retries, say)
+    if isinstance(pre, UploadReport):
+        return pre
+    info, listed = pre
+    extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
+    current, timeout_s, retries = _read_current(link, info, names, extra, timeout_s, retries,
+                                                say)
+    _save_backup(rollback_path, info, names, current)
+    say(f"rollback copy saved to {rollback_path}")
+    report = UploadReport(False, [ParamOutcome(n, current[n][0], pf.values[n]) for n in names],
+                          rollback_path)
+    problems = _design_problems(pf, design, info, current, listed.values)
+    if problems is None and not force:
+        return _refuse_all(report, "refused before sending anything: no design to check the "
+                           "gains against (pass --design design.json, or --force)")
+    if problems and not force:
+        return _refuse_all(report, "refused before sending anything: "
+                           + "; ".join(problems) + " (use --force to upload anyway)")
+    if problems:
+        say("warning (--force): " + "; ".join(problems))
+    failure = _set_and_verify(link, info, report, current, timeout_s, retries, say)
+    if not failure:
+        report.ok = True
+        report.message = f"{len(names)} parameters set and verified"
+        if info.flavor == "px4":
+            report.message += "; " + _persist(link, info, timeout_s, retries, say)
+        return report
+    say(f"upload failed ({failure}); restoring the rollback copy")
+    _roll_back(link, info, report, current, failure, timeout_s, retries, say)
+    return report
+
+
+def _preflight(link: Link, pf: ParamFile, allow_out_of_range: bool, heartbeat_timeout_s: float,
+               timeout_s: float, retries: int, say: Callable[[str], None]
+               ) -> UploadReport | tuple[VehicleInfo, ParamFile]:
+    """The checks that need only the file and the vehicle's list: every value finite, inside
+    the stack's documented range, every name on the list. Returns the refusal (nothing
+    sent), or the vehicle and its full list."""
     names = list(pf.values)
     bad = [f"{n} = {v} is not finite" for n, v in pf.values.items() if not math.isfinite(v)]
     if bad:  # no vehicle refuses these (PX4 takes NaN and inf, then cannot save): we do
@@ -324,7 +369,15 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
                            f"refused before sending anything: the vehicle has no parameter "
                            f"{', '.join(unknown)} (its list has {len(listed.values)})")
     say(f"every name is on the vehicle's list of {len(listed.values)} parameters")
-    extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
+    return info, listed
+
+
+def _read_current(link: Link, info: VehicleInfo, names: list[str], extra: list[str],
+                  timeout_s: float, retries: int, say: Callable[[str], None]
+                  ) -> tuple[dict[str, tuple[float, int]], float, int]:
+    """The current (value, type) of every name to set and of the ``extra`` names the design
+    check needs (those may be absent), and the per-try wait and tries the link's measured
+    round trip allows (:func:`adaptive_timeout`)."""
     current: dict[str, tuple[float, int]] = {}
     fastest = timeout_s
     base_timeout_s, base_retries = timeout_s, retries
@@ -333,7 +386,7 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
         try:
             current[n] = read_param(link, info, n, timeout_s, retries)
         except VehicleRefused:
-            if n in pf.values:
+            if n not in extra:
                 raise
         # wait per try a few round trips (not the full timeout: a lossy link then costs
         # retries, not seconds), keeping the time before a link is declared dead
@@ -341,6 +394,12 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
         timeout_s, retries = adaptive_timeout(fastest, base_timeout_s, base_retries)
     say(f"read {len(current)} current values (round trip {fastest * 1000:.0f} ms: "
         f"{timeout_s * 1000:.0f} ms per try, up to {retries} tries)")
+    return current, timeout_s, retries
+
+
+def _save_backup(path: Path, info: VehicleInfo, names: list[str],
+                 current: dict[str, tuple[float, int]]) -> None:
+    """Write the rollback copy: the values the upload replaces, with their types."""
     backup = ParamFile(sysid=info.sysid, compid=info.compid,
                        comments=[f"rollback copy written by sitl-bridge before uploading "
                                  f"{len(names)} parameters", f"vehicle: {info.flavor} "
@@ -348,28 +407,33 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
                                  f"time: {time.strftime('%Y-%m-%dT%H:%M:%S')}"])
     for n in names:
         backup.values[n], backup.types[n] = current[n]
-    write_params(rollback_path, backup)
-    say(f"rollback copy saved to {rollback_path}")
-    report = UploadReport(False, [ParamOutcome(n, current[n][0], pf.values[n]) for n in names],
-                          rollback_path)
+    write_params(path, backup)
+
+
+def _design_problems(pf: ParamFile, design: LoadedDesign | None, info: VehicleInfo,
+                     current: dict[str, tuple[float, int]], listed: dict[str, float]
+                     ) -> list[str] | None:
+    """What the design says against the vehicle after the upload (the gains outside its
+    certified box, the loop settings it did not assume); None: no design, or the vehicle
+    lacks a name the check needs."""
     merged = {n: v for n, (v, _t) in current.items()}
     merged.update(pf.values)
-    if design is not None and all(n in merged for n in _mapping_names(info.flavor)):
-        problems = check_against_design(merged, design, info.flavor)
-        # the loop the design assumed: what this upload does not set must already be so
-        loop = loop_mismatches(listed.values, info.flavor, pf.values)
-        if loop:
-            problems.append("the vehicle's loop is not the one the design assumed: "
-                            + "; ".join(loop))
-        if problems and not force:
-            return _refuse_all(report, "refused before sending anything: "
-                               + "; ".join(problems) + " (use --force to upload anyway)")
-        if problems:
-            say("warning (--force): " + "; ".join(problems))
-    elif not force:
-        return _refuse_all(report, "refused before sending anything: no design to check the "
-                           "gains against (pass --design design.json, or --force)")
-    failure = ""
+    if design is None or not all(n in merged for n in _mapping_names(info.flavor)):
+        return None
+    problems = check_against_design(merged, design, info.flavor)
+    # the loop the design assumed: what this upload does not set must already be so
+    loop = loop_mismatches(listed, info.flavor, pf.values)
+    if loop:
+        problems.append("the vehicle's loop is not the one the design assumed: "
+                        + "; ".join(loop))
+    return problems
+
+
+def _set_and_verify(link: Link, info: VehicleInfo, report: UploadReport,
+                    current: dict[str, tuple[float, int]], timeout_s: float, retries: int,
+                    say: Callable[[str], None]) -> str:
+    """Set every value (echo verified), then re-read every one; returns the failure ("" if
+    none), with ``report``'s outcomes and ``failure_kind`` updated."""
     for o in report.outcomes:
         ptype = current[o.name][1]
         try:
@@ -378,35 +442,34 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
             say(f"{o.name} set to {o.final:.9g}")
         except VehicleRefused as exc:
             o.state, o.final = "refused", o.old
-            failure, report.failure_kind = str(exc), "refused"
-            break
+            report.failure_kind = "refused"
+            return str(exc)
         except LinkTimeout as exc:
             o.state = "unknown"
-            failure, report.failure_kind = str(exc), "link"
-            break
-    if not failure:
-        for o in report.outcomes:
-            try:
-                value, _t = read_param(link, info, o.name, timeout_s, retries)
-            except (LinkTimeout, VehicleRefused) as exc:
-                failure = f"verification read of {o.name} failed: {exc}"
-                report.failure_kind = "link" if isinstance(exc, LinkTimeout) else "refused"
-                o.state = "unknown"
-                break
-            o.final = value
-            ptype = current[o.name][1]
-            if _f32(_encode(info, value, ptype)) != _f32(_encode(info, o.new, ptype)):
-                failure = f"{o.name}: re-read {value:.9g}, expected {o.new:.9g}"
-                report.failure_kind = "mismatch"
-                o.state = "mismatch"
-                break
-    if not failure:
-        report.ok = True
-        report.message = f"{len(names)} parameters set and verified"
-        if info.flavor == "px4":
-            report.message += "; " + _persist(link, info, timeout_s, retries, say)
-        return report
-    say(f"upload failed ({failure}); restoring the rollback copy")
+            report.failure_kind = "link"
+            return str(exc)
+    for o in report.outcomes:
+        try:
+            value, _t = read_param(link, info, o.name, timeout_s, retries)
+        except (LinkTimeout, VehicleRefused) as exc:
+            report.failure_kind = "link" if isinstance(exc, LinkTimeout) else "refused"
+            o.state = "unknown"
+            return f"verification read of {o.name} failed: {exc}"
+        o.final = value
+        ptype = current[o.name][1]
+        if _f32(_encode(info, value, ptype)) != _f32(_encode(info, o.new, ptype)):
+            report.failure_kind = "mismatch"
+            o.state = "mismatch"
+            return f"{o.name}: re-read {value:.9g}, expected {o.new:.9g}"
+    return ""
+
+
+def _roll_back(link: Link, info: VehicleInfo, report: UploadReport,
+               current: dict[str, tuple[float, int]], failure: str, timeout_s: float,
+               retries: int, say: Callable[[str], None]) -> None:
+    """Put back every value the failed upload changed (or may have), and say in
+    ``report.message`` what the vehicle holds now and how to finish a restore that could
+    not complete."""
     restore_ok = True
     link_dead = False
     for o in report.outcomes:
@@ -429,18 +492,17 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
             link_dead = isinstance(exc, LinkTimeout)
     if restore_ok:
         report.message = f"upload failed and the old values were restored and verified: {failure}"
-    else:
-        held = {"unchanged": "old", "restored": "old", "refused": "old",
-                "restore-failed": "NEW (set, not restored)", "unknown": "old or new (unknown)"}
-        odd = [f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes
-               if held.get(o.state) != "old"]
-        n_old = len(report.outcomes) - len(odd)
-        where = "; ".join(odd + ([f"the other {n_old}: old"] if n_old else []))
-        report.message = (f"upload failed and the restore did not complete: {failure}. "
-                          f"On the vehicle now: {where}. When the link is back, restore every "
-                          f"one of them with: sitl-bridge params upload {rollback_path} "
-                          f"--connect URL --force")
-    return report
+        return
+    held = {"unchanged": "old", "restored": "old", "refused": "old",
+            "restore-failed": "NEW (set, not restored)", "unknown": "old or new (unknown)"}
+    odd = [f"{o.name}: {held.get(o.state, o.state)}" for o in report.outcomes
+           if held.get(o.state) != "old"]
+    n_old = len(report.outcomes) - len(odd)
+    where = "; ".join(odd + ([f"the other {n_old}: old"] if n_old else []))
+    report.message = (f"upload failed and the restore did not complete: {failure}. "
+                      f"On the vehicle now: {where}. When the link is back, restore every "
+                      f"one of them with: sitl-bridge params upload {report.rollback_path} "
+                      f"--connect URL --force")
 
 
 def rollback_path_for(path: Path) -> Path:

@@ -42,18 +42,20 @@ from typing import IO, Any
 from ..errors import RecordingError
 from ..link.lean import Attitude, SetActuatorControlTarget, decode_frame
 from ..link.transport import mavlink
+from ..procs import away_from_us
 from .writer import STATE_FIELDS, TORQUE_FIELDS, Recorder
 
-__all__ = ["RecorderClient", "main"]
+__all__ = ["RecorderClient", "main", "HEADER", "PIPE_FLUSH_S", "read_exact", "write_record",
+           "grow_pipe"]
 
-_HEADER = struct.Struct("<BQI")
+HEADER = struct.Struct("<BQI")
 _SEVEN = struct.Struct("<7d")  # vehicle time and six floats: state or torque setpoint
 #: A state record and a torque record (and an excitation record), headers included.
 _STATE_TORQUE = struct.Struct("<BQI7dBQI7d")
 _STATE_TORQUE_KICK = struct.Struct("<BQI7dBQI7dBQI7d")
 KIND_START, KIND_RX, KIND_TX, KIND_STATE, KIND_TORQUE, KIND_EVENT, KIND_EXCITATION = range(7)
 #: The client hands its buffer to the pipe at least this often, s.
-_PIPE_FLUSH_S = 0.05
+PIPE_FLUSH_S = 0.05
 _PIPE_BYTES = 1 << 20
 #: Records the client holds for a busy child before it waits for it, bytes (about 4 min of
 #: lockstep flight; the child writes them in seconds once it catches up).
@@ -62,24 +64,13 @@ _BACKLOG_BYTES = 16 << 20
 _WRITE_BYTES = 1 << 18
 
 
-def _grow_pipe(fd: int) -> None:
+def grow_pipe(fd: int) -> None:
     """A 1 MiB pipe (Linux F_SETPIPE_SZ) absorbs the child's pauses to compress a chunk."""
     try:
         import fcntl
 
         fcntl.fcntl(fd, 1031, _PIPE_BYTES)  # F_SETPIPE_SZ
     except (ImportError, OSError):
-        pass
-
-
-def _away_from_us(pid: int) -> None:
-    """If this process is pinned (``--cpu``), run the child on the other CPUs."""
-    try:
-        mine = os.sched_getaffinity(0)
-        others = set(range(os.cpu_count() or 1)) - mine
-        if others:
-            os.sched_setaffinity(pid, others)
-    except (AttributeError, OSError):
         pass
 
 
@@ -92,7 +83,7 @@ class RecordForwarder:
         raise NotImplementedError
 
     def _send(self, kind: int, payload: bytes) -> None:
-        self._send_framed(_HEADER.pack(kind, time.time_ns(), len(payload)) + payload, 1)
+        self._send_framed(HEADER.pack(kind, time.time_ns(), len(payload)) + payload, 1)
 
     def mavlink(self, msg: Any, direction: str) -> None:
         """Forward one MAVLink frame (as packed or received)."""
@@ -151,8 +142,8 @@ class RecorderClient(RecordForwarder):
             [sys.executable, "-m", "sitl_bridge.record.child", str(self.path),
              str(flush_interval_s)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         assert self._proc.stdin is not None
-        _away_from_us(self._proc.pid)
-        _grow_pipe(self._proc.stdin.fileno())
+        away_from_us(self._proc.pid)
+        grow_pipe(self._proc.stdin.fileno())
         self._pipe: IO[bytes] = self._proc.stdin
         self._fd = self._pipe.fileno()
         os.set_blocking(self._fd, False)  # a full pipe never stalls the flight: see _drain
@@ -170,7 +161,7 @@ class RecorderClient(RecordForwarder):
         self.count += records
         now = time.monotonic()
         waiting = len(backlog) - self._sent
-        if now - self._last_flush >= _PIPE_FLUSH_S or waiting >= _BACKLOG_BYTES:
+        if now - self._last_flush >= PIPE_FLUSH_S or waiting >= _BACKLOG_BYTES:
             self._drain(block=waiting >= _BACKLOG_BYTES)
             self._last_flush = now
 
@@ -230,7 +221,7 @@ class RecorderClient(RecordForwarder):
             self._proc.stdout.close()
 
 
-def _read_exact(src: IO[bytes], n: int) -> bytes | None:
+def read_exact(src: IO[bytes], n: int) -> bytes | None:
     buf = src.read(n)
     return buf if buf is not None and len(buf) == n else None
 
@@ -245,11 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     if hasattr(signal, "SIGXFSZ"):  # a file size limit is a write error, not a kill
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     src = sys.stdin.buffer
-    head = _read_exact(src, _HEADER.size)
+    head = read_exact(src, HEADER.size)
     if head is None:
         return 1
-    _kind, _t, n = _HEADER.unpack(head)
-    start = json.loads(_read_exact(src, n) or b"{}")
+    _kind, _t, n = HEADER.unpack(head)
+    start = json.loads(read_exact(src, n) or b"{}")
     try:
         rec = Recorder(path, design_doc=start.get("design"), metadata=start.get("metadata"),
                        flush_interval_s=flush_s)
@@ -278,8 +269,8 @@ def _copy(src: IO[bytes], rec: Recorder, parser: Any) -> None:
     fast = _HotRecords(rec)
     buf = b""
     pos = 0
-    head_size = _HEADER.size
-    unpack_head = _HEADER.unpack_from
+    head_size = HEADER.size
+    unpack_head = HEADER.unpack_from
     read = getattr(src, "read1", src.read)
     while True:
         block = read(_READ_BYTES)
@@ -297,7 +288,7 @@ def _copy(src: IO[bytes], rec: Recorder, parser: Any) -> None:
             pos = stop
             try:
                 if not fast.record(kind, log_ns, payload):
-                    _record(rec, parser, kind, log_ns, payload)
+                    write_record(rec, parser, kind, log_ns, payload)
             except (mavlink.MAVError, struct.error, ValueError, TypeError, OverflowError):
                 continue  # a frame that cannot be represented is left out, not fatal
 
@@ -370,7 +361,7 @@ class _HotRecords:
         return True
 
 
-def _record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) -> None:
+def write_record(rec: Recorder, parser: Any, kind: int, log_ns: int, payload: bytes) -> None:
     """Write one record of the pipe."""
     if kind in (KIND_RX, KIND_TX):
         # the hot messages (ATTITUDE, setpoints) decode leanly, the same fields; others and

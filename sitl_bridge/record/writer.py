@@ -31,10 +31,10 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from .. import __version__
 from ..link.transport import mavlink
+from ..version import __version__
 
-__all__ = ["Recorder", "STATE_FIELDS", "TORQUE_FIELDS", "LOG_LEVEL", "mavlink_schema"]
+__all__ = ["Recorder", "STATE_FIELDS", "TORQUE_FIELDS", "LOG_LEVEL", "mavlink_schema", "dumps"]
 
 STATE_FIELDS = ("phi_rad", "p_rad_s", "theta_rad", "q_rad_s", "psi_rad", "r_rad_s")
 TORQUE_FIELDS = ("roll_nm", "pitch_nm", "yaw_nm", "roll_norm", "pitch_norm", "yaw_norm")
@@ -95,7 +95,7 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def _dumps(obj: dict[str, Any]) -> bytes:
+def dumps(obj: dict[str, Any]) -> bytes:
     try:
         return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
     except (ValueError, TypeError):
@@ -205,7 +205,7 @@ class Recorder:
             pub = int(ms) * 1_000_000 if ms else now
         if not 0 <= pub < 1 << 64:  # a corrupted or hostile time field
             pub = now
-        self._write(cid, now, _dumps(d), pub)
+        self._write(cid, now, dumps(d), pub)
 
     def state(self, t_vehicle_s: float, x: tuple[float, ...], log_ns: int | None = None) -> None:
         """The state ``[phi, phi_dot, theta, theta_dot, psi, psi_dot]`` at vehicle time."""
@@ -218,7 +218,7 @@ class Recorder:
         d = dict(zip(STATE_FIELDS, x, strict=True))
         d["t_vehicle_s"] = t_vehicle_s
         now = self.clock_ns() if log_ns is None else log_ns
-        self._write(cid, now, _dumps(d), int(t_vehicle_s * 1e9))
+        self._write(cid, now, dumps(d), int(t_vehicle_s * 1e9))
 
     def torque(self, t_vehicle_s: float, torque_nm: tuple[float, float, float],
                normalized: tuple[float, float, float], log_ns: int | None = None,
@@ -235,7 +235,7 @@ class Recorder:
         d = dict(zip(TORQUE_FIELDS, (*torque_nm, *normalized), strict=True))
         d["t_vehicle_s"] = t_vehicle_s
         now = self.clock_ns() if log_ns is None else log_ns
-        self._write(cid, now, _dumps(d), int(t_vehicle_s * 1e9))
+        self._write(cid, now, dumps(d), int(t_vehicle_s * 1e9))
 
     def event(self, text: str, level: str = "info", name: str = "sitl-bridge",
               t_vehicle_s: float | None = None, log_ns: int | None = None) -> None:
@@ -245,7 +245,7 @@ class Recorder:
         d = {"timestamp": {"sec": now // 1_000_000_000, "nsec": now % 1_000_000_000},
              "level": LOG_LEVEL[level], "message": text, "name": name, "file": "", "line": 0}
         pub = now if t_vehicle_s is None else int(t_vehicle_s * 1e9)
-        self._write(cid, now, _dumps(d), pub)
+        self._write(cid, now, dumps(d), pub)
 
     def close(self) -> None:
         """Finish the file (summary, footer) and close it."""

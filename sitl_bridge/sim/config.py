@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 from mavquad.airframe import Airframe
 
+from ..link.flavors import Flavor
 from ..link.transport import mavlink
-from ..params.definitions import Flavor
 
 __all__ = ["VehicleConfig", "Stats", "MAV_CMD_RESET_STATE", "MAV_CMD_NEW_FLIGHT",
            "DEFAULT_INTERVALS_S",

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..params.definitions import Flavor, ParamStore
+from ..link.flavors import Flavor
+from ..params.definitions import ParamStore
 
 __all__ = ["CascadeGains", "Cascade", "gains_from_params"]
 

@@ -14,8 +14,9 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from ..link.flavors import INT32
 from ..link.transport import Address, Link, mavlink
-from ..params.definitions import INT32, ParamStore
+from ..params.definitions import ParamStore
 from .config import Stats, VehicleConfig
 
 __all__ = ["ParamServer", "PACE", "LISTS_QUEUED"]

@@ -11,32 +11,31 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from mavquad.design import LoadedDesign, design_hash
-from mavquad.stackloop import AxisLoop
 
-from .. import __version__
 from ..check.cascadecheck import check_axes, overall
-from ..check.stepid import LoopModel
+from ..check.stackloops import FILTER_PARAMS, loop_models, stack_loops
 from ..errors import LinkError, LinkTimeout, VehicleRefused
 from ..link.client import VehicleInfo, identify
+from ..link.flavors import REAL32, Flavor
 from ..link.transport import Link, open_link
-from ..params.definitions import REAL32, Flavor
 from ..params.files import write_params
 from ..params.gains import AXIS_NAMES, export_paramfile, params_to_k
 from ..params.upload import read_param, upload
 from ..record.writer import Recorder
+from ..version import __version__
 from .authority import ardupilot_authority, px4_authority
 from .flight import STACK_DOUBLETS, fly_check, save_flight_data, set_params
 from .launch import StackError, sitl_dir
 from .px4 import SAVE_TIMEOUT_S
 
-__all__ = ["run_autopilot", "EXIT_CODES", "loop_models", "read_back", "stack_loops"]
+__all__ = ["run_autopilot", "EXIT_CODES", "read_back"]
 
 #: As check-log: 0 PASS, 1 FAIL, 3 INCONCLUSIVE (2: unusable input, raised before).
 EXIT_CODES = {"PASS": 0, "FAIL": 1, "INCONCLUSIVE": 3}
@@ -76,66 +75,6 @@ def _connect(url: str, timeout_s: float, stop: Callable[[], bool]) -> tuple[Link
             if time.monotonic() > deadline or stop():
                 raise StackError(f"no vehicle on {url} within {timeout_s:g} s: {exc}") from None
             time.sleep(1.0)
-
-
-#: Filter parameters each stack's rate loop runs with, read from the vehicle after the
-#: upload: PX4's gyro low-pass, ArduPilot's gyro low-pass and per-axis rate-target filters.
-FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF",),
-                 "ardupilot": ("INS_GYRO_FILTER", "ATC_RAT_RLL_FLTT", "ATC_RAT_PIT_FLTT",
-                               "ATC_RAT_YAW_FLTT")}
-
-
-def loop_models(stack: Flavor, values: dict[str, float]) -> dict[int, LoopModel]:
-    """What each axis' real loop adds to the design's (K, the actuator lag): the rate
-    integral I / P where the stack flies one (ArduPilot's ATC_RAT_*_I cannot go below 0.01
-    within its documented range; PX4's export has I = 0).
-
-    The filters the stacks run (:data:`FILTER_PARAMS`) are read and recorded but not
-    modelled, as measured (README, "Real PX4 and ArduPilot in the loop"): on PX4 SIH the
-    40 Hz IMU_GYRO_CUTOFF in the model makes the fitted gains 8 % lower than the uploaded
-    ones and the prediction worse; on ArduPilot, INS_GYRO_FILTER and ATC_RAT_*_FLTT (20 Hz)
-    in the model fit roll and pitch better (residual 2.6x smaller, gains the uploaded ones
-    to 1 %) but move the predicted dominant pitch pole 0.07 and the yaw pair 0.09 from the
-    identified ones, where the model without them predicts both to 0.02.
-    """
-    out = {}
-    for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
-        p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
-        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0)
-    return out
-
-
-#: PX4 SIH's step: its 250 Hz loop (IMU_INTEG_RATE 250 in SITL: simulator_sih/sih.cpp).
-SIH_RATE_HZ = 250.0
-
-
-def stack_loops(stack: Flavor, values: Mapping[str, float]
-                ) -> dict[int, tuple[AxisLoop, float]] | None:
-    """Each axis' loop as the stack runs it (:mod:`mavquad.stackloop`) with the actuator lag
-    it flies, where that model has been shown to explain flights; None elsewhere (the check
-    then predicts with :func:`loop_models`'s lumped cascade).
-
-    PX4 with its SIH simulator (``SIH_T_TAU`` among the parameters): the IMU_GYRO_CUTOFF
-    biquad at SIH's 250 Hz, ``MC_YAW_TQ_CUTOFF`` on yaw, the rate integral after the output
-    (``rate_control.cpp``), SIH's Euler-stepped motors with ``SIH_T_TAU``. On an
-    autopilot flight of logs/design-px4.json it put pitch, yaw and roll 0.008, 0.008 and
-    0.06 from the identified poles, where the lumped cascade is 0.036, 0.022 and 1.34 off
-    (README, "Real PX4 and ArduPilot in the loop"). ArduPilot's loop with its filters is
-    0.07-0.11 off and not yet understood: None.
-    """
-    if stack != "px4" or "SIH_T_TAU" not in values:
-        return None
-    lag = float(values["SIH_T_TAU"])
-    if not lag > 0:
-        return None
-    out = {}
-    for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
-        p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
-        out[axis] = (AxisLoop(SIH_RATE_HZ, gyro_lp_hz=float(values.get("IMU_GYRO_CUTOFF", 0.0)),
-                              output_lp_hz=float(values.get("MC_YAW_TQ_CUTOFF", 0.0))
-                              if axis == 2 else 0.0,
-                              i_over_p_1_s=i / p if p > 0 else 0.0, motor="euler"), lag)
-    return out
 
 
 def _read_filters(link: Link, info: VehicleInfo, stack: Flavor) -> dict[str, float]:

@@ -1,14 +1,13 @@
 """Finding the SITL binaries and running processes that are always stopped.
 
 Every process is started in its own session (process group) with stdin from /dev/null and
-its output to a file in its working directory; :func:`stop_all` (registered with ``atexit``
-and, by :func:`install_signal_handlers`, on SIGINT/SIGTERM) ends the groups: SIGTERM, then
-SIGKILL after a grace period.
+its output to a file in its working directory, and registered with :mod:`sitl_bridge.procs`,
+whose :func:`~sitl_bridge.procs.stop_all` (at exit and, by :func:`install_signal_handlers`, on
+SIGINT/SIGTERM) ends the groups: SIGTERM, then SIGKILL after a grace period.
 """
 
 from __future__ import annotations
 
-import atexit
 import os
 import re
 import signal
@@ -19,7 +18,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import FrameType
 
-from ..errors import BridgeError
+from .. import procs
+from ..errors import SitlMissing, StackError
+from ..procs import stop_all
 
 __all__ = ["SitlMissing", "StackError", "sitl_dir", "StackProcess", "stop_all",
            "install_signal_handlers", "ENV_SITL_DIR"]
@@ -29,14 +30,6 @@ ENV_SITL_DIR = "MAVQUAD_SITL_DIR"
 _REPO = Path(__file__).resolve().parents[2]
 #: Seconds between SIGTERM and SIGKILL when stopping a process group.
 GRACE_S = 3.0
-
-
-class SitlMissing(BridgeError, FileNotFoundError):
-    """The SITL binaries are not where the setting says."""
-
-
-class StackError(BridgeError, RuntimeError):
-    """A flight stack did not start, or stopped, or did not do what was asked."""
 
 
 def sitl_dir(path: str | os.PathLike[str] | None = None) -> Path:
@@ -56,9 +49,6 @@ def sitl_dir(path: str | os.PathLike[str] | None = None) -> Path:
     return where
 
 
-_LIVE: list[StackProcess] = []
-
-
 class StackProcess:
     """One started process (its own process group), its cwd and its output file."""
 
@@ -71,13 +61,12 @@ class StackProcess:
         full_env = dict(os.environ)
         full_env.update(env or {})
         try:
-            self.proc = subprocess.Popen(list(argv), cwd=cwd, env=full_env,
-                                         stdin=subprocess.DEVNULL, stdout=self._log,
-                                         stderr=subprocess.STDOUT, start_new_session=True)
+            self.proc = procs.start(argv, group=True, on_stop=self._log.close, cwd=cwd,
+                                    env=full_env, stdin=subprocess.DEVNULL, stdout=self._log,
+                                    stderr=subprocess.STDOUT)
         except OSError as exc:
             self._log.close()
             raise StackError(f"{name}: cannot start {argv[0]}: {exc.strerror}") from None
-        _LIVE.append(self)
 
     @property
     def pid(self) -> int:
@@ -123,35 +112,9 @@ class StackProcess:
 
     def stop(self) -> int | None:
         """End the process group: SIGTERM, SIGKILL after :data:`GRACE_S`. Idempotent."""
-        if self.alive():
-            for sig, wait_s in ((signal.SIGTERM, GRACE_S), (signal.SIGKILL, GRACE_S)):
-                try:
-                    os.killpg(self.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    self.proc.wait(wait_s)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-        else:  # the leader is gone; children in its group may not be
-            try:
-                os.killpg(self.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        procs.stop(self.proc, GRACE_S)
         self._log.close()
-        if self in _LIVE:
-            _LIVE.remove(self)
         return self.proc.returncode
-
-
-def stop_all() -> None:
-    """Stop every process started here that still runs (newest first)."""
-    for sp in list(reversed(_LIVE)):
-        sp.stop()
-
-
-atexit.register(stop_all)
 
 
 def install_signal_handlers(on_signal: Callable[[], None] | None = None) -> None:
