@@ -126,6 +126,41 @@ def test_summary_numbers_follow_the_rows(loaded_design: LoadedDesign) -> None:
                            "pred_fail_flew_ok": 1}
 
 
+def test_poles_png_zooms_on_each_retained_pole(loaded_design: LoadedDesign,
+                                               tmp_path: Path) -> None:
+    """One panel per retained pole (a pair once), spanning ZOOM_RADII radii either side of
+    it, with each decided flight's identified pole and its 3-sigma bars there."""
+    from sitl_bridge.campaign.report import ZOOM_RADII, plot_poles, retained_panels
+
+    d = loaded_design
+    panels = retained_panels(d)
+    assert panels
+    assert all(p.imag >= 0 for p in panels)
+    assert len(panels) == sum(1 for p in d.desired if p.imag >= 0)
+    rows = []
+    for i, verdict in enumerate(("PASS", "FAIL", "INCONCLUSIVE", "")):
+        off = complex(0.02 * i, -0.01 * i)
+        rows.append({"index": i, "verdict": verdict,
+                     "ident_poles": [[(p + off).real, (p + off).imag] for p in d.desired],
+                     "pred_poles": [[p.real, p.imag] for p in d.desired],
+                     "retained": [{"designed": [p.real, p.imag],
+                                   "identified": [(p + off).real, (p + off).imag],
+                                   "sigma": 0.004} for p in d.desired]})
+    fig = plot_poles(rows, d, tmp_path / "poles.png")
+    assert (tmp_path / "poles.png").stat().st_size > 10_000
+    zooms = fig.axes[1:]
+    assert len(zooms) == len(panels)
+    for ax, p in zip(zooms, panels, strict=True):
+        lo, hi = ax.get_xlim()
+        assert (lo, hi) == pytest.approx((p.real - ZOOM_RADII * d.radius,
+                                          p.real + ZOOM_RADII * d.radius))
+        # three flights with a verdict: three identified poles with bars of 3 sigma
+        bars = [c for c in ax.containers if c.__class__.__name__ == "ErrorbarContainer"]
+        assert len(bars) == 3
+        x, _y = bars[0].lines[0].get_data()
+        assert x[0] == pytest.approx(p.real)
+
+
 def _report_number(report: str, pattern: str) -> float:
     m = re.search(pattern, report)
     assert m is not None, pattern

@@ -292,7 +292,7 @@ def test_paper_fixed_roll_gains_residue_from_the_quadratic_formula() -> None:
     assert f"{slow:.4f}" == "-2.0216"
 
 
-# -- survivors of `make mutate` (docs/develop.md, Mutation testing), killed -----------------------------------
+# -- survivors of `make mutate` (docs/develop.md, "Mutation testing"), killed -----------------
 def test_box_search_when_even_the_centre_fails() -> None:
     c = _gains_of_poles([(2, 2), (2, 2), (2, 2)])
     c[1] = -c[1]  # roll's rate gain negative: the centre itself is unstable

@@ -10,7 +10,7 @@ import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from mavquad.design import LoadedDesign, design_hash
 from .plan import CampaignConfig
 from .rows import CSV_FIELDS
 from .vary import Dimension
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["summarize", "write_report", "BINS"]
 
@@ -238,11 +241,11 @@ def _plot_retained(ax: Any, rows: Sequence[dict[str, Any]], design: LoadedDesign
     ax.set_title(f"{desired.real:+.3g}{desired.imag:+.3g}i (radius {r:g}){note}", fontsize=7)
 
 
-def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path) -> None:
+def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path) -> Figure:
     """Identified poles of every flight over the designed spread (Fig. 6, flown), and beside
     it one panel per retained pole at the scale of the radius (:data:`ZOOM_RADII` radii
     either side): the radius circle, each flight's identified pole with 3-sigma bars, its
-    predicted pole."""
+    predicted pole. Returns the figure (saved to ``path``)."""
     from matplotlib.figure import Figure
 
     from mavquad.model import input_matrix
@@ -293,6 +296,7 @@ def plot_poles(rows: Sequence[dict[str, Any]], design: LoadedDesign, path: Path)
                  ha="right", va="bottom")
     fig.tight_layout(rect=(0.0, 0.02, 1.0, 1.0))
     fig.savefig(path, dpi=110)
+    return fig
 
 
 def write_report(out: Path, cfg: CampaignConfig, design: LoadedDesign,
