@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 
 .PHONY: demo test test-under-load test-latest test-kernels lint typecheck unit realstack \
-	bench mutate clean venv lock lock-upgrade lock-check
+	bench mutate clean venv lock lock-upgrade lock-check docs
 
 # uv itself, pinned, in a small venv of its own (.uv/, git-ignored): inside $(VENV) an exact
 # `uv sync` would remove it, as it is not in the lock.
@@ -188,7 +188,8 @@ test-under-load: $(STAMP)
 	$(MAKE) --no-print-directory $(LOADED)
 
 # Mutation testing of the pure core (not part of `make test` nor CI; configured in
-# pyproject.toml [tool.mutmut]): a fresh run, then the survivors listed (README, Testing).
+# pyproject.toml [tool.mutmut]): a fresh run, then the survivors listed (docs/develop.md,
+# "Mutation testing").
 # `make mutate`: mutmut over the pure core, one module at a time, each against its fast tests
 # ([tool.mutmut.per_module] in pyproject.toml); `make mutate MODULE=mavquad/charpoly.py`: one.
 # Results and cache per module in mutants/<stem>/ (`rm -rf mutants` for a fresh count).
@@ -206,6 +207,12 @@ mutate: $(STAMP)
 		$(BIN)/python tools/mutate.py $$m run --max-children 2 || exit 1; \
 		echo "== $$m: not killed"; $(BIN)/python tools/mutate.py $$m results || exit 1; \
 	done
+
+# The documentation site (docs/: the guides in MyST Markdown, the API reference generated from
+# the docstrings) into $(OUT)/docs/html, offline, every warning an error (tests/test_docs.py
+# builds it too). The generated API pages land in docs/reference/generated/ (git-ignored).
+docs: $(STAMP)
+	$(BIN)/sphinx-build -W --keep-going -b html -d $(OUT)/docs/doctrees docs $(OUT)/docs/html
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/spread.py

@@ -1,6 +1,7 @@
-"""The README's Python API examples: each block is its file under ``examples/``, and each file
-runs as printed (a subprocess, against real processes: our simulated vehicles over loopback
-UDP, the repository's logs) and prints what the README shows."""
+"""The Python API examples of the docs (``docs/api.md``, and the one the README shows): each
+block is its file under ``examples/``, and each file runs as printed (a subprocess, against real
+processes: our simulated vehicles over loopback UDP, the repository's logs) and prints what the
+page shows."""
 
 from __future__ import annotations
 
@@ -15,14 +16,22 @@ import sitl_bridge
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
+#: the pages that hold example blocks: every example is on the API guide, and a page may
+#: repeat one (the README's) as long as its block is the same file
+PAGES = [REPO / "docs" / "api.md", REPO / "README.md"]
 _BLOCK = re.compile(r"<!-- example: (examples/\S+) -->\n```python\n(.*?)```\n(.*?)\n```\n(.*?)```",
                     re.S)
 
 
-def _readme() -> dict[str, tuple[str, str]]:
-    """example path -> (its code block, the output block after it)."""
-    text = (REPO / "README.md").read_text(encoding="utf-8")
+def _blocks(page: Path) -> dict[str, tuple[str, str]]:
+    """example path -> (its code block, the output block after it), on one page."""
+    text = page.read_text(encoding="utf-8")
     return {m[1]: (m[2], m[4]) for m in _BLOCK.finditer(text)}
+
+
+def _api_guide() -> dict[str, tuple[str, str]]:
+    """example path -> (its code block, the output block after it), from the API guide."""
+    return _blocks(PAGES[0])
 
 
 def _run(name: str, *args: str, cwd: Path = REPO, timeout: float = 600
@@ -32,10 +41,13 @@ def _run(name: str, *args: str, cwd: Path = REPO, timeout: float = 600
 
 
 def test_readme_blocks_are_the_example_files() -> None:
-    blocks = _readme()
+    blocks = _api_guide()
     assert set(blocks) == {f"examples/{p.name}" for p in EXAMPLES.glob("*.py")}
-    for path, (code, _out) in blocks.items():
-        assert code == (REPO / path).read_text(encoding="utf-8"), f"README block != {path}"
+    for page in PAGES:
+        for path, (code, out) in _blocks(page).items():
+            assert code == (REPO / path).read_text(encoding="utf-8"), f"{page.name} block != {path}"
+            assert out == blocks[path][1], f"{page.name} shows another output of {path}"
+    assert _blocks(PAGES[1]), "the README shows no API example"
 
 
 def test_upload_fleet_rolls_every_vehicle_back(design_json: Path) -> None:
@@ -43,7 +55,7 @@ def test_upload_fleet_rolls_every_vehicle_back(design_json: Path) -> None:
     assert gains["MC_ROLLRATE_P"] != pytest.approx(0.15), "the design's gain is the default"
     res = _run("upload_fleet.py", str(design_json))
     assert res.returncode == 0, res.stderr
-    assert res.stdout == _readme()["examples/upload_fleet.py"][1]
+    assert res.stdout == _api_guide()["examples/upload_fleet.py"][1]
     lines = res.stdout.splitlines()
     assert lines[2].startswith("c: upload failed and the old values were restored")
     assert lines[-3:] == [f"{v}: MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_P = 0.15" for v in "abc"]
@@ -52,7 +64,7 @@ def test_upload_fleet_rolls_every_vehicle_back(design_json: Path) -> None:
 def test_check_logs_prints_the_verdict_table() -> None:
     res = _run("check_logs.py", "logs", "logs/design-px4.json")
     assert res.returncode == 0, res.stderr
-    assert res.stdout == _readme()["examples/check_logs.py"][1]
+    assert res.stdout == _api_guide()["examples/check_logs.py"][1]
     rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[1:]}
     assert rows == {"flight_correct.mcap": "PASS", "flight_mistuned.mcap": "FAIL",
                     "px4-sih-design.ulg": "PASS", "ardupilot-json-design.bin": "FAIL"}
@@ -66,7 +78,7 @@ def test_check_logs_prints_the_verdict_table() -> None:
 def test_sweep_radius_plots_the_box_width(tmp_path: Path) -> None:
     res = _run("sweep_radius.py", "box_width.png", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    assert res.stdout == _readme()["examples/sweep_radius.py"][1]
+    assert res.stdout == _api_guide()["examples/sweep_radius.py"][1]
     widths = [float(w) for w in re.findall(r"certified \+-([\d.]+) %", res.stdout)]
     assert len(widths) == 2
     assert widths[1] > widths[0]  # a larger radius tolerates a wider box
