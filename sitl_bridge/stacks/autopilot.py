@@ -25,7 +25,7 @@ from ..errors import LinkError, LinkTimeout, VehicleRefused
 from ..link.client import VehicleInfo, identify
 from ..link.flavors import REAL32, Flavor
 from ..link.transport import Link, open_link
-from ..params.files import write_params
+from ..params.files import ParamFile, write_params
 from ..params.gains import AXIS_NAMES, export_paramfile, params_to_k
 from ..params.upload import read_param, upload
 from ..record.writer import Recorder
@@ -142,9 +142,42 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
     """Fly ``design`` on ``stack``; returns the verdict and the summary written to
     ``out/summary.json``. ``rate_p_scale`` scales every uploaded rate P (and so the flown
     K): a deliberately mistuned vehicle, to see the check FAIL. ``overrides`` replace or add
-    uploaded parameters (part of the loop the check predicts)."""
+    uploaded parameters (part of the loop the check predicts).
+
+    The phases: the parameter file (:func:`_parameters`), start, upload, read back and fly
+    (:func:`_upload_and_fly`), keep the stack's logs (:func:`_keep_logs`), check
+    (:func:`_decide`)."""
     root = sitl_dir(sitl)
     out.mkdir(parents=True, exist_ok=True)
+    pf, issues, model_values, params_path = _parameters(stack, design, out, rate_p_scale,
+                                                        overrides)
+    sp, extra = _make_stack(stack, root, design)
+    authority = (px4_authority if stack == "px4" else ardupilot_authority)(design.airframe)
+    summary: dict[str, Any] = {"stack": stack, "design_sha256": design_hash(design.doc),
+                               "sitl": str(root), "authority": authority.describe(),
+                               "range_issues": [str(i) for i in issues]}
+    flown = False
+    try:
+        data = _upload_and_fly(sp, stack, design, pf, extra, model_values, params_path,
+                               out, root, rate_p_scale, summary, stop, say)
+        flown = True
+    finally:
+        sp.stop()
+        if not flown:  # interrupted or failed: nothing of the stack's cwd is kept
+            shutil.rmtree(sp.cwd, ignore_errors=True)
+    copied = _keep_logs(sp, out)
+    summary["autopilot_logs"] = copied
+    verdict = _decide(stack, design, data, pf, extra, model_values, copied, overrides,
+                      summary, say)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return verdict, summary
+
+
+def _parameters(stack: Flavor, design: LoadedDesign, out: Path, rate_p_scale: float,
+                overrides: dict[str, float] | None
+                ) -> tuple[ParamFile, list[Any], dict[str, float], Path]:
+    """The export to upload (with ``overrides``, rate P scaled), written beside the flight;
+    its range issues, and the values the loop is configured to be (before mistuning)."""
     pf, issues = export_paramfile(design, stack, __version__)
     for name, value in (overrides or {}).items():
         pf.values[name] = value
@@ -156,14 +189,17 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         pf.comments.append(f"rate P scaled by {rate_p_scale:g} (deliberately mistuned)")
     params_path = out / ("design.params" if stack == "px4" else "design.parm")
     write_params(params_path, pf)
-    sp, extra = _make_stack(stack, root, design)
-    authority = (px4_authority if stack == "px4" else ardupilot_authority)(design.airframe)
-    summary: dict[str, Any] = {"stack": stack, "design_sha256": design_hash(design.doc),
-                               "sitl": str(root), "authority": authority.describe(),
-                               "range_issues": [str(i) for i in issues]}
+    return pf, list(issues), model_values, params_path
+
+
+def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFile,
+                    extra: dict[str, float], model_values: dict[str, float], params_path: Path,
+                    out: Path, root: Path, rate_p_scale: float, summary: dict[str, Any],
+                    stop: Callable[[], bool], say: Callable[[str], None]) -> Any:
+    """Start the stack, upload, (PX4) restart once saved, read every value back, fly the check
+    manoeuvre recorded; returns the flight data. ``summary`` and ``model_values`` grow."""
     link: Link | None = None
     t0 = time.monotonic()
-    flown = False
     try:
         say(f"starting {stack} in {sp.cwd}")
         sp.start()
@@ -208,21 +244,30 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         summary["mcap"] = str(mcap)
         save_flight_data(out / "flight.npz", data)
         summary["flight_data"] = str(out / "flight.npz")
-        flown = True
+        return data
     finally:
         if link is not None:
             link.close()
-        sp.stop()
-        if not flown:  # interrupted or failed: nothing of the stack's cwd is kept
-            shutil.rmtree(sp.cwd, ignore_errors=True)
-    logs = sp.logs()
+
+
+def _keep_logs(sp: _Stack, out: Path) -> list[str]:
+    """Copy the stack's own logs into ``out``, then remove its working directory."""
     copied = []
-    for src in logs:
+    for src in sp.logs():
         dst = out / src.name
         shutil.copy2(src, dst)
         copied.append(str(dst))
-    summary["autopilot_logs"] = copied
     shutil.rmtree(sp.cwd, ignore_errors=True)  # its parameters and logs are copied or in DIR
+    return copied
+
+
+def _decide(stack: Flavor, design: LoadedDesign, data: Any, pf: ParamFile,
+            extra: dict[str, float], model_values: dict[str, float], copied: list[str],
+            overrides: dict[str, float] | None, summary: dict[str, Any],
+            say: Callable[[str], None]) -> str:
+    """The verdict: the check of the autopilot's own log (the controller's setpoint and
+    state, at its own clock and full logging rate), the MAVLink record's check beside it
+    (the verdict when no log could be read). ``summary`` grows by both."""
     checks = check_axes(np.asarray(data.t_s), np.asarray(data.euler_rad),
                         np.asarray(data.rate_rad_s), np.asarray(data.sp_t_s),
                         np.asarray(data.sp_euler_rad), data.windows, design,
@@ -236,20 +281,17 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                                  "decided by mavquad.verdict.decide at 3 sigma")
     summary["axes_mavlink"] = [c.as_dict() for c in checks]
     summary["verdict_mavlink"] = overall(checks)
-    # the verdict: the autopilot's own log (the controller's setpoint and state, at its own
-    # clock and full logging rate); the MAVLink record (ATTITUDE as received) beside it
     own = _check_own_log(Path(copied[-1]), design, say, overrides) if copied else None
     if own is not None:
         summary["log_check"] = own.to_json()
         summary["verdict_source"] = f"the autopilot's own log {Path(copied[-1]).name}"
         summary["axes"] = summary["log_check"].get("axes", [])
-        verdict = own.verdict
+        verdict = str(own.verdict)
     else:
         summary["verdict_source"] = "the MAVLink record (no autopilot log could be read)"
         summary["axes"] = summary["axes_mavlink"]
-        verdict = summary["verdict_mavlink"]
+        verdict = str(summary["verdict_mavlink"])
     summary["verdict"] = verdict
     summary["doublet_windows_vehicle_s"] = [list(w) for w in data.windows]
     summary["radius"] = float(design.doc["radius"])
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return verdict, summary
+    return verdict
