@@ -32,7 +32,7 @@ from .errors import ChildFailed, LinkError
 
 __all__ = ["CPU_ANY", "pin", "lockstep_cpu", "place", "away_from_us", "ChildFailed",
            "start", "register", "unregister", "stop", "stop_all", "stopping", "sim_command",
-           "bridge_command", "wait_port_file", "tail"]
+           "bridge_command", "wait_port_file", "wait_file_text", "tail"]
 
 #: ``--cpu any``: leave placement to the scheduler.
 CPU_ANY = -1
@@ -220,13 +220,23 @@ def tail(path: Path, n: int = 3) -> str:
 def wait_port_file(path: Path, proc: subprocess.Popen[Any], timeout_s: float, *,
                    output: Path | Callable[[], str] | None = None,
                    stop_waiting: Callable[[], bool] | None = None) -> int:
-    """The port a child wrote to ``path`` (``--port-file``), once it has.
+    """The port a child wrote to ``path`` (``--port-file``), once it has
+    (:func:`wait_file_text` with the text read as a port number)."""
+    return int(wait_file_text(path, proc, timeout_s, output=output, stop_waiting=stop_waiting,
+                              parse=int))
+
+
+def wait_file_text(path: Path, proc: subprocess.Popen[Any], timeout_s: float, *,
+                   output: Path | Callable[[], str] | None = None,
+                   stop_waiting: Callable[[], bool] | None = None,
+                   parse: Callable[[str], Any] = str) -> Any:
+    """What a child wrote to ``path`` (a port, a device), parsed, once it has.
 
     Parameters
     ----------
     path : Path
-        The port file (written whole, so a partial read cannot happen; it is read again
-        until it parses).
+        The file (written whole, so a partial read cannot happen; it is read again until it
+        parses).
     proc : subprocess.Popen
         The child; its end before the file appears fails the wait at once.
     timeout_s : float
@@ -244,7 +254,9 @@ def wait_port_file(path: Path, proc: subprocess.Popen[Any], timeout_s: float, *,
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return int(path.read_text().strip())
+            text = path.read_text().strip()
+            if text:
+                return parse(text)
         except (OSError, ValueError):
             pass
         if proc.poll() is not None:

@@ -107,18 +107,26 @@ class Connection:
         return f"Connection({self.url!r})"
 
 
-def connect(url: str, *, signing_key: bytes | str | Path | None = None) -> Connection:
+def connect(url: str, *, signing_key: bytes | str | Path | None = None,
+            baud: int | None = None, rtscts: bool = False) -> Connection:
     """Open a link to a vehicle from a connection string, as ``--connect`` does.
 
     Parameters
     ----------
     url : str
         ``udpout:HOST:PORT`` (send to a vehicle listening there), ``udpin:HOST:PORT``
-        (listen for one) or ``tcp:HOST:PORT``.
+        (listen for one), ``tcp:HOST:PORT``, or a serial device: ``/dev/ttyACM0`` (a flight
+        controller on USB), ``/dev/ttyUSB0,57600`` (pymavlink's spelling) or
+        ``serial:/dev/ttyUSB0:57600``.
     signing_key : bytes or str or pathlib.Path, optional
         MAVLink 2 signing: the 32-byte key itself, or a file holding it or a passphrase
         (SHA-256, as MAVProxy). Everything sent is signed, only frames signed with it are
         accepted.
+    baud : int, optional
+        A serial device's rate when the URL gives none (default: 115200 for
+        ``/dev/ttyACM*``, 57600 otherwise, as ground stations open radios).
+    rtscts : bool
+        RTS/CTS hardware flow control on a serial device.
 
     Returns
     -------
@@ -128,7 +136,8 @@ def connect(url: str, *, signing_key: bytes | str | Path | None = None) -> Conne
     Raises
     ------
     LinkError
-        A malformed URL, an address in use, a host that does not resolve, an unreadable key.
+        A malformed URL, an address in use, a host that does not resolve, an unreadable key;
+        a serial device that is absent, busy or not permitted (named in the message).
     """
     from ..link.transport import load_signing_key, open_link
 
@@ -137,7 +146,7 @@ def connect(url: str, *, signing_key: bytes | str | Path | None = None) -> Conne
         key = load_signing_key(str(key))
     if key is not None and len(key) != 32:
         raise InputError(f"signing key: {len(key)} bytes, a MAVLink 2 key is 32")
-    return Connection(url, open_link(url, signing_key=key))
+    return Connection(url, open_link(url, signing_key=key, baud=baud, rtscts=rtscts))
 
 
 @contextmanager

@@ -86,6 +86,20 @@ def _key(args: argparse.Namespace) -> bytes | None:
     return None if path is None else load_signing_key(path)
 
 
+def _serial_args(p: argparse.ArgumentParser) -> None:
+    """``--baud`` and ``--rtscts``, for a ``--connect`` that names a serial device."""
+    p.add_argument("--baud", type=int, help="serial rate when --connect names a device "
+                   "without one (default 115200 for /dev/ttyACM*, a USB flight controller; "
+                   "57600 otherwise, a telemetry radio)")
+    p.add_argument("--rtscts", action="store_true",
+                   help="RTS/CTS hardware flow control on the serial device")
+
+
+def _serial(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--baud`` / ``--rtscts`` options as :func:`sitl_bridge.connect`'s keywords."""
+    return {"baud": getattr(args, "baud", None), "rtscts": getattr(args, "rtscts", False)}
+
+
 def _write_port(path: str, port: int) -> None:
     """Say which port was bound (``--listen ...:0``), atomically: a reader sees all or none."""
     tmp = f"{path}.tmp"

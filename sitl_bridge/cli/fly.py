@@ -18,6 +18,8 @@ from .common import (
     _key,
     _parse_init,
     _raise_interrupt,
+    _serial,
+    _serial_args,
 )
 
 __all__ = ["add_parsers"]
@@ -39,7 +41,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise LinkError(f"--duration {args.duration} must be positive")
     if args.telemetry_timeout <= 0:
         raise LinkError(f"--telemetry-timeout {args.telemetry_timeout} must be positive (s)")
-    with api.connect(args.connect, signing_key=_key(args)) as conn:
+    with api.connect(args.connect, signing_key=_key(args), **_serial(args)) as conn:
         place(args.cpu, conn.link.endpoint.port)
         signal.signal(signal.SIGTERM, _raise_interrupt)
         recorded: list[int] = []
@@ -76,6 +78,7 @@ def add_parsers(sub: Any) -> None:
     f = sub.add_parser("fly", help="fly a design against a MAVLink vehicle")
     f.add_argument("--design", required=True)
     f.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    _serial_args(f)
     f.add_argument("--mode", choices=("offboard", "onboard"), default="offboard")
     f.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
     f.add_argument("--init", default="0.3,-0.2,0.1", help="initial roll,pitch,yaw (rad)")

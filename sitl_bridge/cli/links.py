@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from typing import Any
@@ -12,6 +13,8 @@ from .common import (
     _EXIT_WITH_PARENT_HELP,
     EXIT_OK,
     _exit_with_parent,
+    _serial,
+    _serial_args,
     _Stop,
     _write_port,
 )
@@ -19,9 +22,44 @@ from .common import (
 __all__ = ["add_parsers"]
 
 
+def _cmd_radio(args: argparse.Namespace) -> int:
+    """``relay --listen pty``: a telemetry radio on a pseudo-terminal (:mod:`..link.radio`)."""
+    from ..link.radio import RadioLink
+
+    try:
+        radio = RadioLink(args.to, baud=args.baud, delay_ms=args.delay_ms, loss=args.loss,
+                          buffer_bytes=args.buffer_bytes, seed=args.seed)
+    except ValueError as exc:
+        raise LinkError(str(exc)) from None
+    except OSError as exc:
+        raise LinkError(f"--to {args.to}: {exc.strerror or exc}") from None
+    stop = _Stop()
+    if args.exit_with_parent:
+        _exit_with_parent()
+    if args.port_file:  # the device a ground tool opens, in place of a port
+        tmp = f"{args.port_file}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(radio.device + "\n")
+        os.replace(tmp, args.port_file)
+    print(f"sitl-bridge relay: radio on {radio.device} -> {args.to}, {args.baud} baud "
+          f"({radio.rate_bytes_s:g} bytes/s each way), delay {args.delay_ms:g} ms, loss "
+          f"{args.loss:g} per packet, {args.buffer_bytes} bytes buffered", file=sys.stderr,
+          flush=True)
+    try:
+        radio.run(stop)
+    except ConnectionError as exc:
+        raise LinkError(f"--to {args.to}: {exc}") from None
+    finally:
+        radio.close()
+        print(f"sitl-bridge relay: {radio.stats.summary()}", flush=True)
+    return EXIT_OK
+
+
 def _cmd_relay(args: argparse.Namespace) -> int:
     from ..link.relay import Impairments, Relay
 
+    if args.listen == "pty":
+        return _cmd_radio(args)
     host, sep, port = args.to.rpartition(":")
     if not sep or not port.isdigit():
         raise LinkError(f"--to {args.to!r}: give HOST:PORT of the vehicle")
@@ -81,7 +119,7 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
         raise LinkError(f"--kinds: unknown {', '.join(bad)}; choose from {', '.join(KINDS)}")
     if args.frames <= 0:
         raise LinkError(f"--frames {args.frames} must be positive")
-    link = open_link(args.connect)
+    link = open_link(args.connect, **_serial(args))
     t0 = time.monotonic()
     try:
         frames = hostile_frames(args.seed, args.frames, messages=VEHICLE_MESSAGES, kinds=kinds)
@@ -102,8 +140,15 @@ def _cmd_fuzz(args: argparse.Namespace) -> int:
 def add_parsers(sub: Any) -> None:
     """Add the parser of ``relay`` and ``fuzz`` to the ``sitl-bridge`` subcommands."""
     rl = sub.add_parser("relay", help="a fault-injecting UDP relay to rehearse bad links")
-    rl.add_argument("--listen", default="udpin:127.0.0.1:14570")
-    rl.add_argument("--to", default="127.0.0.1:14560", help="the vehicle's HOST:PORT")
+    rl.add_argument("--listen", default="udpin:127.0.0.1:14570",
+                    help="udpin:HOST:PORT, or pty: a telemetry radio on a pseudo-terminal "
+                    "(its device is printed and written to --port-file)")
+    rl.add_argument("--to", default="127.0.0.1:14560",
+                    help="the vehicle's HOST:PORT (with --listen pty also tcp:HOST:PORT)")
+    rl.add_argument("--baud", type=int, default=57600,
+                    help="--listen pty: the serial rate, bit/s (8N1: baud/10 bytes/s each way)")
+    rl.add_argument("--buffer-bytes", type=int, default=4096,
+                    help="--listen pty: the radio's buffer per direction")
     rl.add_argument("--loss", type=float, default=0.0, help="probability a datagram is lost")
     rl.add_argument("--delay-ms", type=float, default=0.0)
     rl.add_argument("--jitter-ms", type=float, default=0.0, help="uniform +- around the delay")
@@ -125,6 +170,7 @@ def add_parsers(sub: Any) -> None:
     rl.set_defaults(func=_cmd_relay)
     fz = sub.add_parser("fuzz", help="throw seeded hostile MAVLink frames at a vehicle")
     fz.add_argument("--connect", default="udpout:127.0.0.1:14560", help="the vehicle")
+    _serial_args(fz)
     fz.add_argument("--frames", type=int, default=100_000)
     fz.add_argument("--seed", type=int, default=0)
     fz.add_argument("--kinds", help="comma-separated subset of the frame kinds (default: all)")

@@ -1,10 +1,14 @@
-"""The one place pymavlink is reached: MAVLink 2 links over UDP and TCP.
+"""The one place pymavlink is reached: MAVLink 2 links over UDP, TCP and serial ports.
 
 Connection URLs are spelled as pymavlink spells them: ``udpin:HOST:PORT`` (bind and answer
-every peer that has sent to us), ``udpout:HOST:PORT`` (send to one address), and
-``tcp:HOST:PORT`` (connect as a client). The dialect is chosen once, here: MAVLink 2,
-``common``. Framing, CRCs and sequence numbers are pymavlink's (``MAVLink.send`` and
-``parse_buffer``); this module only moves the bytes.
+every peer that has sent to us), ``udpout:HOST:PORT`` (send to one address),
+``tcp:HOST:PORT`` (connect as a client), and a serial device: ``/dev/ttyACM0``,
+``/dev/ttyUSB0,57600`` (pymavlink's spelling) or ``serial:/dev/ttyUSB0:57600`` (a URL;
+MAVSDK's ``serial:///dev/ttyUSB0:57600`` too). A serial port is opened exclusively (a second
+program gets "busy"), at the baud rate given, else :func:`default_baud`'s, with RTS/CTS flow
+control on request; it is a byte stream like TCP, framed by pymavlink's parser. The dialect is
+chosen once, here: MAVLink 2, ``common``. Framing, CRCs and sequence numbers are pymavlink's
+(``MAVLink.send`` and ``parse_buffer``); this module only moves the bytes.
 
 Signing (MAVLink 2 message signing, pymavlink's implementation): with a key every frame we
 send is signed, and every frame we accept must carry a valid signature with a timestamp newer
@@ -35,7 +39,8 @@ from ..errors import LinkError
 from .lean import LeanMessage, decode_frame
 
 __all__ = ["mavlink", "Link", "open_link", "parse_url", "Endpoint", "read_tlog",
-           "SigningStats", "load_signing_key", "signing_timestamp_now"]
+           "SigningStats", "load_signing_key", "signing_timestamp_now", "default_baud",
+           "is_serial"]
 
 Address = tuple[str, int]
 #: A peer that has not sent anything for this long stops receiving our broadcasts, s.
@@ -153,19 +158,67 @@ def _make_mav(out: Any, src_sys: int, src_comp: int, signing: Any, stats: Signin
 
 @dataclass(frozen=True)
 class Endpoint:
-    """A parsed connection URL."""
+    """A parsed connection URL (a serial port: ``kind`` "serial", ``host`` the device,
+    ``port`` the baud rate, 0 when the URL gives none)."""
 
     kind: str
     host: str
     port: int
 
 
+#: Baud rates a serial URL or ``--baud`` may name (the POSIX termios rates pyserial sets).
+BAUD_RATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000,
+              576000, 921600, 1000000, 1500000, 2000000, 3000000)
+
+
+def is_serial(url: str) -> bool:
+    """Whether ``url`` names a serial device rather than a network endpoint."""
+    return url.startswith(("serial:", "/dev/")) or url.split(",")[0].startswith("COM")
+
+
+def default_baud(device: str) -> int:
+    """The rate a ground station opens ``device`` at: 115200 on a USB flight controller
+    (``ttyACM*``: USB CDC, where the rate is nominal), 57600 elsewhere (a SiK telemetry
+    radio on a USB-serial adapter, ``ttyUSB*``, as QGroundControl and MAVProxy default)."""
+    return 115200 if "ttyACM" in device else 57600
+
+
+def _baud(url: str, text: str) -> int:
+    try:
+        baud = int(text)
+    except ValueError:
+        raise LinkError(f"connection {url!r}: baud rate {text!r} is not a number") from None
+    if baud not in BAUD_RATES:
+        raise LinkError(f"connection {url!r}: baud rate {baud} is not one of "
+                        f"{', '.join(map(str, BAUD_RATES))}")
+    return baud
+
+
+def _parse_serial(url: str) -> Endpoint:
+    rest = url
+    if rest.startswith("serial:"):
+        rest = rest[len("serial:"):]
+        if rest.startswith("//"):  # MAVSDK: serial:///dev/ttyUSB0:57600
+            rest = rest[2:]
+        device, sep, baud_txt = rest.rpartition(":")
+        if not sep or "/" in baud_txt:
+            device, baud_txt = rest, ""
+    else:  # pymavlink: /dev/ttyUSB0 or /dev/ttyUSB0,57600
+        device, _sep, baud_txt = rest.partition(",")
+    if not device:
+        raise LinkError(f"connection {url!r}: missing the serial device (serial:/dev/ttyUSB0)")
+    return Endpoint("serial", device, _baud(url, baud_txt) if baud_txt else 0)
+
+
 def parse_url(url: str) -> Endpoint:
-    """Parse ``udpin:``, ``udpout:`` or ``tcp:`` URLs; errors name what is wrong."""
+    """Parse ``udpin:``, ``udpout:``, ``tcp:`` and serial URLs; errors name what is wrong."""
+    if is_serial(url):
+        return _parse_serial(url)
     kind, sep, rest = url.partition(":")
     if not sep or kind not in ("udpin", "udpout", "tcp"):
-        raise LinkError(f"connection {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT or "
-                        "tcp:HOST:PORT")
+        raise LinkError(f"connection {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
+                        "tcp:HOST:PORT or a serial device (/dev/ttyACM0, /dev/ttyUSB0,57600, "
+                        "serial:/dev/ttyUSB0:57600)")
     host, sep, port_txt = rest.rpartition(":")
     if not sep or not host:
         raise LinkError(f"connection {url!r}: missing HOST:PORT")
@@ -176,6 +229,79 @@ def parse_url(url: str) -> Endpoint:
     if not (0 < port < 65536 or (port == 0 and kind == "udpin")):
         raise LinkError(f"connection {url!r}: port {port} is out of range 1-65535")
     return Endpoint(kind, host, port)
+
+
+class _SerialStream:
+    """A serial port as the byte stream :class:`Link` reads like a TCP socket: non-blocking
+    ``recv``, ``sendall`` that waits while the port's output buffer is full."""
+
+    def __init__(self, port: Any, device: str) -> None:
+        self.port = port
+        self.device = device
+        self._fd = int(port.fd)
+
+    def recv(self, n: int) -> bytes:
+        try:
+            data = os.read(self._fd, n)
+        except OSError as exc:
+            if exc.errno == errno.EAGAIN:
+                raise BlockingIOError from None
+            raise LinkError(f"serial device {self.device}: {os.strerror(exc.errno or 0)} "
+                            "(unplugged?)") from None
+        if not data:
+            raise BlockingIOError
+        return data
+
+    def sendall(self, buf: bytes) -> None:
+        view = memoryview(buf)
+        while view:
+            try:
+                n = os.write(self._fd, view)
+            except BlockingIOError:
+                select.select([], [self._fd], [], 1.0)
+                continue
+            except OSError as exc:
+                raise LinkError(f"serial device {self.device}: {os.strerror(exc.errno or 0)} "
+                                "(unplugged?)") from None
+            view = view[n:]
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def _open_serial(url: str, ep: Endpoint, baud: int | None, rtscts: bool) -> _SerialStream:
+    """Open ``ep``'s device exclusively at its rate (the URL's, else ``baud``, else
+    :func:`default_baud`); every failure a one-line :class:`LinkError` naming the device."""
+    import serial  # pyserial: termios set-up, exclusive locking, flow control
+
+    rate = ep.port or baud or default_baud(ep.host)
+    if ep.port and baud and baud != ep.port:
+        raise LinkError(f"connection {url!r} says {ep.port} baud, --baud {baud}: give one")
+    if not os.path.exists(ep.host):
+        raise LinkError(f"serial device {ep.host}: not found (is the vehicle or radio plugged "
+                        "in? see ls /dev/ttyACM* /dev/ttyUSB*)")
+    try:
+        port = serial.Serial(ep.host, rate, timeout=0, write_timeout=None, rtscts=rtscts,
+                             exclusive=True)
+    except serial.SerialException as exc:
+        code = getattr(exc, "errno", None)
+        text = str(exc)
+        if code == errno.EACCES or "Permission denied" in text:
+            why = "permission denied (add your user to the dialout group, then log in again)"
+        elif code == errno.EBUSY or "exclusively lock" in text or "busy" in text.lower():
+            why = ("busy: another program has it open (a ground station, MAVProxy, "
+                   "ModemManager?)")
+        elif code == errno.ENOENT:
+            why = "not found (is it plugged in?)"
+        else:
+            why = text.split(":")[-1].strip() or text
+        raise LinkError(f"serial device {ep.host}: {why}") from None
+    except (ValueError, OSError) as exc:
+        raise LinkError(f"serial device {ep.host}: {exc}") from None
+    return _SerialStream(port, ep.host)
 
 
 class _Sink:
@@ -204,7 +330,7 @@ class Link:
     """
 
     endpoint: Endpoint
-    sock: socket.socket
+    sock: Any  # a socket, or a serial port's stream (_SerialStream: recv, sendall, fileno)
     source_system: int
     source_component: int
     clock: Callable[[], float] = time.monotonic
@@ -227,7 +353,8 @@ class Link:
         self.taps: list[Callable[[Any, str], None]] = []
         self._signing: Any = None
         self._rcvtimeo_s = 0.0  # SO_RCVTIMEO of a UDP socket (0: block without limit)
-        self._tcp = self.endpoint.kind == "tcp"  # read on every datagram
+        # a byte stream (TCP, serial): framed by the parser, not by datagrams
+        self._tcp = self.endpoint.kind in ("tcp", "serial")
         #: decode unsigned ATTITUDE and setpoints with :mod:`sitl_bridge.link.lean` (tests compare)
         self.lean = True
         if self.signing_key is not None:
@@ -417,7 +544,7 @@ class Link:
                 if self._tcp:
                     data = self.sock.recv(65535)
                     addr: Address = self.remote or ("tcp", 0)
-                    if not data:
+                    if not data:  # (a serial port raises instead: it has no end)
                         raise LinkError(f"{self.endpoint.host}:{self.endpoint.port}: "
                                         "connection closed by peer")
                 else:
@@ -497,13 +624,15 @@ class Link:
 
 def open_link(url: str, *, source_system: int = 255, source_component: int = 190,
               clock: Callable[[], float] = time.monotonic,
-              signing_key: bytes | None = None) -> Link:
+              signing_key: bytes | None = None, baud: int | None = None,
+              rtscts: bool = False) -> Link:
     """Open a MAVLink 2 link from a pymavlink-style URL.
 
     Parameters
     ----------
     url : str
-        ``udpin:HOST:PORT``, ``udpout:HOST:PORT`` or ``tcp:HOST:PORT``.
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, or a serial device
+        (``/dev/ttyACM0``, ``/dev/ttyUSB0,57600``, ``serial:/dev/ttyUSB0:57600``).
     source_system, source_component : int
         Our MAVLink identity (vehicle: 1/1; ground tools: 255/190).
     clock : callable
@@ -511,13 +640,24 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
     signing_key : bytes, optional
         32-byte MAVLink 2 signing key (:func:`load_signing_key`): sign everything sent,
         accept only frames signed with it.
+    baud : int, optional
+        A serial port's rate when the URL gives none (default :func:`default_baud`).
+    rtscts : bool
+        A serial port with RTS/CTS hardware flow control (SiK radios with the wires).
 
     Raises
     ------
     LinkError
-        Malformed URL, an address in use, or a host that does not resolve.
+        Malformed URL, an address in use, a host that does not resolve; a serial device
+        that is absent, busy or not permitted (the message names it).
     """
     ep = parse_url(url)
+    if ep.kind == "serial":
+        stream = _open_serial(url, ep, baud, rtscts)
+        return Link(ep, stream, source_system, source_component, clock, ("serial", 0),
+                    signing_key=signing_key)
+    if baud is not None or rtscts:
+        raise LinkError(f"connection {url!r}: --baud and --rtscts are for serial devices")
     sock: socket.socket | None = None
     try:
         if ep.kind == "tcp":
