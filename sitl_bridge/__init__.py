@@ -12,7 +12,7 @@ change):
   :func:`upload_params` sets them with the guard, verification and rollback of
   ``sitl-bridge params upload`` (an :class:`UploadReport` per parameter),
   :func:`rollback_params` puts back what an upload replaced, :func:`download_params` reads
-  them all;
+  them all (a :class:`DownloadedParams`: MAVFTP where the vehicle serves it, with defaults);
 * flights: :class:`SimVehicle` runs our simulated vehicle in a subprocess (a context manager
   that stops it), :func:`fly_design` flies a design against a vehicle (a :class:`Flight`);
 * logs: :func:`import_log` converts a ULog, DataFlash or tlog to MCAP, :func:`check_log`
@@ -39,6 +39,7 @@ _EXPORTS = {
     "ParamExport": "api.params", "export_params": "api.params", "load_params": "api.params",
     "save_params": "api.params", "upload_params": "api.params",
     "rollback_params": "api.params", "download_params": "api.params",
+    "DownloadedParams": "params.ftp",
     "SimVehicle": "api.sim",
     "PoleCheck": "api.logs", "LogCheck": "api.logs", "check_log": "api.logs",
     "import_log": "api.logs", "CampaignTable": "api.logs", "run_campaign": "api.logs",
@@ -61,6 +62,7 @@ __all__ = [
     "upload_params",
     "rollback_params",
     "download_params",
+    "DownloadedParams",
     "Flight",
     "fly_design",
     "SimVehicle",
@@ -115,6 +117,7 @@ if TYPE_CHECKING:
     from .link.client import VehicleInfo
     from .logs.convert import ImportReport
     from .params.files import ParamFile
+    from .params.ftp import DownloadedParams
     from .params.upload import ParamOutcome, UploadReport
 
 

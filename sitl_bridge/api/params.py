@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 
     from ..link.flavors import Flavor
     from ..params.files import ParamFile
+    from ..params.ftp import DownloadedParams
     from ..params.gains import RangeIssue
     from ..params.upload import UploadReport
 
@@ -234,15 +235,26 @@ def rollback_params(vehicle: Connection | str, report: UploadReport, *,
                   timeout_s=timeout_s, retries=retries, progress=progress)
 
 
-def download_params(vehicle: Connection | str, *, timeout_s: float = DEFAULT_TIMEOUT_S,
-             retries: int = DEFAULT_RETRIES, heartbeat_timeout_s: float = 5.0,
-             progress: Callable[[int, int], None] | None = None) -> ParamFile:
+def download_params(vehicle: Connection | str, *, method: str = "auto",
+                    with_defaults: bool = True, timeout_s: float = DEFAULT_TIMEOUT_S,
+                    retries: int = DEFAULT_RETRIES, heartbeat_timeout_s: float = 5.0,
+                    progress: Callable[[int, int], None] | None = None) -> DownloadedParams:
     """Read every parameter of a vehicle (``sitl-bridge params download``).
+
+    Through MAVLink FTP where the vehicle serves ``@PARAM/param.pck`` (ArduPilot 4.1 and
+    later: one packed file, 2-4 times faster), else with PARAM_REQUEST_LIST; both give the
+    same names, types and values (the parameters guide, "Download").
 
     Parameters
     ----------
     vehicle : Connection or str
         An open connection, or a connection string.
+    method : {"auto", "ftp", "list"}
+        "auto": MAVFTP on an ArduPilot, PARAM_REQUEST_LIST when it refuses, stays silent or
+        sends a file that does not decode, and on PX4; "ftp": MAVFTP or an error; "list":
+        PARAM_REQUEST_LIST only.
+    with_defaults : bool
+        Ask MAVFTP for the firmware's defaults too (``defaults`` of the result).
     timeout_s : float
         Wait per request, s.
     retries : int
@@ -250,26 +262,44 @@ def download_params(vehicle: Connection | str, *, timeout_s: float = DEFAULT_TIM
     heartbeat_timeout_s : float
         Wait for the vehicle's heartbeat, s.
     progress : callable, optional
-        Called with (parameters received, parameters the vehicle has).
+        Called with (parameters received, parameters the vehicle has); through MAVFTP
+        estimated from the bytes received until the file is whole.
 
     Returns
     -------
-    ParamFile
-        Every value, with the vehicle's ids and a comment saying where it came from;
-        :func:`save_params` writes it.
+    DownloadedParams
+        A :class:`~sitl_bridge.params.files.ParamFile` (every value, its MAV_PARAM_TYPE, the
+        vehicle's ids and header comments saying where and how it came; :func:`save_params`
+        writes it) with ``method`` ("ftp" or "list"), ``fallback`` (why MAVFTP was not used)
+        and ``defaults`` (name -> default; None without MAVFTP).
 
     Raises
     ------
+    InputError
+        An unknown ``method``.
     LinkTimeout
         No heartbeat, or parameters that never came.
+    VehicleRefused
+        ``method="ftp"`` and the vehicle does not serve the file.
     """
     from ..link.client import identify
-    from ..params.upload import download_all
+    from ..params.upload import METHODS, download_all, quiet_if_slow
     from ..version import __version__
 
+    if method not in METHODS:
+        raise InputError(f"method {method!r}: choose one of {', '.join(METHODS)}")
     with _opened(vehicle) as conn:
-        info = identify(conn.link, heartbeat_timeout_s)
-        pf = download_all(conn.link, info, timeout_s, retries, progress)
+        with quiet_if_slow(conn.link, timeout_s, retries):  # a radio: streams quieted
+            info = identify(conn.link, heartbeat_timeout_s)
+            pf = download_all(conn.link, info, timeout_s, retries, progress, method=method,
+                              with_defaults=with_defaults)
+    how = "MAVFTP @PARAM/param.pck" if pf.method == "ftp" else "PARAM_REQUEST_LIST"
+    if pf.fallback:
+        how += f" (MAVFTP not used: {pf.fallback})"
     pf.comments = [f"downloaded by sitl-bridge {__version__} from {info.flavor} vehicle "
-                   f"sysid {info.sysid} compid {info.compid}"]
+                   f"sysid {info.sysid} compid {info.compid}", f"method: {how}"]
+    if pf.defaults is not None:
+        differ = sum(1 for n, v in pf.values.items() if pf.defaults.get(n, v) != v)
+        pf.comments.append(f"defaults: {differ} of {len(pf.values)} parameters differ from "
+                           "their defaults")
     return pf

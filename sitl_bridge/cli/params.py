@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,8 @@ from .common import (
     EXIT_REFUSED,
     _key,
     _Parser,
+    _serial,
+    _serial_args,
 )
 
 
@@ -66,7 +69,7 @@ def _params_upload(args: argparse.Namespace) -> int:
         if want and want != design_hash(design.doc):
             print(f"sitl-bridge params upload: warning: {path} was exported from design "
                   f"{want[:12]}..., not from {args.design}", file=sys.stderr)
-    with api.connect(args.connect, signing_key=_key(args)) as conn:
+    with api.connect(args.connect, signing_key=_key(args), **_serial(args)) as conn:
         report = api_params.upload_params(conn, pf, design=design, force=args.force,
                             allow_out_of_range=args.allow_out_of_range, timeout_s=args.timeout,
                             retries=args.retries, rollback_path=rollback_path_for(path),
@@ -82,19 +85,44 @@ def _params_upload(args: argparse.Namespace) -> int:
 
 
 def _params_download(args: argparse.Namespace) -> int:
-    from ..params.files import format_of
+    from ..params.files import ParamFile, format_of
 
     format_of(args.output)
+    if args.defaults is not None:
+        format_of(args.defaults)
+        if args.method == "list":
+            print("sitl-bridge params download: error: --defaults needs MAVFTP (PARAM_VALUE "
+                  "carries no default): use --method auto or ftp", file=sys.stderr)
+            return EXIT_INPUT
 
     def progress(n: int, total: int) -> None:
         print(f"\r  {n}/{total} parameters", end="", file=sys.stderr, flush=True)
 
-    with api.connect(args.connect, signing_key=_key(args)) as conn:
-        pf = api_params.download_params(conn, timeout_s=args.timeout, retries=args.retries,
-                          heartbeat_timeout_s=args.heartbeat_timeout, progress=progress)
+    with api.connect(args.connect, signing_key=_key(args), **_serial(args)) as conn:
+        t0 = time.monotonic()
+        pf = api_params.download_params(conn, method=args.method,
+                          with_defaults=args.defaults is not None, timeout_s=args.timeout,
+                          retries=args.retries, heartbeat_timeout_s=args.heartbeat_timeout,
+                          progress=progress)
+        took_s = time.monotonic() - t0
     print(file=sys.stderr)
+    if pf.fallback:
+        print(f"sitl-bridge params download: MAVFTP not used ({pf.fallback}); downloaded "
+              "with PARAM_REQUEST_LIST", file=sys.stderr)
+    if args.defaults is not None and pf.defaults is None:
+        print("sitl-bridge params download: error: the vehicle sent no defaults (they come "
+              "only through MAVFTP, from an ArduPilot 4.1 or later); nothing written",
+              file=sys.stderr)
+        return EXIT_REFUSED
     api_params.save_params(pf, args.output)
-    print(f"{len(pf.values)} parameters written to {args.output}")
+    how = "MAVFTP @PARAM/param.pck" if pf.method == "ftp" else "PARAM_REQUEST_LIST"
+    print(f"{len(pf.values)} parameters written to {args.output} ({how}, {took_s:.2f} s)")
+    if args.defaults is not None and pf.defaults is not None:
+        defaults = ParamFile(dict(pf.defaults), dict(pf.types), [
+            f"defaults of the parameters in {Path(args.output).name}: {pf.comments[0]}"],
+            pf.sysid, pf.compid)
+        api_params.save_params(defaults, args.defaults)
+        print(f"{len(defaults.values)} defaults written to {args.defaults}")
     return EXIT_OK
 
 
@@ -111,6 +139,7 @@ def add_parsers(sub: Any) -> None:
     pu = psub.add_parser("upload", help="set parameters on a vehicle, verified, with rollback")
     pu.add_argument("file")
     pu.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    _serial_args(pu)
     pu.add_argument("--design", help="the design the file flies (checked before sending)")
     pu.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="per request, s")
     pu.add_argument("--retries", type=int, default=DEFAULT_RETRIES,
@@ -124,7 +153,16 @@ def add_parsers(sub: Any) -> None:
                     "stacks accept them; refused by default)")
     pd = psub.add_parser("download", help="read every parameter into a file")
     pd.add_argument("--connect", default="udpout:127.0.0.1:14560")
+    _serial_args(pd)
     pd.add_argument("-o", "--output", required=True)
+    pd.add_argument("--method", choices=("auto", "ftp", "list"), default="auto",
+                    help="ftp: MAVFTP @PARAM/param.pck (ArduPilot 4.1+; exit 5 where the "
+                    "vehicle does not serve it, 4 when it stops answering); list: "
+                    "PARAM_REQUEST_LIST; auto (default): MAVFTP on ArduPilot, else or when "
+                    "refused or unanswered the list")
+    pd.add_argument("--defaults", metavar="FILE",
+                    help="also write the firmware's defaults (through MAVFTP) to FILE, in "
+                    "the same format")
     pd.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S)
     pd.add_argument("--retries", type=int, default=DEFAULT_RETRIES)
     pd.add_argument("--signing-key", metavar="FILE", help=_SIGNING_HELP)

@@ -64,9 +64,9 @@ def identify(link: Link, timeout_s: float = 5.0) -> VehicleInfo:
     if link.endpoint.kind == "udpout":
         hint = ("; a PX4 answers only the first UDP client of a link until it restarts: "
                 "listen for it with udpin:127.0.0.1:14550 instead")
-    raise LinkTimeout(f"no heartbeat from a vehicle on {link.endpoint.kind}:"
-                      f"{link.endpoint.host}:{link.endpoint.port} within {timeout_s:g} s"
-                      + hint)
+    where = (f"serial device {link.endpoint.host}" if link.endpoint.kind == "serial" else
+             f"{link.endpoint.kind}:{link.endpoint.host}:{link.endpoint.port}")
+    raise LinkTimeout(f"no heartbeat from a vehicle on {where} within {timeout_s:g} s" + hint)
 
 
 def wait_for(link: Link, pred: Callable[[Any], bool], timeout_s: float) -> Any:

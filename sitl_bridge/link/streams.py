@@ -42,15 +42,36 @@ class QuietReport:
     kept: list[str] = field(default_factory=list)
 
 
-def _streamed(link: Link, info: VehicleInfo, listen_s: float) -> list[str]:
-    """Names of the messages the vehicle streams to us, most frequent first."""
-    seen: Counter[str] = Counter()
+def _streamed(link: Link, info: VehicleInfo | None, listen_s: float
+              ) -> tuple[VehicleInfo | None, list[str]]:
+    """The vehicle (``info``, else the source that sends the most, from the frames' headers:
+    no heartbeat needs to get through a flooded link first) and the names of the messages it
+    streams, most frequent first."""
+    seen: Counter[tuple[int, int, str]] = Counter()
     deadline = time.monotonic() + listen_s
+    next_hb = 0.0
     while time.monotonic() < deadline:
+        if time.monotonic() >= next_hb:  # a vehicle streams to a ground station it has heard
+            link.send(link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            next_hb = time.monotonic() + 0.5
         for msg, _addr in link.recv(0.05):
-            if msg.get_srcSystem() == info.sysid and msg.get_type() not in KEEP:
-                seen[msg.get_type()] += 1
-    return [name for name, _n in seen.most_common()]
+            kind = msg.get_type()
+            if kind in KEEP or msg.get_srcSystem() == link.source_system:
+                continue
+            seen[(msg.get_srcSystem(), msg.get_srcComponent(), kind)] += 1
+    if info is None:
+        sources: Counter[tuple[int, int]] = Counter()
+        for (sysid, compid, _kind), n in seen.items():
+            sources[(sysid, compid)] += n
+        if not sources:
+            return None, []
+        (sysid, compid), _n = sources.most_common(1)[0]
+        # the flavor is not known yet: only the ids matter for commands
+        info = VehicleInfo(sysid, compid, "px4", True)
+    names = [k for (sy, co, k), _n in seen.most_common() if (sy, co) == (info.sysid,
+                                                                         info.compid)]
+    return info, names
 
 
 def _current_interval_us(link: Link, info: VehicleInfo, msg_id: int, timeout_s: float
@@ -67,7 +88,7 @@ def _current_interval_us(link: Link, info: VehicleInfo, msg_id: int, timeout_s: 
 
 
 @contextmanager
-def quiet_streams(link: Link, info: VehicleInfo, *, timeout_s: float = 0.25,
+def quiet_streams(link: Link, info: VehicleInfo | None = None, *, timeout_s: float = 0.25,
                   retries: int = 20, listen_s: float = LISTEN_S,
                   say: Callable[[str], None] = lambda _m: None) -> Iterator[QuietReport]:
     """Quiet the vehicle's streams inside the ``with`` block, and restore them after it.
@@ -75,7 +96,9 @@ def quiet_streams(link: Link, info: VehicleInfo, *, timeout_s: float = 0.25,
     Parameters
     ----------
     link, info
-        The link and the vehicle (:func:`~sitl_bridge.link.client.identify`).
+        The link and the vehicle (:func:`~sitl_bridge.link.client.identify`); without
+        ``info``, the vehicle is the source that sends the most (its heartbeat may not get
+        through the flood yet: quiet first, then identify).
     timeout_s, retries
         Per command: the wait for its ack and the tries (a slow link needs them).
     listen_s
@@ -89,14 +112,15 @@ def quiet_streams(link: Link, info: VehicleInfo, *, timeout_s: float = 0.25,
         The messages quieted and what each is put back to.
     """
     report = QuietReport()
-    names = _streamed(link, info, listen_s)
+    target, names = _streamed(link, info, listen_s)
     for name in names:
+        assert target is not None
         msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
         if msg_id is None:
             continue
-        before = _current_interval_us(link, info, msg_id, timeout_s)
+        before = _current_interval_us(link, target, msg_id, timeout_s)
         try:
-            command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [float(msg_id), -1.0],
+            command(link, target, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [float(msg_id), -1.0],
                     timeout_s, retries)
         except (VehicleRefused, LinkTimeout):
             report.kept.append(name)
@@ -112,8 +136,9 @@ def quiet_streams(link: Link, info: VehicleInfo, *, timeout_s: float = 0.25,
         failed = []
         for name, interval_us in report.restore_us.items():
             msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            assert target is not None
             try:
-                command(link, info, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                command(link, target, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                         [float(msg_id), interval_us], timeout_s, retries)
             except (VehicleRefused, LinkTimeout):
                 failed.append(name)

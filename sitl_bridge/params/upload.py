@@ -8,28 +8,33 @@ type the vehicle reports, and float32 echoes are compared bytewise.
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mavquad.design import LoadedDesign
 
-from ..errors import LinkTimeout, VehicleRefused
+from ..errors import InputError, LinkTimeout, VehicleRefused
 from ..link.client import VehicleInfo, command, identify, wait_for
 from ..link.flavors import Flavor
+from ..link.streams import quiet_streams
 from ..link.transport import Link, mavlink
 from .files import ParamFile, format_of, write_params
+from .ftp import DownloadedParams, download_ftp
 from .gains import AXIS_NAMES
 from .guard import check_against_design, range_problems
 from .loopsettings import loop_mismatches
 
-__all__ = ["read_param", "set_param", "download_all", "adaptive_timeout",
+__all__ = ["read_param", "set_param", "download_all", "METHODS", "adaptive_timeout",
            "ParamOutcome", "UploadReport", "upload", "check_against_design",
-           "rollback_path_for", "range_problems", "PX4_AUTOSAVE_S"]
+           "rollback_path_for", "range_problems", "PX4_AUTOSAVE_S", "quiet_if_slow"]
 
 #: Per request: how long to wait for the answer (s), and how often to ask. 20 tries of
 #: 0.25 s ride out 30 % loss each way (a try fails with p = 0.51; twenty with p = 1.4e-6)
@@ -42,6 +47,7 @@ PX4_AUTOSAVE_S = 3.5
 #: ``src/lib/parameters/autosave.cpp``), with a margin, s.
 AUTOSAVE_WINDOW_S = 2.5
 _INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
+_log = logging.getLogger(__name__)
 _INT_FMT = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 
 
@@ -125,10 +131,97 @@ def set_param(link: Link, info: VehicleInfo, name: str, value: float, ptype: int
     raise LinkTimeout(f"{name}: no PARAM_VALUE echo after {retries} tries")
 
 
+#: How to download every parameter (:func:`download_all`).
+METHODS = ("auto", "ftp", "list")
+#: Tries of the MAVFTP open before ``auto`` falls back to PARAM_REQUEST_LIST on a silent
+#: vehicle (an ArduPilot built without FTP): at the default 0.25 s per try, 1 s lost; a NAK,
+#: or an ArduPilot that says "FTP disabled", falls back at once.
+AUTO_FTP_OPEN_TRIES = 4
+
+
 def download_all(link: Link, info: VehicleInfo, timeout_s: float = DEFAULT_TIMEOUT_S,
                  retries: int = DEFAULT_RETRIES,
-                 progress: Callable[[int, int], None] | None = None) -> ParamFile:
-    """Every parameter of the vehicle (PARAM_REQUEST_LIST, then gaps by index)."""
+                 progress: Callable[[int, int], None] | None = None, *,
+                 method: str = "auto", with_defaults: bool = False) -> DownloadedParams:
+    """Every parameter of the vehicle: through MAVFTP where it serves ``@PARAM/param.pck``
+    (:mod:`sitl_bridge.params.ftp`), else PARAM_REQUEST_LIST (then the gaps by index).
+
+    ``method`` "auto" tries MAVFTP on an ArduPilot (PX4 serves no param.pck) and falls back
+    to the list on a NAK, on silence after :data:`AUTO_FTP_OPEN_TRIES` tries, or on a file
+    that does not decode (``fallback`` says why); "ftp" only MAVFTP (raising what it
+    raises); "list" only PARAM_REQUEST_LIST. ``with_defaults`` asks MAVFTP for the defaults.
+
+    Raises
+    ------
+    InputError
+        An unknown ``method``.
+    VehicleRefused, LinkTimeout
+        "ftp": the vehicle refused it, or stopped answering; any method: no parameters came.
+    """
+    if method not in METHODS:
+        raise InputError(f"method {method!r}: choose one of {', '.join(METHODS)}")
+    fallback = ""
+    if method == "ftp" or (method == "auto" and info.flavor == "ardupilot"):
+        try:
+            return download_ftp(link, info, with_defaults=with_defaults, timeout_s=timeout_s,
+                                retries=retries, progress=progress,
+                                open_tries=None if method == "ftp" else AUTO_FTP_OPEN_TRIES)
+        except (VehicleRefused, LinkTimeout) as exc:
+            if method == "ftp":
+                raise
+            fallback = str(exc)
+            _log.info("%s; downloading with PARAM_REQUEST_LIST", fallback)
+    pf = _download_list(link, info, timeout_s, retries, progress)
+    return DownloadedParams(pf.values, pf.types, pf.comments, pf.sysid, pf.compid,
+                            method="list", fallback=fallback)
+
+
+#: PARAM_REQUEST_READs in flight at once while the gaps of a list are fetched: a slow link
+#: (a radio whose buffer dropped most of a burst) answers a window in about one round trip,
+#: where one request at a time costs a round trip each.
+GAP_WINDOW = 8
+
+
+def _fill_gaps(link: Link, info: VehicleInfo, values: dict[int, tuple[str, float, int]],
+               count: int, timeout_s: float, retries: int,
+               progress: Callable[[int, int], None] | None) -> None:
+    """Fetch every index missing from ``values`` by PARAM_REQUEST_READ, :data:`GAP_WINDOW`
+    requests in flight, each retried after ``timeout_s`` up to ``retries`` times."""
+    queue = deque(i for i in range(count) if i not in values)
+    tries = dict.fromkeys(queue, 0)
+    pending: dict[int, float] = {}  # index -> when its request times out
+    while queue or pending:
+        now = time.monotonic()
+        for idx, deadline in list(pending.items()):
+            if deadline <= now:
+                del pending[idx]
+                if tries[idx] >= retries:
+                    raise LinkTimeout(f"parameter index {idx} of {count}: no answer after "
+                                      f"{retries} tries")
+                queue.appendleft(idx)
+        while queue and len(pending) < GAP_WINDOW:
+            idx = queue.popleft()
+            tries[idx] += 1
+            link.send(link.mav.param_request_read_encode(info.sysid, info.compid, b"", idx))
+            pending[idx] = time.monotonic() + timeout_s
+        for msg, _ in link.recv(0.02):
+            if msg.get_type() != "PARAM_VALUE" or msg.param_index == 65535:
+                continue
+            idx = int(msg.param_index)
+            if idx in values or idx not in tries:
+                continue
+            values[idx] = (_name_of(msg), _decode(info, msg.param_value, msg.param_type),
+                           int(msg.param_type))
+            pending.pop(idx, None)
+            if idx in queue:
+                queue.remove(idx)
+            if progress is not None:
+                progress(len(values), count)
+
+
+def _download_list(link: Link, info: VehicleInfo, timeout_s: float, retries: int,
+                   progress: Callable[[int, int], None] | None) -> ParamFile:
+    """Every parameter through PARAM_REQUEST_LIST, then the gaps by index."""
     values: dict[int, tuple[str, float, int]] = {}
     count: int | None = None
     asked = 0
@@ -152,19 +245,7 @@ def download_all(link: Link, info: VehicleInfo, timeout_s: float = DEFAULT_TIMEO
                 progress(len(values), count)
     if count is None:
         raise LinkTimeout(f"no PARAM_VALUE in answer to {asked} PARAM_REQUEST_LIST")
-    for idx in [i for i in range(count) if i not in values]:
-        for _ in range(retries):
-            link.send(link.mav.param_request_read_encode(info.sysid, info.compid, b"", idx))
-            msg = _await_value(link, None, idx, timeout_s)
-            if msg is not None:
-                values[idx] = (_name_of(msg), _decode(info, msg.param_value, msg.param_type),
-                               int(msg.param_type))
-                if progress is not None:
-                    progress(len(values), count)
-                break
-        else:
-            raise LinkTimeout(f"parameter index {idx} of {count}: no answer after {retries} "
-                              "tries")
+    _fill_gaps(link, info, values, count, timeout_s, retries, progress)
     pf = ParamFile(sysid=info.sysid, compid=info.compid)
     for idx in sorted(values):
         name, value, ptype = values[idx]
@@ -298,6 +379,7 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     once the vehicle saved the values (MAV_CMD_PREFLIGHT_STORAGE, or its own save 2-3 s after
     the last change).
 
+    On a serial link the vehicle's streams are quieted meanwhile (:func:`quiet_if_slow`).
     The phases, each its own function: :func:`_preflight` (what can be refused from the file
     and the vehicle's list alone), :func:`_read_current` (the values it replaces, and the
     link's round trip), the rollback copy, :func:`_design_problems`, :func:`_set_and_verify`
@@ -305,10 +387,40 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     """
     say = progress or (lambda _m: None)
     names = list(pf.values)
-    pre = _preflight(link, pf, allow_out_of_range, heartbeat_timeout_s, timeout_s, retries, say)
+    bad = [f"{n} = {v} is not finite" for n, v in pf.values.items() if not math.isfinite(v)]
+    if bad:  # no vehicle refuses these (PX4 takes NaN and inf, then cannot save): we do
+        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
+                                                for n in names]),
+                           "refused before sending anything: " + "; ".join(bad))
+    with quiet_if_slow(link, timeout_s, retries, say):
+        info = identify(link, heartbeat_timeout_s)
+        say(f"vehicle {info.sysid}/{info.compid}: {info.flavor}, "
+            f"{'bytewise' if info.bytewise else 'C-cast'} parameter encoding")
+        return _upload(link, info, pf, design, force, allow_out_of_range, timeout_s, retries,
+                       rollback_path, say)
+
+
+def quiet_if_slow(link: Link, timeout_s: float = DEFAULT_TIMEOUT_S,
+                  retries: int = DEFAULT_RETRIES, say: Callable[[str], None] = lambda _m: None
+                  ) -> AbstractContextManager[object]:
+    """On a serial link (a radio: a few kB/s, shared with the vehicle's streams), the
+    vehicle's streams quieted for the parameter work and restored after it
+    (:func:`~sitl_bridge.link.streams.quiet_streams`, before the heartbeat is waited for:
+    a flooded radio drops most heartbeats); elsewhere nothing."""
+    if link.endpoint.kind != "serial":
+        return nullcontext()
+    return quiet_streams(link, None, timeout_s=timeout_s, retries=retries, say=say)
+
+
+def _upload(link: Link, info: VehicleInfo, pf: ParamFile, design: LoadedDesign | None,
+            force: bool, allow_out_of_range: bool, timeout_s: float, retries: int,
+            rollback_path: Path, say: Callable[[str], None]) -> UploadReport:
+    """:func:`upload` once the vehicle is known (and its streams quieted on a slow link)."""
+    names = list(pf.values)
+    pre = _preflight(link, info, pf, allow_out_of_range, timeout_s, retries, say)
     if isinstance(pre, UploadReport):
         return pre
-    info, listed = pre
+    listed = pre
     extra = [n for n in _mapping_names(info.flavor) if n not in pf.values]
     current, timeout_s, retries = _read_current(link, info, names, extra, timeout_s, retries,
                                                 say)
@@ -337,21 +449,13 @@ def upload(link: Link, pf: ParamFile, *, design: LoadedDesign | None, force: boo
     return report
 
 
-def _preflight(link: Link, pf: ParamFile, allow_out_of_range: bool, heartbeat_timeout_s: float,
+def _preflight(link: Link, info: VehicleInfo, pf: ParamFile, allow_out_of_range: bool,
                timeout_s: float, retries: int, say: Callable[[str], None]
-               ) -> UploadReport | tuple[VehicleInfo, ParamFile]:
-    """The checks that need only the file and the vehicle's list: every value finite, inside
-    the stack's documented range, every name on the list. Returns the refusal (nothing
-    sent), or the vehicle and its full list."""
+               ) -> UploadReport | DownloadedParams:
+    """The checks that need only the file and the vehicle's list: every value inside the
+    stack's documented range, every name on the list. Returns the refusal (nothing sent),
+    or the vehicle's full list."""
     names = list(pf.values)
-    bad = [f"{n} = {v} is not finite" for n, v in pf.values.items() if not math.isfinite(v)]
-    if bad:  # no vehicle refuses these (PX4 takes NaN and inf, then cannot save): we do
-        return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
-                                                for n in names]),
-                           "refused before sending anything: " + "; ".join(bad))
-    info = identify(link, heartbeat_timeout_s)
-    say(f"vehicle {info.sysid}/{info.compid}: {info.flavor}, "
-        f"{'bytewise' if info.bytewise else 'C-cast'} parameter encoding")
     out_of_range = range_problems(pf.values, info.flavor)
     if out_of_range and not allow_out_of_range:
         return _refuse_all(UploadReport(False, [ParamOutcome(n, None, pf.values[n])
@@ -361,15 +465,16 @@ def _preflight(link: Link, pf: ParamFile, allow_out_of_range: bool, heartbeat_ti
                            "upload anyway)")
     if out_of_range:
         say("warning (--allow-out-of-range): " + "; ".join(out_of_range))
-    listed = download_all(link, info, timeout_s, retries)
+    listed = download_all(link, info, timeout_s, retries)  # MAVFTP where the vehicle has it
     unknown = [n for n in names if n not in listed.values]
     if unknown:
         return _refuse_all(UploadReport(False, [ParamOutcome(n, listed.values.get(n),
                                                              pf.values[n]) for n in names]),
                            f"refused before sending anything: the vehicle has no parameter "
                            f"{', '.join(unknown)} (its list has {len(listed.values)})")
-    say(f"every name is on the vehicle's list of {len(listed.values)} parameters")
-    return info, listed
+    how = ("MAVFTP @PARAM/param.pck" if listed.method == "ftp" else "PARAM_REQUEST_LIST")
+    say(f"every name is on the vehicle's list of {len(listed.values)} parameters ({how})")
+    return listed
 
 
 def _read_current(link: Link, info: VehicleInfo, names: list[str], extra: list[str],

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from mavquad.airframe import Airframe
 
+from ..errors import StackError
 from .jsonsim import PORT, SPIN_MAX, SPIN_MIN, THST_EXPO, airframe_json
 from .launch import SitlMissing, StackProcess, temp_cwd
 
@@ -70,7 +71,11 @@ class ArduPilotSitl:
             str(self.root / "arducopter"), "--model", "JSON:127.0.0.1", "--speedup", "1",
             "-w", "-I0", "--home", HOME, "--defaults",
             f"{self.root / 'copter.parm'},{parm}", "--serial0", "tcp:0"], self.cwd)
-        self.proc.wait_for_output(r"5760", timeout_s)
+        up = self.proc.wait_for_output(rf"SERIAL0 on TCP port {BASE_PORT}|bind failed on port "
+                                       r"\d+", timeout_s)
+        if "failed" in up.group(0):  # another SITL holds the port: say so, not fly against it
+            self.stop()
+            raise StackError(f"arducopter: {up.group(0)} (another ArduPilot SITL is running)")
 
     @property
     def url(self) -> str:
