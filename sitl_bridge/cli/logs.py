@@ -59,7 +59,8 @@ def _log_info(args: argparse.Namespace) -> int:
           f"{sum(log.counts.values())} messages, {clean}")
     print(f"{'channel':<36}{'messages':>10}{'rate (Hz, log time)':>21}")
     for topic in sorted(log.counts):
-        span = (log.last_ns[topic] - log.first_ns[topic]) / 1e9
+        # a channel whose messages carry no time (a log without time stamps) has no rate
+        span = (log.last_ns.get(topic, 0) - log.first_ns.get(topic, 0)) / 1e9
         rate = (log.counts[topic] - 1) / span if span > 0 else 0.0
         print(f"{topic:<36}{log.counts[topic]:>10}{rate:>21.1f}")
     d = log.metadata.get("mavquad.design")

@@ -8,16 +8,21 @@ read leaves nothing behind. Metadata records written besides the recorder's:
   DataFlash firmware string);
 * ``log.parameters``: every parameter at the start of the log (name -> value);
 * ``mavquad.import``: format, vehicle kind, armed and airborne intervals, the sample rate of
-  each signal the state is built from, where ``/state`` and ``/torque_setpoint`` come from
-  (JSON strings), so ``check-log`` on the MCAP can run the same precheck.
+  each signal the state is built from, where ``/state`` and ``/torque_setpoint`` come from,
+  the offset of the log's clock from the intervals' (a tlog's) (JSON strings), so
+  ``check-log`` on the MCAP can run the same precheck.
+
+Whatever a parser raises on a file it was not made for is one :class:`LogFormatError`
+naming the file (``_reading``): a strange log is unusable input, not a traceback.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,8 +32,9 @@ import numpy as np
 from mavquad.airframe import Airframe
 
 from ..check.poles import FlightLog, read_log
+from ..errors import BridgeError
 from .dataflash import open_dataflash
-from .detect import LogFormatError, detect_format
+from .detect import FORMAT_NAMES, LogFormatError, detect_format
 from .source import LogSource, _setpoint_span, import_metadata
 from .tlog import import_tlog, open_tlog
 from .ulog import open_ulog
@@ -63,11 +69,35 @@ class LogFacts:
     setpoint_span_rad: float | None = None
     setpoint_source: str = ""
     setpoint_axis: str = ""
+    #: The log's clock minus the clock of the intervals above, s (a tlog's ground-station
+    #: clock minus the vehicle's; 0 otherwise).
+    clock_offset_s: float = 0.0
 
     @property
     def input_known(self) -> bool:
         """True when the controller's output was logged."""
         return bool(self.torque_source)
+
+
+@contextlib.contextmanager
+def _reading(path: str | Path) -> Iterator[None]:
+    """What a parser raises on a file it was not made for (pyulog's and DFReader's
+    ``struct.error``, ``IndexError``, ``KeyError``, ``ValueError`` on a torn or strange log)
+    as one :class:`LogFormatError` naming the file: such a file is unusable input, and the
+    commands say so in one line (exit 2) instead of a traceback. Our own errors, the
+    system's and interrupts pass unchanged."""
+    try:
+        yield
+    except (BridgeError, OSError, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - any parser failure on a strange file
+        detail = str(exc).splitlines()[0] if str(exc) else "no detail"
+        try:
+            fmt = FORMAT_NAMES.get(detect_format(path), "flight log")
+        except LogFormatError:
+            fmt = "flight log"
+        raise LogFormatError(f"{path}: cannot be read ({fmt}): {type(exc).__name__}: "
+                             f"{detail}") from exc
 
 
 def open_source(path: str | Path) -> LogSource | None:
@@ -95,7 +125,8 @@ def _facts(src: LogSource) -> LogFacts:
     span, axis = _setpoint_span(sig)
     return LogFacts(src.fmt, src.vehicle, src.vehicle_source, sig.armed_s, sig.airborne_s,
                     sig.airborne_source, sig.rates_hz, sig.state_source, sig.torque_source,
-                    src.params, list(src.notes), torque, span, sig.setpoint_source, axis)
+                    src.params, list(src.notes), torque, span, sig.setpoint_source, axis,
+                    sig.clock_offset_s)
 
 
 @dataclass
@@ -137,14 +168,19 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
     LogFormatError
         Not a readable log, an MCAP already, or nothing in it.
     """
-    p, o = Path(path), Path(out)
+    with _reading(path):
+        return _import_log(Path(path), Path(out), design_doc, airframe)
+
+
+def _import_log(p: Path, o: Path, design_doc: Mapping[str, Any] | None,
+                airframe: Airframe | None) -> ImportReport:
     fmt = detect_format(p)
     meta = {"imported_from": str(p), "format": fmt}
     if fmt == "mcap":
         raise LogFormatError(f"{p}: is already an MCAP file; nothing to import")
     if fmt == "tlog":
-        n, sig, _params, _kind = import_tlog(p, o, design_doc, meta)
-        return ImportReport(fmt, n, -1, sig.t_state_s.size, 0, [])
+        n, sig, _params, _kind, notes = import_tlog(p, o, design_doc, meta)
+        return ImportReport(fmt, n, -1, sig.t_state_s.size, 0, notes)
     src = open_source(p)
     assert src is not None
     tmp = o.with_name(o.name + ".partial")
@@ -172,7 +208,7 @@ def import_log(path: str | Path, out: str | Path, *, design_doc: Mapping[str, An
                 else:
                     rec.row(topic, row, t_us * 1000)
         if n == 0:
-            raise LogFormatError(f"{p}: the {fmt} log holds no logged messages")
+            raise LogFormatError(f"{p}: the {FORMAT_NAMES.get(fmt, fmt)} holds no logged messages")
         sig = src.signals
         for t, x in zip(sig.t_state_s.tolist(), sig.states.tolist(), strict=True):
             rec.state(t, tuple(x), int(t * 1e9))
@@ -216,7 +252,8 @@ def _facts_from_mcap(log: FlightLog) -> LogFacts | None:
                     json.loads(md.get("notes", "[]")),
                     setpoint_span_rad=json.loads(md.get("setpoint_span_rad", "null")),
                     setpoint_source=md.get("setpoint_source", ""),
-                    setpoint_axis=md.get("setpoint_axis", ""))
+                    setpoint_axis=md.get("setpoint_axis", ""),
+                    clock_offset_s=float(json.loads(md.get("clock_offset_s", "0"))))
 
 
 def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
@@ -228,7 +265,11 @@ def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
     LogError
         Unreadable or not a flight log.
     """
-    p = Path(path)
+    with _reading(path):
+        return _load_flight_log(Path(path))
+
+
+def _load_flight_log(p: Path) -> tuple[FlightLog, LogFacts | None]:
     src = open_source(p)
     if src is None:
         log = read_log(p)
@@ -246,13 +287,15 @@ def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
         if topic == "/events":
             events.append((t_us * 1000, t_us * 1000, "vehicle", str(row.get("message", ""))))
     if sum(counts.values()) == 0:
-        raise LogFormatError(f"{p}: the {src.fmt} log holds no logged messages")
+        raise LogFormatError(f"{p}: the {FORMAT_NAMES.get(src.fmt, src.fmt)} holds no logged "
+                             "messages")
     src.complete()  # after the pass above, which a streaming reader reuses
     sig = src.signals
     for topic, ts in (("/state", sig.t_state_s), ("/torque_setpoint", sig.t_torque_s)):
-        if ts.size:
+        if ts.size:  # on the log's clock, as every other channel
             counts[topic] = int(ts.size)
-            first[topic], last[topic] = int(ts[0] * 1e9), int(ts[-1] * 1e9)
+            first[topic] = round((float(ts[0]) + sig.clock_offset_s) * 1e9)
+            last[topic] = round((float(ts[-1]) + sig.clock_offset_s) * 1e9)
     truncated = any("cut short" in n or "reading stopped" in n for n in src.notes)
     metadata = import_metadata(src.fmt, src.params, src.info, (src.vehicle, src.vehicle_source),
                                sig, src.notes)
@@ -265,7 +308,8 @@ def load_flight_log(path: str | Path) -> tuple[FlightLog, LogFacts | None]:
 def format_facts(facts: LogFacts, log: FlightLog) -> str:
     """``log info``'s lines about a real-stack log."""
     def spans(iv: list[tuple[float, float]]) -> str:
-        t0 = min(log.first_ns.values()) / 1e9 if log.first_ns else 0.0
+        # the log's start on the intervals' clock
+        t0 = (min(log.first_ns.values()) / 1e9 if log.first_ns else 0.0) - facts.clock_offset_s
         return ", ".join(f"{a - t0:.1f}-{b - t0:.1f} s" for a, b in iv) or "none"
 
     rows = [f"format {facts.fmt}; vehicle {facts.vehicle} ({facts.vehicle_source}); "

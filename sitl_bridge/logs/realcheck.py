@@ -131,8 +131,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
     if design is None and log.design_json is not None:  # attached at import (--design)
         design = design_of(log, None)
     if facts.vehicle not in (*FLYING_KINDS, "unknown"):
+        name = (facts.vehicle[len("other ("):-1] if facts.vehicle.startswith("other (")
+                else facts.vehicle)
+        article = "an" if name[:1].lower() in "aeiou" else "a"
         raise UnsupportedVehicle(
-            f"{log.path}: a {facts.vehicle} log ({facts.vehicle_source}): the pole check "
+            f"{log.path}: {article} {name} log ({facts.vehicle_source}): the pole check "
             "models a multirotor's attitude loop, so it cannot check this vehicle")
     if airframe is not None:
         af, note = airframe, f"airframe {airframe.name or '(given)'} (--airframe)"
@@ -157,8 +160,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
                   if airframe is None and design is None else
                   f"the log's {flavor} parameters on the given airframe")
     else:
+        old = (" (ArduCopter before 3.4 names its gains RATE_RLL_P / STB_RLL_P, on the "
+               "centidegree and +-4500 scales of its old controller: they are not inverted)"
+               if "RATE_RLL_P" in facts.params and "STB_RLL_P" in facts.params else "")
         raise LogError(f"{log.path}: no design and no complete MC_* / ATC_* attitude "
-                       "parameters in the log: pass --design design.json")
+                       f"parameters in the log{old}: pass --design design.json")
     series = None
     moving = (facts.setpoint_span_rad or 0.0) > MAX_SETPOINT_SPAN_RAD
     if design is not None and flavor is not None and not log.resets_s and moving:

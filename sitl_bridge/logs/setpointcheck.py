@@ -25,7 +25,7 @@ from ..check.cascadecheck import CascadeAxis, check_axes
 from ..check.stackloops import FILTER_PARAMS, loop_models, stack_loops
 from ..link.flavors import Flavor
 from ..params.gains import k_to_params, params_to_k
-from .convert import open_source
+from .convert import _reading, open_source
 
 __all__ = ["setpoint_series", "excited_windows", "check_setpoint_log", "MOVE_RAD", "MOVE_S",
            "GAP_S", "PAD_S", "MIN_MOVES"]
@@ -41,10 +41,11 @@ MIN_MOVES = 3
 def setpoint_series(path: Path) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """The logged attitude setpoint ``(t_s, [roll, pitch, yaw] rad)`` of a ULog or DataFlash
     log, or None (an MCAP, or no setpoint logged)."""
-    src = open_source(path)
-    if src is None:
-        return None
-    sig = src.signals
+    with _reading(path):
+        src = open_source(path)
+        if src is None:
+            return None
+        sig = src.signals
     if sig.t_setpoint_s.size < 10:
         return None
     return np.asarray(sig.t_setpoint_s, dtype=float), np.asarray(sig.setpoint_rad, dtype=float)

@@ -53,6 +53,9 @@ class Signals:
     resets_s: list[float] = field(default_factory=list)
     #: Text the vehicle logged, (t_s, text).
     messages: list[tuple[float, str]] = field(default_factory=list)
+    #: The log's clock minus the clock of these signals' times, s: 0 but for a tlog, whose
+    #: messages are stamped by the ground station and whose state is on the vehicle's clock.
+    clock_offset_s: float = 0.0
 
 
 @dataclass
@@ -193,5 +196,6 @@ def import_metadata(fmt: str, params: Mapping[str, float], info: Mapping[str, st
             "setpoint_span_rad": json.dumps(span),
             "setpoint_axis": axis,
             "setpoint_source": sig.setpoint_source,
+            "clock_offset_s": json.dumps(sig.clock_offset_s),
         },
     }

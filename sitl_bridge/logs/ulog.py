@@ -10,8 +10,10 @@ Signals for the pole check (PX4 v1.14+ topic names):
 
 * ``/state``: ``vehicle_attitude.q`` (FRD body to NED, Hamilton ``[w, x, y, z]``) as
   roll/pitch/yaw, at the attitude's own sample times (``timestamp_sample``), with the body
-  rates of ``vehicle_angular_velocity.xyz`` interpolated to those times (``sensor_combined``
-  when absent). The state is never sampled faster than its slower source.
+  rates of ``vehicle_angular_velocity.xyz`` interpolated to those times (before v1.10 the
+  attitude topic's own ``rollspeed/pitchspeed/yawspeed``, else ``sensor_combined``; before
+  v1.6 the attitude may be logged as ``roll/pitch/yaw`` only). The state is never sampled
+  faster than its slower source.
 * controller output: ``vehicle_torque_setpoint.xyz`` instance 0, the rate controller's
   normalized torque (+-1 = the allocator's full authority on that axis).
 * armed: ``actuator_armed.armed`` (else ``vehicle_status.arming_state == 2``); airborne:
@@ -116,31 +118,70 @@ def ulog_vehicle_kind(ulog: Any, params: dict[str, float]) -> tuple[str, str]:
     return "unknown", "no vehicle_status.vehicle_type and no MAV_TYPE parameter"
 
 
-def _signals(ulog: Any, end_s: float) -> Signals:
-    sig = Signals()
+def _in_time_order(t_s: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Finite samples, sorted by time (np.interp needs increasing times)."""
+    ok = np.isfinite(t_s) & np.isfinite(values).all(axis=1)
+    t_s, values = t_s[ok], values[ok]
+    order = np.argsort(t_s, kind="stable")
+    return t_s[order], values[order]
+
+
+def _attitude(ulog: Any) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """Attitude sample times (s) and roll/pitch/yaw (rad): ``vehicle_attitude.q``, or the
+    Euler angles ``roll/pitch/yaw`` that PX4 logged beside it before v1.6."""
     att = _dataset(ulog, "vehicle_attitude")
-    if att is not None and all(f"q[{i}]" in att.data for i in range(4)):
-        t_att = _sample_times_s(att)
+    if att is None:
+        return None
+    t_att = _sample_times_s(att)
+    if all(f"q[{i}]" in att.data for i in range(4)):
         q = np.column_stack([att.data[f"q[{i}]"] for i in range(4)]).astype(float)
         ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
-        t_att, q = t_att[ok], q[ok]
-        eul = quat_to_euler(q)
+        t, eul = _in_time_order(t_att[ok], quat_to_euler(q[ok]))
+        return t, eul, "vehicle_attitude.q (as roll/pitch/yaw)"
+    if all(k in att.data for k in ("roll", "pitch", "yaw")):
+        eul = np.column_stack([att.data[k] for k in ("roll", "pitch", "yaw")]).astype(float)
+        t, eul = _in_time_order(t_att, eul)
+        return t, eul, "vehicle_attitude.roll/pitch/yaw"
+    return None
+
+
+#: Where the body rates come from, newest PX4 first: (topic, fields, time key).
+_RATE_SOURCES = (
+    ("vehicle_angular_velocity", ("xyz[0]", "xyz[1]", "xyz[2]"), "vehicle_angular_velocity.xyz"),
+    # PX4 before v1.10 logged the estimator's rates in the attitude topic itself
+    ("vehicle_attitude", ("rollspeed", "pitchspeed", "yawspeed"),
+     "vehicle_attitude.rollspeed/pitchspeed/yawspeed"),
+    ("sensor_combined", ("gyro_rad[0]", "gyro_rad[1]", "gyro_rad[2]"), "sensor_combined.gyro_rad"),
+    # PX4 before v1.5
+    ("sensor_combined", ("gyro_rad_s[0]", "gyro_rad_s[1]", "gyro_rad_s[2]"),
+     "sensor_combined.gyro_rad_s"),
+)
+
+
+def _body_rates(ulog: Any) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """Body-rate sample times (s), rates (rad/s) and their source."""
+    for topic, fields, src in _RATE_SOURCES:
+        d = _dataset(ulog, topic)
+        if d is not None and all(f in d.data for f in fields):
+            t = (_sample_times_s(d) if topic != "sensor_combined" else
+                 np.asarray(d.data["timestamp"], dtype=float) / 1e6)
+            w = np.column_stack([d.data[f] for f in fields]).astype(float)
+            t, w = _in_time_order(t, w)
+            if t.size >= 2:
+                return t, w, src
+    return None
+
+
+def _signals(ulog: Any, end_s: float) -> Signals:
+    sig = Signals()
+    attitude = _attitude(ulog)
+    if attitude is not None:
+        t_att, eul, att_src = attitude
         eul[:, 2] = np.unwrap(eul[:, 2])
         sig.rates_hz["vehicle_attitude"] = _rate_hz(t_att)
-        rates = None
-        av = _dataset(ulog, "vehicle_angular_velocity")
-        if av is not None and "xyz[0]" in av.data:
-            t_av = _sample_times_s(av)
-            rates = (t_av, np.column_stack([av.data[f"xyz[{i}]"] for i in range(3)]))
-            src = "vehicle_angular_velocity.xyz"
-        else:
-            sc = _dataset(ulog, "sensor_combined")
-            if sc is not None and "gyro_rad[0]" in sc.data:
-                t_sc = np.asarray(sc.data["timestamp"], dtype=float) / 1e6
-                rates = (t_sc, np.column_stack([sc.data[f"gyro_rad[{i}]"] for i in range(3)]))
-                src = "sensor_combined.gyro_rad"
+        rates = _body_rates(ulog)
         if rates is not None and rates[0].size >= 2:
-            t_r, w = rates
+            t_r, w, src = rates
             sig.rates_hz[src.split(".")[0]] = _rate_hz(t_r)
             inside = (t_att >= t_r[0]) & (t_att <= t_r[-1])
             t_att, eul = t_att[inside], eul[inside]
@@ -148,9 +189,8 @@ def _signals(ulog: Any, end_s: float) -> Signals:
                                     for i in range(3)])
             sig.t_state_s = t_att
             sig.states = np.column_stack([eul[:, 0], w_at[:, 0], eul[:, 1], w_at[:, 1],
-                                          eul[:, 2], w_at[:, 2]])
-            sig.state_source = (f"vehicle_attitude.q (as roll/pitch/yaw) with {src} "
-                                "interpolated to its sample times")
+                                          eul[:, 2], w_at[:, 2]]).reshape(-1, 6)
+            sig.state_source = (f"{att_src} with {src} interpolated to its sample times")
     tq = _dataset(ulog, "vehicle_torque_setpoint")
     old = _dataset(ulog, "actuator_controls_0")
     if tq is not None and "xyz[0]" in tq.data:
