@@ -4,7 +4,8 @@ For each vehicle, our simulated one (UDP) and, when the SITL binaries are there,
 ArduPilot (its serial port, TCP 5760), the same ``sitl-bridge`` commands a user runs:
 
 * ``params download`` (every parameter), ``--method list`` and, on ArduPilot, ``--method ftp``;
-* ``params upload`` of the default design's export with ``--design`` (guarded, verified);
+* ``params upload`` of the default design's export with ``--design`` (guarded, verified),
+  then of its rollback copy (what a failed upload restores);
 
 once over the vehicle's own port (the baseline) and once through ``sitl-bridge relay
 --listen pty`` (57,600 baud 8N1, 30 ms latency, 1 % of air packets lost, a 4 kB buffer),
@@ -80,6 +81,10 @@ def _rows(name: str, direct: str, to: str, work: Path, flavor: str, methods: lis
                 str(work / f"all{suffix}")), repeat)
         out["upload (design, verified)"] = _median(lambda: _run(
             "params", "upload", str(exported), "--connect", url, "--design", str(DESIGN),
+            "--allow-out-of-range"), repeat)
+        rollback = exported.with_name(f"design.rollback{suffix}")
+        out["roll back (its rollback copy)"] = _median(lambda: _run(
+            "params", "upload", str(rollback), "--connect", url, "--force",
             "--allow-out-of-range"), repeat)
         return out
 
