@@ -1,7 +1,9 @@
 """Parameter work over a telemetry radio beside the same work over loopback (#29).
 
 For each vehicle, our simulated one (UDP) and, when the SITL binaries are there, the real
-ArduPilot (its serial port, TCP 5760), the same ``sitl-bridge`` commands a user runs:
+ArduPilot (its serial port, TCP 5760) and the real PX4 (its GCS link, UDP; restarted before
+the radio, since it answers only the first client of a link), the same ``sitl-bridge``
+commands a user runs:
 
 * ``params download`` (every parameter), ``--method list`` and, on ArduPilot, ``--method ftp``;
 * ``params upload`` of the default design's export with ``--design`` (guarded, verified),
@@ -11,7 +13,7 @@ once over the vehicle's own port (the baseline) and once through ``sitl-bridge r
 --listen pty`` (57,600 baud 8N1, 30 ms latency, 1 % of air packets lost, a 4 kB buffer),
 printing wall seconds and the ratio radio / baseline, each the median of ``--repeat`` runs.
 
-Run:  .venv/bin/python benchmarks/radio_link.py [--repeat 1] [--no-ardupilot]
+Run:  .venv/bin/python benchmarks/radio_link.py [--repeat 1] [--no-ardupilot] [--no-px4]
 """
 
 from __future__ import annotations
@@ -67,7 +69,8 @@ def _median(fn: Callable[[], float], repeat: int) -> float:
 
 
 def _rows(name: str, direct: str, to: str, work: Path, flavor: str, methods: list[str],
-          repeat: int) -> list[tuple[str, float, float]]:
+          repeat: int, between: Callable[[], None] = lambda: None
+          ) -> list[tuple[str, float, float]]:
     suffix = ".params" if flavor == "px4" else ".parm"
     exported = work / f"design{suffix}"
     _run("params", "export", str(DESIGN), "--flavor", flavor, "-o", str(exported))
@@ -89,6 +92,7 @@ def _rows(name: str, direct: str, to: str, work: Path, flavor: str, methods: lis
         return out
 
     base = work_on(direct)
+    between()
     with _radio(to, work) as device:
         radio = work_on(device)
     for what, t_base in base.items():
@@ -100,6 +104,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--no-ardupilot", action="store_true")
+    ap.add_argument("--no-px4", action="store_true")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="mavquad-radio-"))
     rows: list[tuple[str, float, float]] = []
@@ -126,6 +131,25 @@ def main() -> int:
                     shutil.rmtree(stack.cwd, ignore_errors=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+        if not args.no_px4:
+            from sitl_bridge.errors import SitlMissing
+            from sitl_bridge.stacks.launch import sitl_dir
+            from sitl_bridge.stacks.px4 import Px4Sitl
+
+            try:
+                px4 = Px4Sitl(sitl_dir())
+            except SitlMissing as exc:
+                print(f"PX4 left out: {exc}", file=sys.stderr)
+            else:
+                try:
+                    px4.start()
+                    # PX4 answers the first client of its GCS link until it restarts: the
+                    # radio (udpout to its 18570) gets a freshly started PX4
+                    rows += _rows("real PX4", px4.url, "127.0.0.1:18570", work, "px4",
+                                  ["list"], args.repeat, between=px4.restart)
+                finally:
+                    px4.stop()
+                    shutil.rmtree(px4.cwd, ignore_errors=True)
     print(f"radio: {' '.join(RADIO)}; median of {args.repeat}; load {os.getloadavg()[0]:.2f}")
     print(f"{'':52}{'baseline s':>11}{'radio s':>9}{'ratio':>7}")
     for what, t_base, t_radio in rows:
