@@ -233,9 +233,9 @@ def test_real_ardupilot_through_a_radio(loaded_design: object, design_json: Path
         shutil.rmtree(stack.cwd, ignore_errors=True)
 
 
+@pytest.mark.alone  # its outcome is a rate in wall time: run one at a time, not niced
 def test_the_radio_limits_throughput_to_the_serial_rate(tmp_path: Path) -> None:
-    """57,600 baud 8N1 is 5,760 bytes/s: 23,040 bytes take 4 s (within 10 %), and what
-    exceeds the buffer is dropped, not queued without end."""
+    """57,600 baud 8N1 is 5,760 bytes/s: 23,040 bytes take 4 s (within 10 %)."""
     import socket
 
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
