@@ -10,6 +10,7 @@ from typing import Any
 
 from ..api import core as api
 from ..errors import LinkError
+from .common import _serial, _serial_args
 
 __all__ = ["add_parsers"]
 
@@ -31,9 +32,13 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
             raise LinkError(f"--param {text!r}: give NAME=VALUE with a finite number")
     design = api.load_design(args.design)
     install_signal_handlers()
+    if args.connect is not None:
+        from ..link.transport import parse_url
+
+        parse_url(args.connect)  # a malformed URL says so before anything starts
     verdict, summary = run_autopilot(
         args.stack, design, Path(args.out), sitl=args.sitl, rate_p_scale=args.rate_p_scale,
-        overrides=overrides,
+        overrides=overrides, connect=args.connect, link_options=_serial(args),
         say=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     for ax in summary["axes"]:
         i, p = ax["identified_dominant"], ax["predicted_dominant"]
@@ -54,6 +59,11 @@ def add_parsers(sub: Any) -> None:
     ap.add_argument("--out", required=True, help="folder for summary.json, MCAP and logs")
     ap.add_argument("--sitl", help="folder holding px4/ and ardupilot/ (default: "
                     "$MAVQUAD_SITL_DIR, else <repo>/../shared/sitl)")
+    ap.add_argument("--connect", metavar="URL",
+                    help="fly a vehicle already running there (a SITL started elsewhere, a "
+                    "serial port) instead of starting one: it is ARMED and flies the check "
+                    "manoeuvre; nothing of its physics or logging is changed")
+    _serial_args(ap)
     ap.add_argument("--rate-p-scale", type=float, default=1.0,
                     help="scale the uploaded rate P gains (rehearse a mistuned vehicle)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",

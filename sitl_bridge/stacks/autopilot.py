@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -60,18 +61,46 @@ def _make_stack(stack: Flavor, sitl: Path, design: LoadedDesign) -> tuple[_Stack
     return ap, ap.runtime_params()
 
 
-def _connect(url: str, timeout_s: float, stop: Callable[[], bool]) -> tuple[Link, VehicleInfo]:
+class _Connected:
+    """A vehicle someone else started (``autopilot --connect``): nothing to start, stop or
+    restart here, and no log of its own to copy (the verdict then comes from the MAVLink
+    record of the flight)."""
+
+    def __init__(self, url: str) -> None:
+        self._url = url
+        self.cwd = Path(tempfile.mkdtemp(prefix="mavquad-connected-"))
+
+    def start(self) -> None:
+        """Nothing to start: the vehicle runs."""
+
+    def stop(self) -> None:
+        """Nothing to stop: the vehicle is not ours."""
+
+    def logs(self) -> list[Path]:
+        """None: its logs stay on the vehicle."""
+        return []
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+
+def _connect(url: str, timeout_s: float, stop: Callable[[], bool],
+             link_options: dict[str, Any] | None = None, retry: bool = True
+             ) -> tuple[Link, VehicleInfo]:
     """Open the link and find the vehicle, retrying while a just-started stack resets or
-    refuses connections."""
+    refuses connections (``retry``; a vehicle someone else started is tried once)."""
     deadline = time.monotonic() + timeout_s
     while True:
         link = None
         try:
-            link = open_link(url)
+            link = open_link(url, **(link_options or {}))
             return link, identify(link, 10.0)
         except (OSError, LinkError, LinkTimeout) as exc:
             if link is not None:
                 link.close()
+            if not retry and isinstance(exc, (LinkError, LinkTimeout)):
+                raise
             if time.monotonic() > deadline or stop():
                 raise StackError(f"no vehicle on {url} within {timeout_s:g} s: {exc}") from None
             time.sleep(1.0)
@@ -137,29 +166,42 @@ def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
 
 def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
                   rate_p_scale: float = 1.0, overrides: dict[str, float] | None = None,
+                  connect: str | None = None, link_options: dict[str, Any] | None = None,
                   stop: Callable[[], bool] = lambda: False,
                   say: Callable[[str], None] = lambda _m: None) -> tuple[str, dict[str, Any]]:
     """Fly ``design`` on ``stack``; returns the verdict and the summary written to
     ``out/summary.json``. ``rate_p_scale`` scales every uploaded rate P (and so the flown
     K): a deliberately mistuned vehicle, to see the check FAIL. ``overrides`` replace or add
-    uploaded parameters (part of the loop the check predicts).
+    uploaded parameters (part of the loop the check predicts). ``connect`` flies a vehicle
+    already running at that URL (a SITL started elsewhere; a serial port, with
+    ``link_options`` ``baud`` / ``rtscts``) instead of starting one: it is armed and flies
+    the check manoeuvre; its physics and logging are left as they are, and a PX4 is not
+    restarted (so the verdict comes from the MAVLink record).
 
     The phases: the parameter file (:func:`_parameters`), start, upload, read back and fly
     (:func:`_upload_and_fly`), keep the stack's logs (:func:`_keep_logs`), check
     (:func:`_decide`)."""
-    root = sitl_dir(sitl)
+    root = None if connect is not None else sitl_dir(sitl)  # absent: said before any file
     out.mkdir(parents=True, exist_ok=True)
     pf, issues, model_values, params_path = _parameters(stack, design, out, rate_p_scale,
                                                         overrides)
-    sp, extra = _make_stack(stack, root, design)
+    sp: _Stack
+    extra: dict[str, float]
+    if connect is not None:
+        where, sp, extra = connect, _Connected(connect), {}
+    else:
+        assert root is not None
+        sp, extra = _make_stack(stack, root, design)
+        where = str(root)
     authority = (px4_authority if stack == "px4" else ardupilot_authority)(design.airframe)
     summary: dict[str, Any] = {"stack": stack, "design_sha256": design_hash(design.doc),
-                               "sitl": str(root), "authority": authority.describe(),
+                               "sitl": where, "authority": authority.describe(),
                                "range_issues": [str(i) for i in issues]}
     flown = False
     try:
         data = _upload_and_fly(sp, stack, design, pf, extra, model_values, params_path,
-                               out, root, rate_p_scale, summary, stop, say)
+                               out, where, rate_p_scale, summary, stop, say,
+                               link_options)
         flown = True
     finally:
         sp.stop()
@@ -194,17 +236,25 @@ def _parameters(stack: Flavor, design: LoadedDesign, out: Path, rate_p_scale: fl
 
 def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFile,
                     extra: dict[str, float], model_values: dict[str, float], params_path: Path,
-                    out: Path, root: Path, rate_p_scale: float, summary: dict[str, Any],
-                    stop: Callable[[], bool], say: Callable[[str], None]) -> Any:
+                    out: Path, where: str, rate_p_scale: float, summary: dict[str, Any],
+                    stop: Callable[[], bool], say: Callable[[str], None],
+                    link_options: dict[str, Any] | None = None) -> Any:
     """Start the stack, upload, (PX4) restart once saved, read every value back, fly the check
     manoeuvre recorded; returns the flight data. ``summary`` and ``model_values`` grow."""
     link: Link | None = None
     t0 = time.monotonic()
     try:
-        say(f"starting {stack} in {sp.cwd}")
-        sp.start()
-        say(f"{stack} up after {time.monotonic() - t0:.1f} s; connecting on {sp.url}")
-        link, info = _connect(sp.url, 60.0, stop)
+        connected = isinstance(sp, _Connected)
+        if connected:
+            say(f"connecting to the {stack} vehicle on {sp.url} (it will be armed and fly)")
+        else:
+            say(f"starting {stack} in {sp.cwd}")
+            sp.start()
+            say(f"{stack} up after {time.monotonic() - t0:.1f} s; connecting on {sp.url}")
+        link, info = _connect(sp.url, 60.0, stop, link_options, retry=not connected)
+        if info.flavor != stack:
+            raise StackError(f"the vehicle on {sp.url} is {info.flavor}, not {stack}: give "
+                             f"--stack {info.flavor}")
         set_params(link, info, extra, say)
         upload_started = time.time()
         rep = upload(link, pf, design=design, force=rate_p_scale != 1.0,
@@ -218,7 +268,10 @@ def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFi
         filters = _read_filters(link, info, stack)
         summary["filters"] = filters
         model_values.update(filters)
-        if stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
+        if stack == "px4" and connected:
+            say("a connected PX4 is not restarted: its own logging stays as it is, and the "
+                "verdict comes from the MAVLink record")
+        elif stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
             link.close()
             link = None
             # PX4 saves on a worker thread after acknowledging: stopping it before the
@@ -229,13 +282,13 @@ def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFi
                     f"{SAVE_TIMEOUT_S:g} s; restarting anyway (the read-back will tell)")
             say("restarting px4 so that its boot-time parameters (SDLOG_PROFILE) apply")
             sp.restart()  # type: ignore[attr-defined]
-            link, info = _connect(sp.url, 60.0, stop)
+            link, info = _connect(sp.url, 60.0, stop, link_options)
         # never fly what was not read back (after a restart: what the stack reloaded)
         read_back(link, info, {**extra, **pf.values}, say)
         summary["parameters_flown"] = {**extra, **pf.values}
         mcap = out / "flight.mcap"
         rec = Recorder(mcap, design_doc=design.doc,
-                       metadata={"stack": stack, "sitl": str(root)})
+                       metadata={"stack": stack, "sitl": where})
         try:
             data = fly_check(link, info, rec, stack=stack, stop=stop, say=say,
                              doublets=STACK_DOUBLETS[stack])
