@@ -174,6 +174,7 @@ def test_link_that_never_returns_says_which_parameters_hold_what(design_json: Pa
     assert restored == before
 
 
+@pytest.mark.alone  # exactly one failsafe: a streamer starved on a loaded machine adds one
 def test_full_disk_ends_the_flight_safely_with_a_readable_file(design_json: Path,
                                                                tmp_path: Path) -> None:
     port = free_udp_port()
