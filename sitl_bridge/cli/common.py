@@ -100,8 +100,9 @@ def _serial(args: argparse.Namespace) -> dict[str, Any]:
     return {"baud": getattr(args, "baud", None), "rtscts": getattr(args, "rtscts", False)}
 
 
-def _write_port(path: str, port: int) -> None:
-    """Say which port was bound (``--listen ...:0``), atomically: a reader sees all or none."""
+def _write_port(path: str, port: int | str) -> None:
+    """Say which port was bound (``--listen ...:0``), or which device a radio made, atomically:
+    a reader sees all or none."""
     tmp = f"{path}.tmp"
     with open(tmp, "w", encoding="utf-8") as fh:
         fh.write(f"{port}\n")

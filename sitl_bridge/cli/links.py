@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from typing import Any
@@ -37,10 +36,7 @@ def _cmd_radio(args: argparse.Namespace) -> int:
     if args.exit_with_parent:
         _exit_with_parent()
     if args.port_file:  # the device a ground tool opens, in place of a port
-        tmp = f"{args.port_file}.tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(radio.device + "\n")
-        os.replace(tmp, args.port_file)
+        _write_port(args.port_file, radio.device)
     print(f"sitl-bridge relay: radio on {radio.device} -> {args.to}, {args.baud} baud "
           f"({radio.rate_bytes_s:g} bytes/s each way), delay {args.delay_ms:g} ms, loss "
           f"{args.loss:g} per packet, {args.buffer_bytes} bytes buffered", file=sys.stderr,
