@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 
 from .errors import AirframeError
 
-__all__ = ["Airframe", "BConvention", "load_airframe", "airframe_from_mapping"]
+__all__ = ["Airframe", "BConvention", "load_airframe", "airframe_from_mapping",
+           "shipped_airframes"]
 
 BConvention = Literal["arm_over_inertia", "unit_arm"]
 
@@ -179,8 +180,19 @@ def airframe_from_mapping(data: dict[str, Any], *, source: str = "airframe") -> 
         raise AirframeError(f"{source}: {exc}") from None
 
 
+#: The airframe files shipped with mavquad (``mavquad/data/*.toml``).
+_DATA = Path(__file__).resolve().parent / "data"
+
+
+def shipped_airframes() -> tuple[str, ...]:
+    """Names of the airframes shipped with mavquad, which ``load_airframe`` (and every
+    ``--airframe``) takes in place of a path: ``px4-sih-quad``, PX4 SIH's own quad."""
+    return tuple(sorted(f.stem for f in _DATA.glob("*.toml")))
+
+
 def load_airframe(path: str | Path) -> Airframe:
-    """Load an airframe from a TOML file.
+    """Load an airframe from a TOML file, or a shipped one by name
+    (:func:`shipped_airframes`).
 
     The file holds the fields of :class:`Airframe`, either at top level or under an
     ``[airframe]`` table. Keys absent from the file are an error (no silent defaults).
@@ -201,6 +213,8 @@ def load_airframe(path: str | Path) -> Airframe:
         Unreadable, not TOML, a missing or invalid field (the message names it).
     """
     p = Path(path)
+    if not p.exists() and str(path) in shipped_airframes():
+        p = _DATA / f"{path}.toml"
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:

@@ -31,15 +31,22 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .charpoly import ClosedLoopPolynomial
-from .errors import StructureError
+from .errors import DesignInputError, StructureError
 from .spread import box_vertices
 
-__all__ = ["CertificateResult", "certify_box", "certify_coefficients", "CONDITION"]
+__all__ = ["CertificateResult", "certify_box", "certify_coefficients",
+           "certify_sampled_coefficients", "CONDITION", "SAMPLED_CONDITION"]
 
 #: One-line name of the sufficient condition, recorded in design documents.
 CONDITION = ("zero exclusion on the boundary of the retention disks and the gamma line, "
              "value sets bounded by the mapping theorem for multiaffine coefficients, "
              "Lipschitz-bounded between adaptive sample points")
+
+#: The same condition carried to a sampled loop's z-plane (:func:`certify_sampled_coefficients`).
+SAMPLED_CONDITION = ("zero exclusion at z = exp(sT) on the boundary of the retention disks and "
+                     "the gamma line (|Im s| <= pi/T), value sets bounded by the mapping theorem "
+                     "for multiaffine coefficients, Lipschitz-bounded in s between adaptive "
+                     "sample points")
 
 _INITIAL_SEGMENTS_CIRCLE = 64
 _INITIAL_SEGMENTS_LINE = 256
@@ -300,3 +307,150 @@ def certify_coefficients(verts: ArrayLike, nominal_coeffs: ArrayLike | None, des
         tmid = np.concatenate([tm - th, tm + th])
         thalf = np.concatenate([th, th])
     return CertificateResult(True, "", checked, float(min_margin), bound, nv)
+
+
+def _root_counts_ok(roots: NDArray[np.complex128], desired: NDArray[np.complex128],
+                    radius: float, gamma: float) -> str:
+    """:func:`_nominal_counts_ok` on given roots (rad/s); ``-inf`` (a dead-beat ``z = 0``
+    state of a sampled loop) counts as left of gamma and outside every disk."""
+    dist = np.abs(roots[:, None] - desired[None, :])
+    for j, d in enumerate(desired):
+        inside = int(np.sum(dist[:, j] < radius))
+        if inside != 1:
+            return f"nominal member has {inside} roots within {radius} of desired pole {d:.6g}"
+    residues = roots[np.all(dist >= radius, axis=1)]
+    if residues.size != roots.size - desired.size:
+        return "nominal residue roots fall inside a retention disk"
+    if np.any(residues.real >= gamma):
+        worst = residues[np.argmax(residues.real)]
+        return f"nominal residue pole {worst:.6g} is not left of the gamma line {gamma}"
+    return ""
+
+
+def _sampled_lipschitz(s: NDArray[np.complex128], arc: NDArray[np.float64],
+                       on_line: NDArray[np.bool_], abs_max: NDArray[np.float64],
+                       gamma: float, period_s: float, variable: str) -> NDArray[np.float64]:
+    """Bound on ``|d/ds p(x(s))|`` over each segment, ``x = z = e^{sT}`` or ``x = (z - 1) / T``.
+
+    ``|z|`` is at most ``e^{(Re s0 + arc) T}`` on a segment (exactly ``e^{gamma T}`` on the
+    line); ``dz/ds = T z`` and ``d((z - 1)/T)/ds = z``, so ``|x|`` grows by at most the arc
+    times that bound.
+    """
+    t = period_s
+    rz = np.where(on_line, np.exp(gamma * t), np.exp((s.real + arc) * t))
+    if variable == "z":
+        rx, chain = rz, t * rz
+    else:
+        rx, chain = np.abs((np.exp(s * t) - 1.0) / t) + arc * rz, rz
+    n = abs_max.size - 1
+    lip = np.zeros_like(rx)
+    for k in range(n):  # sum over powers n..1 of power * A * rx^(power - 1)
+        lip = lip * rx + (n - k) * abs_max[k]
+    return chain * lip
+
+
+def _check_strip(desired: NDArray[np.complex128], radius: float, period_s: float) -> float:
+    """``pi / T`` (rad/s), after checking every disk lies inside ``|Im s| < pi / T``, where
+    ``z = e^{sT}`` is one to one."""
+    half_strip = float(np.pi / period_s)
+    if not 0 < radius < half_strip:
+        raise DesignInputError(f"radius {radius} must lie in (0, pi/T = {half_strip:.6g}) rad/s")
+    wraps = np.abs(desired.imag) + radius >= half_strip
+    if np.any(wraps):
+        raise DesignInputError(f"the disk around {desired[np.argmax(wraps)]:.6g} reaches "
+                               f"|Im s| = pi/T = {half_strip:.6g} rad/s: z = e^(sT) would fold "
+                               "it")
+    return half_strip
+
+
+def certify_sampled_coefficients(verts: ArrayLike, nominal_roots: ArrayLike | None,
+                                 desired: ArrayLike, radius: float, gamma: float,
+                                 period_s: float, *, variable: str = "delta"
+                                 ) -> CertificateResult:
+    """Zero exclusion on the boundary for a family of sampled-loop polynomials.
+
+    The regions are those of :func:`certify_coefficients`, in ``s = log(z) / T``. Their
+    boundary in ``s`` is the disks' circles and the gamma line for ``|Im s| <= pi / T``,
+    which ``z = e^{sT}`` maps one to one onto the circle ``|z| = e^{gamma T}``; the
+    polynomial is evaluated at ``z = e^{sT}`` of points of that boundary, and a segment is
+    accepted when the distance bound exceeds its arc times a bound on ``|d/ds p(x(s))|``.
+    A root at ``z = 0`` lies left of gamma.
+
+    Parameters
+    ----------
+    verts : array_like, shape (n_vertices, degree + 1)
+        Coefficients (descending, leading 1) at every vertex of a box in which they are
+        multiaffine (the caller vouches for it), in the variable ``variable``.
+    nominal_roots : array_like of complex, or None
+        Roots ``s`` (rad/s; ``-inf`` for ``z = 0``) of a member of the family (or of a
+        product with other factors), whose counts are checked; None skips the count.
+    desired : array_like of complex
+        Retention disk centres, rad/s; the disks must be disjoint and lie inside the strip
+        ``|Im s| < pi / T``.
+    radius, gamma : float
+        Disk radius and gamma line, rad/s.
+    period_s : float
+        The sample period ``T``, s.
+    variable : {"delta", "z"}
+        ``"z"``: coefficients of ``p(z)``, Lipschitz bound ``T |z| sum_k k A_k |z|^(k-1)``.
+        ``"delta"`` (default): coefficients of ``p(1 + T w) / T^n`` in the delta variable
+        ``w = (z - 1) / T`` (1/s; Middleton and Goodwin's delta operator), bound
+        ``|z| sum_k k A_k |w|^(k-1)``. The same zeros; near ``z = 1`` the z coefficients
+        cancel to many digits and their bound is far too loose to close.
+
+    Returns
+    -------
+    CertificateResult
+        ``root_bound`` is ``pi / T`` (rad/s), the half-length of the gamma line checked.
+    """
+    if variable not in ("delta", "z"):
+        raise StructureError(f"variable must be 'delta' or 'z', got {variable!r}")
+    t = float(period_s)
+    verts = np.asarray(verts, dtype=float)
+    des = np.asarray(desired, dtype=complex).ravel()
+    half_strip = _check_strip(des, radius, t)
+    nv = verts.shape[0]
+    if nominal_roots is not None:
+        why = _root_counts_ok(np.asarray(nominal_roots, dtype=complex).ravel(), des, radius,
+                              gamma)
+        if why:
+            return CertificateResult(False, why, 0, 0.0, half_strip, nv, SAMPLED_CONDITION)
+    abs_max = np.abs(verts).max(axis=0)
+    ids, tmid, thalf = _boundary_curves(des, radius, gamma, half_strip)
+    n = verts.shape[1] - 1
+    checked = 0
+    min_margin = np.inf
+    while tmid.size:
+        if checked + tmid.size > _MAX_SEGMENTS:
+            return CertificateResult(False, "inconclusive: boundary refinement budget "
+                                     f"({_MAX_SEGMENTS} segments) exhausted", checked,
+                                     float(min_margin), half_strip, nv, SAMPLED_CONDITION)
+        s, arc = _points(ids, tmid, thalf, des, radius, gamma)
+        z = np.exp(s * t)
+        x = z if variable == "z" else (z - 1.0) / t
+        vals = np.zeros((s.size, nv), dtype=complex)
+        for k in range(n + 1):
+            vals = vals * x[:, None] + verts[None, :, k]
+        dist = _distance_bounds(vals)
+        if np.any(dist <= 0):
+            bad = s[np.argmax(dist <= 0)]
+            return CertificateResult(False, f"zero may lie in the value set at s = {bad:.6g}",
+                                     checked, float(min_margin), half_strip, nv,
+                                     SAMPLED_CONDITION)
+        need = arc * _sampled_lipschitz(s, arc, ids == des.size, abs_max, gamma, t, variable)
+        ok = dist > need
+        checked += s.size
+        if np.any(ok):
+            min_margin = min(min_margin, float(np.min(dist[ok] / np.maximum(need[ok], 1e-300))))
+        unresolved = ~ok & (arc < _ARC_FLOOR * np.maximum(1.0, np.abs(s)))
+        if np.any(unresolved):
+            bad = s[np.argmax(unresolved)]
+            return CertificateResult(False, f"a root lies on or within {_ARC_FLOOR:g} of the "
+                                     f"boundary near s = {bad:.6g}", checked, float(min_margin),
+                                     half_strip, nv, SAMPLED_CONDITION)
+        ids, tm, th = ids[~ok], tmid[~ok], 0.5 * thalf[~ok]
+        ids = np.concatenate([ids, ids])
+        tmid = np.concatenate([tm - th, tm + th])
+        thalf = np.concatenate([th, th])
+    return CertificateResult(True, "", checked, float(min_margin), half_strip, nv,
+                             SAMPLED_CONDITION)

@@ -81,6 +81,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from .design import default_spec, design_to_dict, run_design
     from .retention import DEFAULT_DESIRED
     from .stacks import stack_limits
+    from .stockloop import STOCK_SETTINGS, stack_loop
 
     af = _airframe(args.airframe)
     desired = parse_desired(args.desired) if args.desired else DEFAULT_DESIRED
@@ -95,7 +96,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
                         desired=desired, gamma=float(args.gamma), radius=float(args.radius),
                         fixed=parse_fix(args.fix),
                         uncertainty=UncertaintySet(model, ((-q, q), (-q, q))),
-                        limits=None if args.stack is None else stack_limits(args.stack))
+                        limits=None if args.stack is None else stack_limits(args.stack),
+                        stack_loop=_stack_loop(args, STOCK_SETTINGS, stack_loop))
     t0 = time.perf_counter()
     print(f"mavquad design: {af.name}, desired {args.desired or '-2+2i,-2-2i,-3'}, gamma "
           f"{spec.gamma:g}, radius {spec.radius:g}, uncertainty {model} "
@@ -105,6 +107,39 @@ def _cmd_design(args: argparse.Namespace) -> int:
     _write_atomic(Path(args.output), json.dumps(doc, indent=2) + "\n")
     print(f"design written to {args.output} in {time.perf_counter() - t0:.1f} s")
     return _print_design(doc)
+
+
+def _stack_loop(args: argparse.Namespace, stock: dict[str, Any], make: Any) -> Any:
+    """The stack loop ``--stack`` / ``--loop`` / ``--loop-setting`` ask for, or None."""
+    settings: dict[str, float] = {}
+    for item in args.loop_setting:
+        name, sep, value = item.partition("=")
+        try:
+            settings[name.strip()] = float(value) if sep else float("nan")
+        except ValueError:
+            settings[name.strip()] = float("nan")
+        if not np.isfinite(settings[name.strip()]):
+            raise DesignInputError(f"--loop-setting {item!r} is not NAME=NUMBER")
+    loop = args.loop or ("stock" if args.stack in stock else "lumped")
+    if loop == "lumped":
+        if settings or args.filter_tolerance:
+            raise DesignInputError("--loop-setting and --filter-tolerance need a stack loop: "
+                                   "give --stack px4 (and not --loop lumped)")
+        return None
+    if args.stack is None:
+        raise DesignInputError("--loop stock needs --stack (which stack's loop)")
+    if args.stack not in stock:
+        raise DesignInputError(f"no loop model for {args.stack} yet: give --loop lumped "
+                               "(the lumped lag, with the stack's ranges)")
+    unknown = sorted(set(settings) - set(stock[args.stack]))
+    if unknown:
+        raise DesignInputError(f"--loop-setting {unknown[0]} is not a {args.stack} loop "
+                               f"setting; one of {', '.join(sorted(stock[args.stack]))}")
+    tol = float(args.filter_tolerance)
+    if not (np.isfinite(tol) and 0 <= tol < 100):
+        raise DesignInputError(f"--filter-tolerance must be a percentage in [0, 100), got "
+                               f"{args.filter_tolerance}")
+    return make(args.stack, {**stock[args.stack], **settings}, cutoff_tolerance_rel=tol / 100)
 
 
 def _print_design(doc: dict[str, Any]) -> int:
@@ -233,6 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--stack", choices=("px4", "ardupilot"), default=None,
                    help="keep the gains within this stack's documented angle-P and rate-P "
                         "ranges (or say which desired pole cannot be represented)")
+    d.add_argument("--loop", choices=("stock", "lumped"), default=None,
+                   help="with --stack: design for the loop the stack runs with its stock "
+                        "filters (stock; the default for px4) or for the lumped lag alone "
+                        "(lumped; the default for ardupilot, whose loop is not modelled yet)")
+    d.add_argument("--loop-setting", action="append", default=[], metavar="NAME=VALUE",
+                   help="a loop setting other than the stack's stock value (e.g. "
+                        "MC_YAW_TQ_CUTOFF=0); the export then carries it")
+    d.add_argument("--filter-tolerance", type=float, default=0.0, metavar="PCT",
+                   help="with a stack loop: each filter cutoff within +- this %% of its "
+                        "setting (certified at both ends, judged between; default 0)")
     d.add_argument("--lag-range", default=None,
                    help="actuator lag range LO:HI in s (default the lag +- 0.002)")
     d.add_argument("--q-bound", type=float, default=0.6, help="|q_i| bound (1/s), (25)")

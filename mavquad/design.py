@@ -40,6 +40,14 @@ from .retention import (
     vertex_half_width,
 )
 from .spread import box_samples, box_vertices, pole_spread
+from .stackdesign import (
+    StackDesign,
+    run_stack_design,
+    stack_axis_poles,
+    stack_nominal_poles,
+    stack_statement,
+)
+from .stockloop import StackLoop, stack_loop_from_dict
 from .version import __version__
 
 __all__ = [
@@ -101,6 +109,8 @@ class DesignResult:
     sampled: SampledCheck
     #: rad/s by which the certificate tightened radius and gamma for the hold (flown plant)
     zoh_margin: float = 0.0
+    #: the stack loop's design (a spec with a stack loop): retuned gains, box, certificate
+    stack: StackDesign | None = None
 
     @property
     def statement(self) -> str:
@@ -109,8 +119,8 @@ class DesignResult:
 
     @property
     def gains(self) -> dict[str, float]:
-        """Nominal gains k1..k6."""
-        return self.retention.gains
+        """Nominal gains k1..k6 (on a stack loop: the retuned ones)."""
+        return self.stack.gains if self.stack is not None else self.retention.gains
 
     def k_matrix(self) -> NDArray[np.float64]:
         """K (3x6) of the nominal gains."""
@@ -334,6 +344,10 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
     say = progress or (lambda _msg: None)
     say("retention: choosing the axis assignment and residue poles")
     ret = design_retention(spec, progress=say)
+    if spec.stack_loop is not None:
+        sd = run_stack_design(spec, ret, samples=samples, seed=seed, progress=say)
+        return DesignResult(spec, ret, sd.box, sd.uniform_half_width, sd.certificate,
+                            SampledCheck(*sd.sampled), 0.0, sd)
     gains = ret.gains
     free = spec.free_names
     # 1. uniform box, certified (on the flown plant: judged; certified at the end)
@@ -431,6 +445,8 @@ def _pole_list(poles: Any) -> list[list[float]]:
 
 
 def certified_statement_of(spec: DesignSpec) -> str:
+    if spec.stack_loop is not None:
+        return stack_statement(spec)
     """One line saying what a design of ``spec`` certifies, in physical units."""
     q_bound = float(np.max(np.abs(_q_array(spec.uncertainty))))
     if spec.plant.is_ideal:
@@ -459,11 +475,7 @@ def design_to_dict(res: DesignResult) -> dict[str, Any]:
         "fixed": {n: float(v) for n, v in spec.fixed.items()},
         "box": {n: [float(res.box[n][0]), float(res.box[n][1])] for n in st.names},
         "desired_poles": _pole_list(spec.desired),
-        "poles": _pole_list(res.retention.poles),
-        "residue_poles": _pole_list(res.retention.residues),
-        "retention_error": res.retention.retention_error,
-        "axes": [{"axis": p.axis, "retained": _pole_list(p.retained),
-                  "residues": _pole_list(p.residues)} for p in res.retention.plans],
+        **_poles_entries(res),
         "gamma": spec.gamma,
         "radius": spec.radius,
         "residue_band": list(spec.band),
@@ -472,6 +484,7 @@ def design_to_dict(res: DesignResult) -> dict[str, Any]:
                   **spec.plant.to_dict()},
         "physical": spec.physical.to_dict(),
         "stack_limits": None if spec.limits is None else spec.limits.stack,
+        "stack_loop": None if spec.stack_loop is None else spec.stack_loop.to_dict(),
         "certified": res.statement,
         "objective": res.retention.objective,
         "certificate": {
@@ -481,6 +494,37 @@ def design_to_dict(res: DesignResult) -> dict[str, Any]:
             "sampled": res.sampled.to_dict(),
         },
     }
+
+
+def _poles_entries(res: DesignResult) -> dict[str, Any]:
+    """The document's poles: the stack loop's where the design has one (with the
+    equivalent's beside, as ``equivalent``), else the plant's."""
+    ret = res.retention
+    plans = [{"axis": p.axis, "retained": _pole_list(p.retained),
+              "residues": _pole_list(p.residues)} for p in ret.plans]
+    if res.stack is None:
+        return {"poles": _pole_list(ret.poles), "residue_poles": _pole_list(ret.residues),
+                "retention_error": ret.retention_error, "axes": plans}
+    spec = res.spec
+    axes: list[dict[str, Any]] = []
+    err = 0.0
+    residues: list[complex] = []
+    for i, plan in enumerate(ret.plans):
+        p = stack_axis_poles(spec, res.gains, i)
+        held = []
+        for d in plan.retained:
+            j = int(np.argmin(np.abs(p - d)))
+            err = max(err, float(abs(p[j] - d)))
+            held.append(j)
+        rest = [complex(z) for j, z in enumerate(p) if j not in held]
+        residues += rest
+        axes.append({"axis": plan.axis, "retained": _pole_list(plan.retained),
+                     "residues": _pole_list(rest)})
+    return {"poles": _pole_list(res.stack.poles),
+            "residue_poles": _pole_list(sorted(residues, key=lambda z: (z.real, z.imag))),
+            "retention_error": err, "axes": axes,
+            "equivalent": {"gains": {n: float(v) for n, v in ret.gains.items()},
+                           "poles": _pole_list(ret.poles), "axes": plans}}
 
 
 def design_hash(doc: Mapping[str, Any]) -> str:
@@ -509,13 +553,16 @@ class LoadedDesign:
     uncertainty: UncertaintySet
     plant: FlownPlant = FlownPlant.ideal()
     physical: PhysicalSet = PhysicalSet()
+    #: the stack loop the design was made for (None: the plant alone)
+    stack_loop: StackLoop | None = None
 
     def spec(self) -> DesignSpec:
         """The DesignSpec this document was made from."""
         return DesignSpec(self.airframe, self.desired, self.gamma, self.radius,
                           dict(self.doc.get("fixed", {})), self.uncertainty,
                           convention=self.doc.get("b_convention", "arm_over_inertia"),
-                          structure=self.structure, plant=self.plant, physical=self.physical)
+                          structure=self.structure, plant=self.plant, physical=self.physical,
+                          stack_loop=self.stack_loop)
 
 
 def design_from_dict(doc: Any, *, source: str = "design", verify_claims: bool = True
@@ -572,8 +619,12 @@ def design_from_dict(doc: Any, *, source: str = "design", verify_claims: bool = 
                                float(phys_doc.get("arm_rel", 0.0)),
                                None if lag_rng is None else (float(lag_rng[0]),
                                                              float(lag_rng[1])))
+        stack_loop = None if doc.get("stack_loop") is None else stack_loop_from_dict(
+            doc["stack_loop"], source=source)
     except DesignFileError:
         raise
+    except DesignInputError as exc:
+        raise DesignFileError(str(exc)) from None
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise DesignFileError(f"{source}: malformed design document ({type(exc).__name__}: "
                               f"{exc})") from None
@@ -582,7 +633,7 @@ def design_from_dict(doc: Any, *, source: str = "design", verify_claims: bool = 
             raise DesignFileError(f"{source}: gain {n}={gains[n]} lies outside its box "
                                   f"[{lo}, {hi}]")
     loaded = LoadedDesign(doc, af, st, k, gains, box, desired, gamma, radius, unc, plant,
-                          physical)
+                          physical, stack_loop)
     if verify_claims:
         _check_claims(loaded, source)
     return loaded
@@ -604,7 +655,9 @@ def _check_claims(design: LoadedDesign, source: str) -> None:
                               "document was edited after it was made): remake it with "
                               "`mavquad design`")
     try:
-        poles = nominal_poles(design.spec(), design.gains)
+        spec = design.spec()
+        poles = (nominal_poles(spec, design.gains) if spec.stack_loop is None
+                 else stack_nominal_poles(spec, design.gains))
     except (DesignInputError, ValueError) as exc:
         raise DesignFileError(f"{source}: its specification is invalid ({exc})") from None
     tol = CLAIM_TOLERANCE_REL * design.radius

@@ -33,6 +33,7 @@ from .model import UncertaintySet, input_matrix
 from .plant import FlownPlant, closed_loop_poles
 from .spread import box_vertices, pole_spread
 from .stacks import CascadeLimits
+from .stockloop import StackLoop
 
 __all__ = [
     "AXES",
@@ -95,6 +96,10 @@ class DesignSpec:
     limits : CascadeLimits, optional
         A flight stack's documented angle-P and rate-P ranges the nominal gains must map into
         (:mod:`mavquad.stacks`); None for no constraint.
+    stack_loop : StackLoop, optional
+        The loop a flight stack runs (:mod:`mavquad.stockloop`): the design then retains
+        the desired poles in that loop, and its box, certificate and sampled check are the
+        stack loop's (:mod:`mavquad.stackdesign`); None designs for :attr:`plant` alone.
     """
 
     airframe: Airframe
@@ -110,6 +115,7 @@ class DesignSpec:
     plant: FlownPlant = field(default_factory=FlownPlant.ideal)
     physical: PhysicalSet = field(default_factory=PhysicalSet)
     limits: CascadeLimits | None = None
+    stack_loop: StackLoop | None = None
 
     def __post_init__(self) -> None:
         des = [complex(d) for d in self.desired]
@@ -150,6 +156,9 @@ class DesignSpec:
                                        f"{', '.join(self.structure.names)}")
             if not np.isfinite(value):
                 raise DesignInputError(f"fixed gain {name}={value} is not finite")
+        if self.stack_loop is not None and self.plant.is_ideal:
+            raise DesignInputError("a stack loop design needs the flown plant (its actuator "
+                                   "lag): not --plant ideal")
         if not (self.band_width > self.band_margin >= 0):
             raise DesignInputError("residue band needs band_width > band_margin >= 0")
 
