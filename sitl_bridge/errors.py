@@ -10,7 +10,7 @@ from __future__ import annotations
 __all__ = ["BridgeError", "InputError", "LinkError", "LinkTimeout", "VehicleRefused",
            "RecordingError", "CampaignError", "LogError", "LogFormatError",
            "UnsupportedVehicle", "VaryError", "SitlMissing", "StackError", "WarmError",
-           "ParamFileError", "ChildFailed"]
+           "ParamFileError", "ChildFailed", "LoopMismatch"]
 
 
 class BridgeError(Exception):
@@ -19,6 +19,10 @@ class BridgeError(Exception):
 
 class InputError(BridgeError, ValueError):
     """An input file or setting is unusable (a design that does not load, a bad option)."""
+
+
+class LoopMismatch(InputError):
+    """A design made for one stack's loop used with another stack."""
 
 
 class LinkError(BridgeError, ValueError):

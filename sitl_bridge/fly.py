@@ -33,7 +33,7 @@ from typing import Any, Literal
 
 from mavquad.design import LoadedDesign
 
-from .errors import LinkTimeout, RecordingError, VehicleRefused
+from .errors import InputError, LinkTimeout, RecordingError, VehicleRefused
 from .link.client import VehicleInfo, command, identify
 from .link.lean import SetActuatorControlTarget
 from .link.transport import Link, mavlink
@@ -42,7 +42,7 @@ from .params.upload import read_param, set_param
 from .record.child import RecorderClient as Recorder
 from .sim import DEFAULT_INTERVALS_S, MAV_CMD_RESET_STATE
 
-__all__ = ["FlightResult", "fly"]
+__all__ = ["FlightResult", "fly", "require_own_loop"]
 
 Mode = Literal["offboard", "onboard"]
 #: ATTITUDE older than this (wall clock) stops the streamer, s.
@@ -186,6 +186,26 @@ def _only_attitude(link: Link, info: Any) -> None:
             pass
 
 
+def require_own_loop(design: LoadedDesign) -> None:
+    """Refuse a design made for a stack's loop (``mavquad design --stack px4``): the
+    simulated vehicle flies the design's own plant (K, the lag, the hold), not that stack's
+    filters and step, so neither its flight nor its check would judge that design.
+
+    Raises
+    ------
+    InputError
+        The design has a stack loop (the message says where to fly it instead).
+    """
+    if design.stack_loop is None:
+        return
+    st = design.stack_loop.stack
+    raise InputError(f"this design was made for the {design.stack_loop.describe()}; the "
+                     "simulated vehicle flies the lumped plant without those filters, so a "
+                     f"flight there would not judge it: fly it on {st} (`sitl-bridge "
+                     f"autopilot --stack {st} --design ...`), or make a design without "
+                     "--stack for the simulated vehicle")
+
+
 def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s: float = 10.0,
         init: tuple[float, float, float] = (0.3, -0.2, 0.1), rate_hz: float = 250.0,
         heartbeat_timeout_s: float = 5.0, progress: Callable[[str], None] | None = None,
@@ -210,6 +230,7 @@ def fly(design: LoadedDesign, link: Link, *, mode: Mode = "offboard", duration_s
     VehicleRefused
         A command or a parameter was refused.
     """
+    require_own_loop(design)
     def say(msg: str, level: str = "info", name: str = "sitl-bridge") -> None:
         if progress is not None:
             progress(msg)

@@ -36,7 +36,8 @@ from typing import Any
 
 from mavquad.design import LoadedDesign, design_from_dict
 
-from ..errors import CampaignError
+from ..errors import CampaignError, InputError
+from ..fly import require_own_loop
 from .cold import flight_task, run_flight
 from .plan import CampaignConfig, FlightPlan, plan_flights
 from .rows import load_results, write_json_atomically
@@ -97,6 +98,10 @@ def prepare(cfg: CampaignConfig, design_path: Path, out: Path
     campaign."""
     design_text = design_path.read_text(encoding="utf-8")
     design = design_from_dict(json.loads(design_text), source=str(design_path))
+    try:
+        require_own_loop(design)
+    except InputError as exc:
+        raise CampaignError(f"{design_path}: {exc}") from None
     dims, plans = plan_flights(cfg, design)
     if cfg.duration_s <= 0 or cfg.timeout_s <= 0:
         raise CampaignError("--duration and --timeout must be positive (s)")

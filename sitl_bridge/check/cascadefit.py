@@ -89,7 +89,9 @@ def cascade_matrices(g_angle: float, g_rate: float, tau_s: float, model: LoopMod
         names.append("xi")
     if model.target_lp_hz > 0:
         names.append("wt")
-    if model.gyro_lp_hz > 0:
+    if model.output_lp_hz > 0:
+        names.append("cf")
+    if model.gyro_lp_hz > 0:  # last: _rate_row finds the filtered rate there
         names += ["f", "df"]
     n = len(names)
     ix = {k: i for i, k in enumerate(names)}
@@ -126,6 +128,14 @@ def cascade_matrices(g_angle: float, g_rate: float, tau_s: float, model: LoopMod
         b_v[ix["xi"]] += err_r
         c_row = c_row.copy()
         c_row[ix["xi"]] += g_rate * model.i_over_p_1_s
+    if model.output_lp_hz > 0:  # the command through a one-pole low-pass: cf' = w (c - cf)
+        w = 2 * np.pi * model.output_lp_hz
+        a_m[ix["cf"]] = w * c_row
+        a_m[ix["cf"], ix["cf"]] -= w
+        b_v[ix["cf"]] += w * c_r
+        c_row = np.zeros(n)
+        c_row[ix["cf"]] = 1.0
+        c_r = 0.0
     a_m[ix["theta"], ix["omega"]] = 1.0
     a_m[ix["omega"], ix["a"]] = 1.0
     a_m[ix["a"]] = c_row / tau_s

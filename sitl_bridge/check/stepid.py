@@ -110,13 +110,15 @@ class LoopModel:
 
     ``gyro_lp_hz``: two-pole Butterworth low-pass on the measured rate the rate loop uses
     (PX4 IMU_GYRO_CUTOFF, ArduPilot INS_GYRO_FILTER); ``target_lp_hz``: one-pole low-pass on
-    the rate target the angle loop hands the rate loop (ArduPilot ATC_RAT_*_FLTT).
+    the rate target the angle loop hands the rate loop (ArduPilot ATC_RAT_*_FLTT);
+    ``output_lp_hz``: one-pole low-pass on the command (PX4 MC_YAW_TQ_CUTOFF on yaw).
     """
 
     gyro_lp_hz: float = 0.0
     target_lp_hz: float = 0.0
     #: rate-loop integral over proportional gain, 1/s (ArduPilot ATC_RAT_*_I / _P)
     i_over_p_1_s: float = 0.0
+    output_lp_hz: float = 0.0
 
 
 def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
@@ -139,6 +141,11 @@ def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
     else:
         nt, dt = np.array([1.0]), np.array([1.0])
     plant = np.polymul([1.0, 0.0, 0.0], [tau_s, 1.0] if tau_s > 0 else [1.0])
+    gain = b
+    if model.output_lp_hz > 0:  # the command through wo / (s + wo)
+        wo = 2 * np.pi * model.output_lp_hz
+        plant = np.polymul(plant, [1.0, wo])
+        gain = b * wo
     # a rate-loop PI: u = k_rate (1 + i / s) (error); multiply through by s
     pi_num = np.array([1.0, model.i_over_p_1_s])
     if model.i_over_p_1_s > 0:
@@ -146,10 +153,10 @@ def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
     else:
         pi_num = np.array([1.0])
     den = np.polyadd(np.polymul(np.polymul(plant, df), dt),
-                     b * np.polymul(pi_num, np.polyadd(
+                     gain * np.polymul(pi_num, np.polyadd(
                          k_rate * np.polymul(np.polymul([1.0, 0.0], nf), dt),
                          k_angle * np.polymul(nt, df))))
-    num = b * k_angle * np.polymul(pi_num, np.polymul(nt, df))
+    num = gain * k_angle * np.polymul(pi_num, np.polymul(nt, df))
     return np.atleast_1d(num), np.atleast_1d(den)
 
 

@@ -39,6 +39,7 @@ def _cmd_autopilot(args: argparse.Namespace) -> int:
     verdict, summary = run_autopilot(
         args.stack, design, Path(args.out), sitl=args.sitl, rate_p_scale=args.rate_p_scale,
         overrides=overrides, connect=args.connect, link_options=_serial(args),
+        stock=args.stock,
         say=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     for ax in summary["axes"]:
         i, p = ax["identified_dominant"], ax["predicted_dominant"]
@@ -64,6 +65,11 @@ def add_parsers(sub: Any) -> None:
                     "serial port) instead of starting one: it is ARMED and flies the check "
                     "manoeuvre; nothing of its physics or logging is changed")
     _serial_args(ap)
+    ap.add_argument("--stock", action="store_true",
+                    help="start the stack with its stock parameters and upload only the "
+                         "design's export (PX4: plus the design's airframe through SIH_* "
+                         "unless it is SIH's own quad); the verdict then says whether the "
+                         "design holds on the vehicle a user flies")
     ap.add_argument("--rate-p-scale", type=float, default=1.0,
                     help="scale the uploaded rate P gains (rehearse a mistuned vehicle)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",

@@ -153,7 +153,11 @@ def check_real_log(log: FlightLog, facts: LogFacts, design: LoadedDesign | None,
               if design is not None else None)
     diffs = param_differences(facts.params, design, flavor) if design and flavor else []
     if dpoles is not None and dpoles.size:
-        to_check, origin = dpoles, "the design"
+        # a stack design's poles hold its filters' (PX4's 40 Hz biquad: |p| = 273 rad/s),
+        # which no fit identifies: the sampling needed is its cascade's, the equivalent's
+        eq = (design.doc.get("equivalent") or {}).get("poles") if design else None
+        to_check = np.array([complex(*p) for p in eq]) if eq else dpoles
+        origin = "the design"
     elif ppoles is not None:
         to_check = ppoles
         origin = (f"the log's {flavor} parameters on {note.split(': ')[-1]}"

@@ -383,6 +383,24 @@ def _encoded_rows(ulog: Any) -> Iterator[tuple[str, int, bytes]]:
     return zip(out_topics, out_t, out_texts, strict=True)
 
 
+def _flown_parameters(ulog: Any) -> dict[str, float]:
+    """The parameters in force when the vehicle first armed: the log's initial values with
+    every change logged before that applied (an upload after boot, as a vehicle that is not
+    restarted has it), or with every change when the log never shows arming."""
+    params = {k: float(v) for k, v in ulog.initial_parameters.items()}
+    armed_us = None
+    for d in ulog.data_list:
+        if d.name == "actuator_armed" and "armed" in d.data:
+            on = np.flatnonzero(np.asarray(d.data["armed"]) > 0)
+            if on.size:
+                armed_us = int(d.data["timestamp"][on[0]])
+            break
+    for t_us, name, value in ulog.changed_parameters:
+        if armed_us is None or t_us <= armed_us:
+            params[str(name)] = float(value)
+    return params
+
+
 def open_ulog(path: str | Path) -> LogSource:
     """Open a ULog with pyulog.
 
@@ -402,7 +420,7 @@ def open_ulog(path: str | Path) -> LogSource:
         raise LogFormatError(f"{p}: not a readable PX4 ULog: {type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else 'no detail'}"
                              ) from None
-    params = {k: float(v) for k, v in ulog.initial_parameters.items()}
+    params = _flown_parameters(ulog)
     info = {k: str(v) for k, v in ulog.msg_info_dict.items()}
     schemas: dict[str, tuple[str, dict[str, Any]]] = {}
     for d in ulog.data_list:
@@ -428,6 +446,8 @@ def open_ulog(path: str | Path) -> LogSource:
     end_s = ulog.last_timestamp / 1e6
     kind, why = ulog_vehicle_kind(ulog, params)
     info["changed_parameters"] = str(len(ulog.changed_parameters))
+    info["parameters_read"] = ("the initial values with every change logged before the "
+                               "first arming applied")
     return LogSource(p, "ulog", schemas, lambda: _rows(ulog), params, info, kind, why,
                      lambda: _signals(ulog, end_s), notes, p.stat().st_size,
                      encoded_rows=lambda: _encoded_rows(ulog))

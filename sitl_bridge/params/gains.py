@@ -168,8 +168,10 @@ def export_paramfile(design: LoadedDesign, flavor: Flavor, tool_version: str
     for name, value in params.items():
         pf.values[name] = value
         pf.types[name] = REAL32
-    loop = written_settings(flavor)
-    pf.comments.insert(-1, "loop settings the design assumes (stock values differ): "
+    loop = written_settings(flavor, design.stack_loop)
+    what = ("loop settings the design was made for" if design.stack_loop is not None
+            else "loop settings the design assumes (stock values differ)")
+    pf.comments.insert(-1, f"{what}: "
                        + "; ".join(f"{s.name} {s.assumed:g} (stock {s.stock:g})"
                                    for s in loop.values()))
     for s in loop.values():

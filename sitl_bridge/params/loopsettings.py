@@ -1,8 +1,13 @@
 """The settings of each stack's attitude loop that a design assumes beyond its gains (#27).
 
-A design's loop is its K on the flown plant, with the stack's filters and loop order folded
-into one lumped lag. That loop was measured on each real stack with the settings below
-(docs/stacks.md, "What a verdict means"). Two kinds:
+A design made for a stack's loop (``mavquad design --stack px4``: the document's
+``stack_loop``) assumes that loop's settings, the stock ones unless the designer gave
+others: every export carries them all (:func:`assumed_settings`), so a vehicle that takes
+the export runs the loop the design was made for, whatever it ran before.
+
+A design without a stack loop (the lumped lag; every document made before #27) assumes the
+table below, measured on each real stack (docs/stacks.md, "What a verdict means"). Two
+kinds:
 
 * **written**: the design assumes another value than the stack's stock one, so every
   parameter export carries it, and a stock vehicle that takes the export runs the loop the
@@ -24,9 +29,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from mavquad.stockloop import SETTING_WHAT, STOCK_SETTINGS, StackLoop
+
+from ..errors import LoopMismatch
 from ..link.flavors import INT32, REAL32, Flavor
 
-__all__ = ["LoopSetting", "LOOP_SETTINGS", "written_settings", "loop_mismatches"]
+__all__ = ["LoopSetting", "LOOP_SETTINGS", "written_settings", "loop_mismatches",
+           "assumed_settings", "LoopMismatch"]
 
 
 @dataclass(frozen=True)
@@ -40,11 +49,14 @@ class LoopSetting:
     ptype: int
     #: what it is, and where the stack runs it
     what: str
+    #: written by every export even at its stock value (a stack-loop design's settings)
+    always: bool = False
 
     @property
     def written(self) -> bool:
-        """The design assumes other than the stock value: the export carries it."""
-        return self.assumed != self.stock
+        """The export carries it: a stack-loop design's setting, or one the lumped design
+        assumes at other than the stock value."""
+        return self.always or self.assumed != self.stock
 
 
 LOOP_SETTINGS: dict[Flavor, tuple[LoopSetting, ...]] = {
@@ -77,13 +89,39 @@ LOOP_SETTINGS: dict[Flavor, tuple[LoopSetting, ...]] = {
 }
 
 
-def written_settings(flavor: Flavor) -> dict[str, LoopSetting]:
+def assumed_settings(flavor: Flavor, stack_loop: StackLoop | None = None
+                     ) -> tuple[LoopSetting, ...]:
+    """The loop settings a design assumes on ``flavor``: its stack loop's (every one
+    written), or the lumped design's table :data:`LOOP_SETTINGS`.
+
+    Raises
+    ------
+    LoopMismatch
+        The design was made for another stack's loop.
+    """
+    if stack_loop is None:
+        return LOOP_SETTINGS[flavor]
+    if stack_loop.stack != flavor:
+        raise LoopMismatch(f"the design was made for the {stack_loop.stack} loop, not "
+                           f"{flavor}'s: use it with {stack_loop.stack}, or remake it with "
+                           f"`mavquad design --stack {flavor}`")
+    stock = STOCK_SETTINGS[flavor]
+    # written even where equal to the stock value (stock differs from 0 so `written` holds
+    # by the flag below): the export brings any vehicle to the loop the design assumed
+    return tuple(LoopSetting(n, float(v), float(stock.get(n, v)), REAL32,
+                             SETTING_WHAT.get(n, "loop setting"), always=True)
+                 for n, v in sorted(stack_loop.settings.items()))
+
+
+def written_settings(flavor: Flavor, stack_loop: StackLoop | None = None
+                     ) -> dict[str, LoopSetting]:
     """The settings every export of ``flavor`` carries, by name."""
-    return {s.name: s for s in LOOP_SETTINGS[flavor] if s.written}
+    return {s.name: s for s in assumed_settings(flavor, stack_loop) if s.written}
 
 
 def loop_mismatches(vehicle: Mapping[str, float], flavor: Flavor,
-                    uploading: Mapping[str, float] = {}) -> list[str]:
+                    uploading: Mapping[str, float] = {},
+                    stack_loop: StackLoop | None = None) -> list[str]:
     """Each loop setting the vehicle (after ``uploading`` is applied) runs otherwise than the
     design assumed, named with both values; a setting the vehicle lacks counts.
 
@@ -93,7 +131,7 @@ def loop_mismatches(vehicle: Mapping[str, float], flavor: Flavor,
     ['IMU_GYRO_CUTOFF is 80 on the vehicle; the design assumed 40']
     """
     out = []
-    for s in LOOP_SETTINGS[flavor]:
+    for s in assumed_settings(flavor, stack_loop):
         value = uploading.get(s.name, vehicle.get(s.name))
         if value is None:
             out.append(f"{s.name} is absent on the vehicle; the design assumed {s.assumed:g} "

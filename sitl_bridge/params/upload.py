@@ -527,7 +527,7 @@ def _design_problems(pf: ParamFile, design: LoadedDesign | None, info: VehicleIn
         return None
     problems = check_against_design(merged, design, info.flavor)
     # the loop the design assumed: what this upload does not set must already be so
-    loop = loop_mismatches(listed, info.flavor, pf.values)
+    loop = loop_mismatches(listed, info.flavor, pf.values, design.stack_loop)
     if loop:
         problems.append("the vehicle's loop is not the one the design assumed: "
                         + "; ".join(loop))

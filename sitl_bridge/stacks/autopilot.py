@@ -52,10 +52,11 @@ class _Stack(Protocol):
     def url(self) -> str: ...
 
 
-def _make_stack(stack: Flavor, sitl: Path, design: LoadedDesign) -> tuple[_Stack, dict[str, float]]:
+def _make_stack(stack: Flavor, sitl: Path, design: LoadedDesign, stock: bool = False
+                ) -> tuple[_Stack, dict[str, float]]:
     if stack == "px4":
-        from .px4 import Px4Sitl, stack_params
-        return Px4Sitl(sitl), stack_params(design.airframe)
+        from .px4 import Px4Sitl, stack_params, stock_params
+        return Px4Sitl(sitl), (stock_params if stock else stack_params)(design.airframe)
     from .ardupilot import ArduPilotSitl
     ap = ArduPilotSitl(sitl, design.airframe)
     return ap, ap.runtime_params()
@@ -167,7 +168,7 @@ def _check_own_log(path: Path, design: LoadedDesign, say: Callable[[str], None],
 def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str | None = None,
                   rate_p_scale: float = 1.0, overrides: dict[str, float] | None = None,
                   connect: str | None = None, link_options: dict[str, Any] | None = None,
-                  stop: Callable[[], bool] = lambda: False,
+                  stock: bool = False, stop: Callable[[], bool] = lambda: False,
                   say: Callable[[str], None] = lambda _m: None) -> tuple[str, dict[str, Any]]:
     """Fly ``design`` on ``stack``; returns the verdict and the summary written to
     ``out/summary.json``. ``rate_p_scale`` scales every uploaded rate P (and so the flown
@@ -176,7 +177,9 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
     already running at that URL (a SITL started elsewhere; a serial port, with
     ``link_options`` ``baud`` / ``rtscts``) instead of starting one: it is armed and flies
     the check manoeuvre; its physics and logging are left as they are, and a PX4 is not
-    restarted (so the verdict comes from the MAVLink record).
+    restarted (so the verdict comes from the MAVLink record). ``stock`` starts the stack
+    with its stock parameters and uploads only the export (PX4: plus the design's airframe
+    through ``SIH_*`` where it is not SIH's own quad; no logging profile, so no restart).
 
     The phases: the parameter file (:func:`_parameters`), start, upload, read back and fly
     (:func:`_upload_and_fly`), keep the stack's logs (:func:`_keep_logs`), check
@@ -191,11 +194,12 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
         where, sp, extra = connect, _Connected(connect), {}
     else:
         assert root is not None
-        sp, extra = _make_stack(stack, root, design)
+        sp, extra = _make_stack(stack, root, design, stock)
         where = str(root)
     authority = (px4_authority if stack == "px4" else ardupilot_authority)(design.airframe)
     summary: dict[str, Any] = {"stack": stack, "design_sha256": design_hash(design.doc),
                                "sitl": where, "authority": authority.describe(),
+                               "configuration": "stock" if stock else "configured",
                                "range_issues": [str(i) for i in issues]}
     flown = False
     try:
@@ -271,6 +275,8 @@ def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFi
         if stack == "px4" and connected:
             say("a connected PX4 is not restarted: its own logging stays as it is, and the "
                 "verdict comes from the MAVLink record")
+        elif stack == "px4" and "SDLOG_PROFILE" not in extra:
+            say("px4 keeps its stock logging profile: no restart")
         elif stack == "px4":  # SDLOG_PROFILE (high-rate logging) is read only at boot
             link.close()
             link = None
@@ -335,7 +341,15 @@ def _decide(stack: Flavor, design: LoadedDesign, data: Any, pf: ParamFile,
     summary["axes_mavlink"] = [c.as_dict() for c in checks]
     summary["verdict_mavlink"] = overall(checks)
     own = _check_own_log(Path(copied[-1]), design, say, overrides) if copied else None
-    if own is not None:
+    if own is not None and own.precheck.reasons and summary["verdict_mavlink"] != "INCONCLUSIVE":
+        # the log cannot decide (logged too slowly, too short): the record can
+        summary["log_check"] = own.to_json()
+        summary["verdict_source"] = ("the MAVLink record (the autopilot's own log "
+                                     f"{Path(copied[-1]).name} cannot decide: "
+                                     f"{own.precheck.reasons[0]})")
+        summary["axes"] = summary["axes_mavlink"]
+        verdict = str(summary["verdict_mavlink"])
+    elif own is not None:
         summary["log_check"] = own.to_json()
         summary["verdict_source"] = f"the autopilot's own log {Path(copied[-1]).name}"
         summary["axes"] = summary["log_check"].get("axes", [])

@@ -17,7 +17,8 @@ from ..params.upload import AUTOSAVE_WINDOW_S
 from .authority import HOVER_THRUST, sih_params
 from .launch import SitlMissing, StackProcess, temp_cwd
 
-__all__ = ["Px4Sitl", "px4_root", "stack_params", "READY", "gcs_url"]
+__all__ = ["Px4Sitl", "px4_root", "stack_params", "stock_params", "READY", "gcs_url",
+           "SIH_QUAD"]
 
 READY = r"Ready for takeoff!"
 #: PX4's GCS link sends to this port (+ instance); listen with udpin.
@@ -55,6 +56,23 @@ def stack_params(af: Airframe) -> dict[str, float]:
     """
     return {**sih_params(af), "MPC_THR_HOVER": HOVER_THRUST, "COM_RC_IN_MODE": 4,
             "SDLOG_PROFILE": SDLOG_PROFILE}
+
+
+#: SIH's own quad (the ``SIH_*`` defaults of PX4 v1.17.0, ../shared/sitl/README.md):
+#: what a stock PX4 SITL flies.
+SIH_QUAD = {"SIH_IXX": 0.025, "SIH_IYY": 0.025, "SIH_IZZ": 0.03, "SIH_MASS": 1.0,
+            "SIH_T_MAX": 5.0, "SIH_Q_MAX": 0.1, "SIH_L_ROLL": 0.2, "SIH_L_PITCH": 0.2,
+            "SIH_T_TAU": 0.05, "SIH_KDW": 0.025}
+
+
+def stock_params(af: Airframe) -> dict[str, float]:
+    """What ``autopilot --stock`` sets on PX4 besides the export: the design's airframe
+    through SIH_* where SIH's own quad is not it (all of :func:`sih_params`, with its
+    SIH_KDW 0: the design's airframe has no angular drag), else nothing."""
+    want = sih_params(af)
+    same = all(abs(want[n] - v) <= 1e-6 * max(1.0, abs(v)) for n, v in SIH_QUAD.items()
+               if n in want)
+    return {} if same else want
 
 
 class Px4Sitl:
