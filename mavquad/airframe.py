@@ -61,6 +61,10 @@ class Airframe:
         scale of normalized torque (1.0 = this torque). The paper gives none; the defaults
         (0.05, 0.05, 0.02) are those of a micro quadrotor with Table I's inertias
         (Crazyflie-class, 6e-5 kg m^2), an assumption to replace with the vehicle's own.
+    angular_drag_nm_s : float
+        First-order angular damper, N m per rad/s: the torque ``-drag * omega`` on each
+        axis (PX4 SIH's ``SIH_KDW``; default 0, none). Only a stack design (``mavquad design
+        --stack px4``) models it.
     actuator_tau_s : float
         First-order lag of the torque actuators, s (0 = none). Default 0.02 s, a typical
         small-motor time constant (assumption; the paper neglects actuator dynamics).
@@ -86,6 +90,7 @@ class Airframe:
     max_torque_yaw_nm: float = 0.02
     actuator_tau_s: float = 0.02
     name: str = "airframe"
+    angular_drag_nm_s: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2", "mass_kg", "arm_m",
@@ -102,7 +107,7 @@ class Airframe:
                 raise AirframeError(f"airframe {f.name} must be finite, got {value!r}")
             if f.name in positive and value <= 0:
                 raise AirframeError(f"airframe {f.name} must be positive, got {value!r}")
-            if f.name in ("jr_kg_m2", "actuator_tau_s") and value < 0:
+            if f.name in ("jr_kg_m2", "actuator_tau_s", "angular_drag_nm_s") and value < 0:
                 raise AirframeError(f"airframe {f.name} must be >= 0, got {value!r}")
 
     @classmethod
@@ -148,9 +153,18 @@ class Airframe:
         """Torque authority (roll, pitch, yaw), N m."""
         return (self.max_torque_roll_nm, self.max_torque_pitch_nm, self.max_torque_yaw_nm)
 
+    def drag_1_s(self, axis: int) -> float:
+        """The angular damper over the axis' inertia, 1/s (0 roll, 1 pitch, 2 yaw)."""
+        inertia = (self.ixx_kg_m2, self.iyy_kg_m2, self.izz_kg_m2)[axis]
+        return self.angular_drag_nm_s / inertia
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain mapping of every field, for design documents."""
-        return asdict(self)
+        """Plain mapping of every field, for design documents (``angular_drag_nm_s`` only
+        where it is not 0, so documents of airframes without it stay as they were)."""
+        d = asdict(self)
+        if not self.angular_drag_nm_s:
+            del d["angular_drag_nm_s"]
+        return d
 
 
 def airframe_from_mapping(data: dict[str, Any], *, source: str = "airframe") -> Airframe:

@@ -156,6 +156,11 @@ class DesignSpec:
                                        f"{', '.join(self.structure.names)}")
             if not np.isfinite(value):
                 raise DesignInputError(f"fixed gain {name}={value} is not finite")
+        if self.airframe.angular_drag_nm_s and self.stack_loop is None:
+            raise DesignInputError(
+                f"airframe {self.airframe.name} has an angular damper "
+                f"({self.airframe.angular_drag_nm_s:g} N m s/rad), which only a stack loop "
+                "models: design with --stack px4, or set angular_drag_nm_s = 0")
         if self.stack_loop is not None and self.plant.is_ideal:
             raise DesignInputError("a stack loop design needs the flown plant (its actuator "
                                    "lag): not --plant ideal")

@@ -34,6 +34,8 @@ __all__ = ["StackDesign", "run_stack_design", "axis_gain_names", "stack_nominal_
            "stack_axis_poles", "stack_statement", "retune"]
 
 _GROW_CAP = 0.5
+#: Steps from the undamped loop to the vehicle's angular damper in a retune.
+_DRAG_STEPS = 8
 _BISECT_STEPS = 14
 _BACK_OFF = 0.9
 _BACK_OFF_TRIES = 66
@@ -49,6 +51,13 @@ class StackDesign:
     certificate: CertificateResult
     sampled: tuple[int, int, int, float, float, int]  # vertices, random, seed, shift, re, bad
     poles: NDArray[np.complex128]
+
+
+def _drag(spec: DesignSpec) -> tuple[float, float, float]:
+    """Each axis' angular damper over its nominal inertia, 1/s (the box's inertia spread
+    leaves it at the nominal value: 1 % of PX4 SIH's 1 1/s)."""
+    af = spec.airframe
+    return (af.drag_1_s(0), af.drag_1_s(1), af.drag_1_s(2))
 
 
 def axis_gain_names(spec: DesignSpec) -> list[tuple[str | None, str | None]]:
@@ -71,7 +80,7 @@ def stack_nominal_poles(spec: DesignSpec, gains: Mapping[str, float]
     rad/s, sorted by real part."""
     assert spec.stack_loop is not None
     ka, kr = _axis_gains(spec, gains)
-    p = stack_poles(spec.stack_loop.loops(), ka[None], kr[None], spec.b[None],
+    p = stack_poles(spec.stack_loop.loops(_drag(spec)), ka[None], kr[None], spec.b[None],
                     np.full((1, 3), spec.plant.lag_s), np.zeros((1, 2)),
                     spec.uncertainty.model)[0]
     p = p[np.isfinite(p)]
@@ -85,8 +94,8 @@ def stack_axis_poles(spec: DesignSpec, gains: Mapping[str, float], axis: int
     assert spec.stack_loop is not None
     ka, kr = _axis_gains(spec, gains)
     b = float(spec.b[axis])
-    return loop_poles(spec.stack_loop.axis_loop(axis), b * ka[axis], b * kr[axis],
-                      spec.plant.lag_s)
+    loop = spec.stack_loop.axis_loop(axis, drag_1_s=spec.airframe.drag_1_s(axis))
+    return loop_poles(loop, b * ka[axis], b * kr[axis], spec.plant.lag_s)
 
 
 def _members(spec: DesignSpec, box: Mapping[str, tuple[float, float]], samples: int,
@@ -131,7 +140,7 @@ def _worst(spec: DesignSpec, box: Mapping[str, tuple[float, float]], samples: in
     assert spec.stack_loop is not None
     rng = np.random.default_rng(seed)
     ka, kr, b, lag, q = _members(spec, box, 0, rng)
-    groups = [(c.loops(), (ka, kr, b, lag, q)) for c in spec.stack_loop.corners()]
+    groups = [(c.loops(_drag(spec)), (ka, kr, b, lag, q)) for c in spec.stack_loop.corners()]
     n_vert = ka.shape[0] * len(groups)
     if samples:
         drawn = spec.stack_loop.cutoff_tolerance_rel > 0
@@ -142,7 +151,7 @@ def _worst(spec: DesignSpec, box: Mapping[str, tuple[float, float]], samples: in
                 rows = _members(spec, box, part.size, rng)
                 nv = rows[0].shape[0] - part.size
                 ka_s, kr_s, b_s, lag_s, q_s = (r[nv:] for r in rows)
-                groups.append((loop.loops(), (ka_s, kr_s, b_s, lag_s, q_s)))
+                groups.append((loop.loops(_drag(spec)), (ka_s, kr_s, b_s, lag_s, q_s)))
     shift, re, bad = 0.0, -np.inf, 0
     for loops, (ka, kr, b, lag, q) in groups:
         for idx in np.array_split(np.arange(ka.shape[0]), max(1, ka.shape[0] // chunk)):
@@ -179,7 +188,7 @@ def _certify(spec: DesignSpec, gains: Mapping[str, float],
     ka, kr = _axis_gains(spec, gains)
     results: list[CertificateResult] = []
     for corner in spec.stack_loop.corners():
-        res = certify_stack_box(corner.loops(), kab, krb,
+        res = certify_stack_box(corner.loops(_drag(spec)), kab, krb,
                                 spec.physical.b_bounds(spec.airframe, spec.convention),
                                 np.tile([lag_lo, lag_hi], (3, 1)),
                                 np.asarray(spec.uncertainty.q_bounds, dtype=float),
@@ -218,9 +227,12 @@ def retune(spec: DesignSpec, ret: Retention) -> dict[str, float]:
         if an is None or rn is None or an in spec.fixed or rn in spec.fixed:
             raise InfeasibleDesign(f"{AXES[i]} axis: retaining a pole in the stack loop needs "
                                    "both of its gains free")
-        loop = spec.stack_loop.axis_loop(i)
-        gains[an], gains[rn] = retune_axis(loop, spec.plant.lag_s, float(spec.b[i]),
-                                           gains[an], gains[rn], plan.retained)
+        drag = spec.airframe.drag_1_s(i)
+        # the equivalent has no damper: reach the damped loop through damped ones in steps
+        for frac in (np.linspace(0.0, 1.0, _DRAG_STEPS + 1) if drag else [0.0]):
+            loop = spec.stack_loop.axis_loop(i, drag_1_s=frac * drag)
+            gains[an], gains[rn] = retune_axis(loop, spec.plant.lag_s, float(spec.b[i]),
+                                               gains[an], gains[rn], plan.retained)
     if spec.limits is not None:
         for i, (an, rn) in enumerate(names):
             why = spec.limits.violation(i, gains[an] if an else 0.0, gains[rn] if rn else 0.0,
@@ -247,7 +259,7 @@ def _fastest_if_needed(spec: DesignSpec, axis: int, gains: dict[str, float],
     if p.real.max() < spec.band[1] or an is None or rn is None or an in spec.fixed \
             or rn in spec.fixed:
         return
-    loop = spec.stack_loop.axis_loop(axis)
+    loop = spec.stack_loop.axis_loop(axis, drag_1_s=spec.airframe.drag_1_s(axis))
     ka, kr, best = fastest_axis(loop, spec.plant.lag_s, float(spec.b[axis]), gains[an],
                                 gains[rn])
     if best >= spec.gamma:
@@ -319,10 +331,12 @@ def stack_statement(spec: DesignSpec) -> str:
     lo, hi = spec.physical.lag_range(spec.plant)
     q = max(abs(v) for pair in spec.uncertainty.q_bounds for v in pair)
     lag = f"{lo * 1e3:g} ms" if lo == hi else f"[{lo * 1e3:g}, {hi * 1e3:g}] ms"
+    drag = spec.airframe.angular_drag_nm_s
+    damper = f", angular damper {drag:g} N m s/rad" if drag else ""
     tol = spec.stack_loop.cutoff_tolerance_rel
     cut = (f"; certified with each filter cutoff at both ends of its +-{tol:.0%} (every "
            "combination), judged between them on the sampled check's members" if tol else "")
     return (f"retained poles within {spec.radius:g} and residues left of {spec.gamma:g} rad/s "
             f"in the {spec.stack_loop.describe()}, for every gain in the box and every "
             f"vehicle with inertia within +-{spec.physical.inertia_rel:.1%}, actuator lag in "
-            f"{lag}, |q| <= {q:g} 1/s{cut}")
+            f"{lag}, |q| <= {q:g} 1/s{damper}{cut}")

@@ -109,7 +109,11 @@ class AxisLoop:
         rate the rate loop measures (the loop order).
     motor : {"zoh", "euler"}
         The actuator lag exactly under a zero-order hold, or as PX4's SIH steps it at the
-        loop rate: ``a += T / tau (c - a)``, ``omega += T a``, ``theta += T omega_old``.
+        loop rate: ``a += T / tau (c - a)``, ``omega += T (a - drag omega)``, ``theta += T
+        omega_old``.
+    drag_1_s : float
+        Angular damper over the inertia, 1/s: ``omega' = a - drag omega`` (PX4 SIH's
+        ``SIH_KDW / I``, ``sih.cpp``'s ``_Ma_B``); "euler" only.
     """
 
     rate_hz: float
@@ -121,12 +125,13 @@ class AxisLoop:
     integrate_first: bool = False
     angle_delay_steps: int = 0
     motor: MotorModel = "zoh"
+    drag_1_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise DesignInputError(f"loop rate must be positive, got {self.rate_hz}")
         for name in ("gyro_lp_hz", "target_lp_hz", "error_lp_hz", "output_lp_hz",
-                     "i_over_p_1_s"):
+                     "i_over_p_1_s", "drag_1_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise DesignInputError(f"{name} must be finite and >= 0, got {v}")
@@ -140,6 +145,9 @@ class AxisLoop:
                                    f"{self.angle_delay_steps!r}")
         if self.motor not in ("zoh", "euler"):
             raise DesignInputError(f"motor must be 'zoh' or 'euler', got {self.motor!r}")
+        if self.drag_1_s and self.motor != "euler":
+            raise DesignInputError("an angular damper is modelled with the Euler-stepped "
+                                   "motor (PX4 SIH's) only")
 
     @property
     def period_s(self) -> float:
@@ -236,7 +244,7 @@ def loop_matrix(loop: AxisLoop, g_angle_1_s2: float, g_rate_1_s: float, lag_s: f
         k = t / lag_s
         a_next = (1 - k) * unit("a") + k * c
         f[ix["a"]] = a_next
-        f[ix["omega"]] = omega + t * a_next
+        f[ix["omega"]] = (1 - t * loop.drag_1_s) * omega + t * a_next
         f[ix["theta"]] = theta + t * omega
     return f
 

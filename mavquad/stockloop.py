@@ -103,9 +103,10 @@ class StackLoop:
                 raise DesignInputError(f"{self.stack} loop setting {name} must be a finite "
                                        f"number >= 0, got {value!r}")
 
-    def axis_loop(self, axis: int, i_over_p_1_s: float = 0.0) -> AxisLoop:
+    def axis_loop(self, axis: int, i_over_p_1_s: float = 0.0, drag_1_s: float = 0.0
+                  ) -> AxisLoop:
         """The loop of ``axis`` (0 roll, 1 pitch, 2 yaw) with the rate integral I / P
-        (1/s) given.
+        (1/s) and the vehicle's angular damper over its inertia (1/s) given.
 
         >>> stack_loop("px4").axis_loop(2).output_lp_hz
         2.0
@@ -113,11 +114,15 @@ class StackLoop:
         s = self.settings
         return AxisLoop(self.rate_hz, gyro_lp_hz=float(s.get("IMU_GYRO_CUTOFF", 0.0)),
                         output_lp_hz=float(s.get("MC_YAW_TQ_CUTOFF", 0.0)) if axis == 2
-                        else 0.0, i_over_p_1_s=i_over_p_1_s, motor=self.motor)
+                        else 0.0, i_over_p_1_s=i_over_p_1_s, motor=self.motor,
+                        drag_1_s=drag_1_s)
 
-    def loops(self) -> tuple[AxisLoop, AxisLoop, AxisLoop]:
-        """The three axes' loops without a rate integral (a design's export sets I = 0)."""
-        return self.axis_loop(0), self.axis_loop(1), self.axis_loop(2)
+    def loops(self, drag_1_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+              ) -> tuple[AxisLoop, AxisLoop, AxisLoop]:
+        """The three axes' loops without a rate integral (a design's export sets I = 0),
+        with each axis' angular damper over its inertia (1/s)."""
+        return (self.axis_loop(0, drag_1_s=drag_1_s[0]), self.axis_loop(1, drag_1_s=drag_1_s[1]),
+                self.axis_loop(2, drag_1_s=drag_1_s[2]))
 
     def cutoffs(self) -> tuple[str, ...]:
         """The settings that are filter cutoffs and are on (non-zero)."""

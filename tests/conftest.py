@@ -75,9 +75,10 @@ def default_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.Temp
 @pytest.fixture(scope="session")
 def flown_design(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
                  paper_airframe: Airframe) -> DesignResult:
-    """`mavquad design --stack px4` (20k sampled members): the flown plant with the defaults,
-    gains kept within PX4's documented ranges, so that its exported parameters pass the
-    upload's range guard (the tests upload it to PX4-flavoured vehicles and fly it)."""
+    """`mavquad design --stack px4 --loop lumped` (20k sampled members): the flown plant
+    with the defaults, gains kept within PX4's documented ranges, so that its exported
+    parameters pass the upload's range guard (the tests upload it to PX4-flavoured
+    vehicles and fly it; a design for PX4's own loop would be refused there)."""
     from mavquad.design import default_spec
     from mavquad.stacks import STACK_LIMITS
 

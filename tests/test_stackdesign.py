@@ -160,3 +160,33 @@ def test_bad_stack_options_are_one_line_errors(args, needle, tmp_path):
     assert needle in r.stderr
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "d.json").exists()
+
+
+def test_stock_px4_sets_no_sih_parameter_for_sih_s_own_quad():
+    from mavquad.airframe import load_airframe
+    from sitl_bridge.stacks.authority import sih_params
+    from sitl_bridge.stacks.px4 import stock_params
+
+    assert stock_params(load_airframe("px4-sih-quad")) == {}
+    table_1 = stock_params(Airframe.paper())
+    assert table_1 == sih_params(Airframe.paper())
+    assert table_1["SIH_KDW"] == 0.0
+    assert table_1["SIH_T_TAU"] == 0.02
+
+
+def test_ulog_parameters_are_those_in_force_at_arming():
+    """An upload after boot (no restart) is in the log as changes: those before the first
+    arming count, later ones do not."""
+    from types import SimpleNamespace
+
+    from sitl_bridge.logs.ulog import _flown_parameters
+
+    armed = SimpleNamespace(name="actuator_armed",
+                            data={"timestamp": np.array([10, 20, 30]),
+                                  "armed": np.array([0, 1, 1])})
+    ulog = SimpleNamespace(initial_parameters={"MC_ROLL_P": 4.0, "MC_PITCH_P": 4.0},
+                           data_list=[armed],
+                           changed_parameters=[(5, "MC_ROLL_P", 4.8), (25, "MC_PITCH_P", 9.0)])
+    assert _flown_parameters(ulog) == {"MC_ROLL_P": 4.8, "MC_PITCH_P": 4.0}
+    ulog.data_list = []  # never armed: every change
+    assert _flown_parameters(ulog) == {"MC_ROLL_P": 4.8, "MC_PITCH_P": 9.0}

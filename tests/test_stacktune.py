@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavquad.airframe import load_airframe, shipped_airframes
+from mavquad.airframe import Airframe, load_airframe, shipped_airframes
 from mavquad.errors import DesignInputError, InfeasibleDesign
 from mavquad.stackloop import AxisLoop, loop_poles
 from mavquad.stacktune import fastest_axis, nearest_pole, retune_axis
@@ -101,3 +101,27 @@ def test_the_sih_quad_ships_with_its_simulator_defaults():
     # PX4's quad-X allocation: 2 sqrt(2) L T_MAX per unit roll, 4 Q_MAX per unit yaw
     assert af.max_torque_roll_nm == pytest.approx(2 * np.sqrt(2) * 0.2 * 5.0)
     assert af.max_torque_yaw_nm == pytest.approx(4 * 0.1)
+
+
+def test_the_sih_damper_enters_the_euler_rate_update_only():
+    from mavquad.stackloop import loop_matrix
+
+    f = loop_matrix(AxisLoop(250.0, motor="euler", drag_1_s=1.0), 1.0, 2.0, 0.05)
+    f0 = loop_matrix(AxisLoop(250.0, motor="euler"), 1.0, 2.0, 0.05)
+    diff = f - f0
+    assert diff[1, 1] == pytest.approx(-1.0 / 250.0)  # omega += T (a - drag omega)
+    diff[1, 1] = 0.0
+    assert not diff.any()
+    with pytest.raises(DesignInputError, match="Euler"):
+        AxisLoop(250.0, motor="zoh", drag_1_s=1.0)
+
+
+def test_a_lumped_design_refuses_an_airframe_with_a_damper():
+    from mavquad.design import default_spec
+
+    with pytest.raises(DesignInputError, match="angular damper"):
+        default_spec(load_airframe("px4-sih-quad"))
+    spec = default_spec(load_airframe("px4-sih-quad"), stack_loop=stack_loop("px4"))
+    assert spec.airframe.drag_1_s(0) == pytest.approx(0.025 / 0.025)
+    # an airframe without one keeps its document as it was (no new key)
+    assert "angular_drag_nm_s" not in Airframe.paper().to_dict()

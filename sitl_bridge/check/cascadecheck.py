@@ -89,6 +89,7 @@ class CascadeAxis:
             "stack_model": {"gyro_lp_hz": self.model.gyro_lp_hz,
                             "target_lp_hz": self.model.target_lp_hz,
                             "output_lp_hz": self.model.output_lp_hz,
+                            "drag_1_s": self.model.drag_1_s,
                             "i_over_p_1_s": round(self.model.i_over_p_1_s, 6)},
             "decisions": [d.to_json() for d in self.verdict.poles]}
         if self.fit is not None:

@@ -138,6 +138,7 @@ def cascade_matrices(g_angle: float, g_rate: float, tau_s: float, model: LoopMod
         c_r = 0.0
     a_m[ix["theta"], ix["omega"]] = 1.0
     a_m[ix["omega"], ix["a"]] = 1.0
+    a_m[ix["omega"], ix["omega"]] = -model.drag_1_s
     a_m[ix["a"]] = c_row / tau_s
     a_m[ix["a"], ix["a"]] -= 1.0 / tau_s
     b_v[ix["a"]] += c_r / tau_s

@@ -22,9 +22,11 @@ __all__ = ["FILTER_PARAMS", "SIH_RATE_HZ", "loop_models", "stack_loops"]
 SIH_RATE_HZ = LOOP_RATE_HZ["px4"]
 
 
-#: Filter parameters each stack's rate loop runs with, read from the vehicle after the
-#: upload: PX4's gyro low-pass, ArduPilot's gyro low-pass and per-axis rate-target filters.
-FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF", "MC_YAW_TQ_CUTOFF"),
+#: Loop parameters read from the vehicle after the upload: the filters each stack's rate
+#: loop runs with (PX4's gyro and yaw-torque low-passes, ArduPilot's gyro low-pass and
+#: per-axis rate-target filters) and, on PX4, SIH's physics, which its loop model needs.
+FILTER_PARAMS = {"px4": ("IMU_GYRO_CUTOFF", "MC_YAW_TQ_CUTOFF", "SIH_T_TAU", "SIH_KDW",
+                         "SIH_IXX", "SIH_IYY", "SIH_IZZ"),
                  "ardupilot": ("INS_GYRO_FILTER", "ATC_RAT_RLL_FLTT", "ATC_RAT_PIT_FLTT",
                                "ATC_RAT_YAW_FLTT")}
 
@@ -48,8 +50,17 @@ def loop_models(stack: Flavor, values: Mapping[str, float]) -> dict[int, LoopMod
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
         out_hz = _yaw_output_hz(values) if stack == "px4" and axis == 2 else 0.0
-        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0, output_lp_hz=out_hz)
+        out[axis] = LoopModel(i_over_p_1_s=i / p if p > 0 else 0.0, output_lp_hz=out_hz,
+                              drag_1_s=_sih_drag(values, axis) if stack == "px4" else 0.0)
     return out
+
+
+def _sih_drag(values: Mapping[str, float], axis: int) -> float:
+    """PX4 SIH's angular damper over the axis' inertia (SIH_KDW / SIH_I**), 1/s; 0 where
+    the parameters are absent (a vehicle that is not SIH)."""
+    kdw = float(values.get("SIH_KDW", 0.0))
+    inertia = float(values.get(("SIH_IXX", "SIH_IYY", "SIH_IZZ")[axis], 0.0))
+    return kdw / inertia if kdw > 0 and inertia > 0 else 0.0
 
 
 def _yaw_output_hz(values: Mapping[str, float]) -> float:
@@ -93,5 +104,6 @@ def stack_loops(stack: Flavor, values: Mapping[str, float]
     out = {}
     for axis, (_angle, prefix) in enumerate(AXIS_NAMES[stack]):
         p, i = values.get(prefix + "P", 0.0), values.get(prefix + "I", 0.0)
-        out[axis] = (loop.axis_loop(axis, i / p if p > 0 else 0.0), lag)
+        out[axis] = (loop.axis_loop(axis, i / p if p > 0 else 0.0, _sih_drag(values, axis)),
+                     lag)
     return out

@@ -111,7 +111,9 @@ class LoopModel:
     ``gyro_lp_hz``: two-pole Butterworth low-pass on the measured rate the rate loop uses
     (PX4 IMU_GYRO_CUTOFF, ArduPilot INS_GYRO_FILTER); ``target_lp_hz``: one-pole low-pass on
     the rate target the angle loop hands the rate loop (ArduPilot ATC_RAT_*_FLTT);
-    ``output_lp_hz``: one-pole low-pass on the command (PX4 MC_YAW_TQ_CUTOFF on yaw).
+    ``output_lp_hz``: one-pole low-pass on the command (PX4 MC_YAW_TQ_CUTOFF on yaw);
+    ``drag_1_s``: the vehicle's angular damper over its inertia (PX4 SIH's SIH_KDW / I),
+    ``omega' = a - drag omega``.
     """
 
     gyro_lp_hz: float = 0.0
@@ -119,6 +121,7 @@ class LoopModel:
     #: rate-loop integral over proportional gain, 1/s (ArduPilot ATC_RAT_*_I / _P)
     i_over_p_1_s: float = 0.0
     output_lp_hz: float = 0.0
+    drag_1_s: float = 0.0
 
 
 def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
@@ -140,7 +143,7 @@ def loop_polynomials(k_angle: float, k_rate: float, b: float, tau_s: float,
         nt, dt = np.array([wt]), np.array([1.0, wt])
     else:
         nt, dt = np.array([1.0]), np.array([1.0])
-    plant = np.polymul([1.0, 0.0, 0.0], [tau_s, 1.0] if tau_s > 0 else [1.0])
+    plant = np.polymul([1.0, model.drag_1_s, 0.0], [tau_s, 1.0] if tau_s > 0 else [1.0])
     gain = b
     if model.output_lp_hz > 0:  # the command through wo / (s + wo)
         wo = 2 * np.pi * model.output_lp_hz

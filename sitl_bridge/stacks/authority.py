@@ -87,10 +87,10 @@ def ardupilot_authority(af: Airframe) -> Authority:
 
 
 def sih_params(af: Airframe) -> dict[str, float]:
-    """PX4 SIH parameters that fly ``af``: inertia, mass, thrust, levers, motor lag, no
-    angular drag (the default SIH_KDW 0.025 acts like a pole near -408 1/s on the paper's
-    6e-5 kg m^2 and swamps the controller)."""
+    """PX4 SIH parameters that fly ``af``: inertia, mass, thrust, levers, motor lag, and
+    its angular damper (SIH_KDW; 0 for an airframe without one: the default 0.025 acts
+    like a pole near -408 1/s on the paper's 6e-5 kg m^2 and swamps the controller)."""
     a = px4_authority(af)
     return {"SIH_IXX": af.ixx_kg_m2, "SIH_IYY": af.iyy_kg_m2, "SIH_IZZ": af.izz_kg_m2,
             "SIH_MASS": af.mass_kg, "SIH_T_MAX": a.thrust_max_per_motor_n,
-            **a.constants, "SIH_T_TAU": af.actuator_tau_s, "SIH_KDW": 0.0}
+            **a.constants, "SIH_T_TAU": af.actuator_tau_s, "SIH_KDW": af.angular_drag_nm_s}

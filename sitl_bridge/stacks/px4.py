@@ -65,13 +65,23 @@ SIH_QUAD = {"SIH_IXX": 0.025, "SIH_IYY": 0.025, "SIH_IZZ": 0.03, "SIH_MASS": 1.0
             "SIH_T_TAU": 0.05, "SIH_KDW": 0.025}
 
 
+def _sih_physics(p: dict[str, float]) -> tuple[float, ...]:
+    """What SIH's parameters make of the vehicle: inertia, mass, lag, damper and the torque
+    per unit command (roll, pitch: 2 sqrt(2) L T_MAX; yaw: 4 Q_MAX)."""
+    r2 = 2.0 * 2.0 ** 0.5
+    return (p["SIH_IXX"], p["SIH_IYY"], p["SIH_IZZ"], p["SIH_MASS"], p["SIH_T_TAU"],
+            p["SIH_KDW"], r2 * p["SIH_L_ROLL"] * p["SIH_T_MAX"],
+            r2 * p["SIH_L_PITCH"] * p["SIH_T_MAX"], 4.0 * p["SIH_Q_MAX"])
+
+
 def stock_params(af: Airframe) -> dict[str, float]:
-    """What ``autopilot --stock`` sets on PX4 besides the export: the design's airframe
-    through SIH_* where SIH's own quad is not it (all of :func:`sih_params`, with its
-    SIH_KDW 0: the design's airframe has no angular drag), else nothing."""
+    """What ``autopilot --stock`` sets on PX4 besides the export: nothing where SIH's own
+    quad is the design's airframe (the same inertia, mass, lag, damper and torque per unit
+    command: ``px4-sih-quad``), else the design's airframe through SIH_*
+    (:func:`sih_params`)."""
     want = sih_params(af)
-    same = all(abs(want[n] - v) <= 1e-6 * max(1.0, abs(v)) for n, v in SIH_QUAD.items()
-               if n in want)
+    same = all(abs(a - b) <= 1e-6 * max(1.0, abs(b))
+               for a, b in zip(_sih_physics(want), _sih_physics(SIH_QUAD), strict=True))
     return {} if same else want
 
 
