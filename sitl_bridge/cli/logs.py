@@ -43,6 +43,29 @@ def _cmd_log(args: argparse.Namespace) -> int:
     return int(args.log_func(args))
 
 
+def _log_loop(args: argparse.Namespace) -> int:
+    """``log loop FILE``: each element of the stack's loop against its own log; exit 0 when
+    every checkable element is explained, 1 when one is not, 3 when none could be checked."""
+    from dataclasses import asdict
+
+    from ..logs.loopcheck import EXPLAINED, NOT_EXPLAINED, check_loop_elements
+
+    checks = check_loop_elements(args.file)
+    if args.json:
+        print(json.dumps([asdict(c) for c in checks], indent=2))
+    else:
+        print(f"{'stack':<10}{'element':<22}{'axis':<7}{'residual':>10}{'fitted':>12}"
+              f"{'logged':>12}  verdict")
+        for c in checks:
+            print(f"{c.stack:<10}{c.element:<22}{c.axis:<7}{c.residual_rel:>10.2g}"
+                  f"{c.fitted:>12.6g}{c.logged:>12.6g}  {c.verdict}"
+                  + (f" ({c.note})" if c.verdict != EXPLAINED and c.note else ""))
+    kinds = {c.verdict for c in checks}
+    if NOT_EXPLAINED in kinds:
+        return 1
+    return EXIT_OK if EXPLAINED in kinds else EXIT_INCONCLUSIVE
+
+
 def _log_info(args: argparse.Namespace) -> int:
     from ..check.poles import LogError
     from ..logs.convert import load_flight_log
@@ -119,6 +142,12 @@ def add_parsers(sub: Any) -> None:
     li = lsub.add_parser("info", help="duration, channels, design, clean close")
     li.add_argument("file")
     li.set_defaults(func=_cmd_log, log_func=_log_info)
+    ll = lsub.add_parser("loop", help="check each element of the stack's attitude loop "
+                         "(filters, rate PID, angle P, loop order) against its own log")
+    ll.add_argument("file", help="a PX4 ULog with the high-rate topics or an ArduPilot "
+                    "DataFlash log with ATTITUDE_FAST and PID")
+    ll.add_argument("--json", action="store_true")
+    ll.set_defaults(func=_cmd_log, log_func=_log_loop)
     lim = lsub.add_parser("import", help="convert a PX4 .ulg, ArduPilot .bin or MAVLink "
                           ".tlog to MCAP (format by content)")
     lim.add_argument("file")

@@ -203,9 +203,11 @@ def run_autopilot(stack: Flavor, design: LoadedDesign, out: Path, *, sitl: str |
                                "range_issues": [str(i) for i in issues]}
     flown = False
     try:
+        # a mistuned rate P or a --param is flown on purpose: the design's guard would
+        # refuse exactly that
         data = _upload_and_fly(sp, stack, design, pf, extra, model_values, params_path,
                                out, where, rate_p_scale, summary, stop, say,
-                               link_options)
+                               link_options, force=rate_p_scale != 1.0 or bool(overrides))
         flown = True
     finally:
         sp.stop()
@@ -242,9 +244,10 @@ def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFi
                     extra: dict[str, float], model_values: dict[str, float], params_path: Path,
                     out: Path, where: str, rate_p_scale: float, summary: dict[str, Any],
                     stop: Callable[[], bool], say: Callable[[str], None],
-                    link_options: dict[str, Any] | None = None) -> Any:
-    """Start the stack, upload, (PX4) restart once saved, read every value back, fly the check
-    manoeuvre recorded; returns the flight data. ``summary`` and ``model_values`` grow."""
+                    link_options: dict[str, Any] | None = None, force: bool = False) -> Any:
+    """Start the stack, upload (``force``: past the design's guard), (PX4) restart once
+    saved, read every value back, fly the check manoeuvre recorded; returns the flight data.
+    ``summary`` and ``model_values`` grow."""
     link: Link | None = None
     t0 = time.monotonic()
     try:
@@ -261,7 +264,7 @@ def _upload_and_fly(sp: _Stack, stack: Flavor, design: LoadedDesign, pf: ParamFi
                              f"--stack {info.flavor}")
         set_params(link, info, extra, say)
         upload_started = time.time()
-        rep = upload(link, pf, design=design, force=rate_p_scale != 1.0,
+        rep = upload(link, pf, design=design, force=force,
                      allow_out_of_range=True,
                      rollback_path=out / f"rollback{params_path.suffix}",
                      progress=lambda m: say("upload: " + m))
