@@ -163,3 +163,31 @@ def test_px4_sih_predictions_come_from_the_stack_loop() -> None:
     assert np.min(np.abs(ident - (-2.019 + 1.992j))) < 0.02
     _, ap = _check(REFERENCE[1], DESIGN)
     assert ap["axes"][0]["prediction_model"].startswith("the lumped cascade")
+
+
+#: PX4 v1.17.0 SIH flown stock (`sitl-bridge autopilot --stack px4 --stock --design
+#: logs/design-px4-stock.json`, 2026-12-24 17:20 UTC: PX4's own parameters and logging
+#: profile, only the export uploaded, the 2 Hz yaw torque filter and 40 Hz gyro filter on),
+#: cut to its four yaw doublets by logs/trim_real_logs.py (98.5-129.5 s).
+STOCK = LOGS / "px4-sih-stock.ulg"
+STOCK_DESIGN = LOGS / "design-px4-stock.json"
+
+
+def test_stock_px4_keeps_the_stack_design_s_promise_within_a_fifth_of_the_radius() -> None:
+    assert STOCK.stat().st_size < 800_000
+    rc, doc = _check(STOCK, STOCK_DESIGN)
+    assert (rc, doc["verdict"]) == (0, "PASS"), doc["reasons"]
+    assert doc["param_differences"] == []
+    (yaw,) = doc["axes"]
+    assert (yaw["axis"], yaw["model_validity"], yaw["promise"]) == ("yaw", "explained", "kept")
+    retained = [d for d in yaw["decisions"] if d["kind"] == "retained"]
+    assert len(retained) == 2
+    for d in retained:  # r / 5: the stack loop's model is what the design was made for
+        assert abs(complex(*d["identified"]) - complex(-2.0, np.sign(d["identified"][1]) * 2)
+                   ) < 0.02
+
+
+def test_stock_px4_fails_a_design_whose_poles_lie_elsewhere() -> None:
+    rc, doc = _check(STOCK, MOVED)
+    assert (rc, doc["verdict"]) == (1, "FAIL"), doc["reasons"]
+    assert doc["axes"][0]["promise"] == "missed"
