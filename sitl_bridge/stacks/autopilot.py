@@ -344,12 +344,14 @@ def _decide(stack: Flavor, design: LoadedDesign, data: Any, pf: ParamFile,
     summary["axes_mavlink"] = [c.as_dict() for c in checks]
     summary["verdict_mavlink"] = overall(checks)
     own = _check_own_log(Path(copied[-1]), design, say, overrides) if copied else None
-    if own is not None and own.precheck.reasons and summary["verdict_mavlink"] != "INCONCLUSIVE":
-        # the log cannot decide (logged too slowly, too short): the record can
+    if own is not None and str(own.verdict) == "INCONCLUSIVE" \
+            and summary["verdict_mavlink"] != "INCONCLUSIVE":
+        # the log cannot decide (logged too slowly, too short; PX4's stock profile logs the
+        # rates at 100 Hz, the record has them at 200 Hz): the record can
+        why = (own.precheck.reasons or own.reasons or ["undecided"])[0]
         summary["log_check"] = own.to_json()
         summary["verdict_source"] = ("the MAVLink record (the autopilot's own log "
-                                     f"{Path(copied[-1]).name} cannot decide: "
-                                     f"{own.precheck.reasons[0]})")
+                                     f"{Path(copied[-1]).name} is INCONCLUSIVE: {why})")
         summary["axes"] = summary["axes_mavlink"]
         verdict = str(summary["verdict_mavlink"])
     elif own is not None:
