@@ -445,9 +445,9 @@ def _pole_list(poles: Any) -> list[list[float]]:
 
 
 def certified_statement_of(spec: DesignSpec) -> str:
+    """One line saying what a design of ``spec`` certifies, in physical units."""
     if spec.stack_loop is not None:
         return stack_statement(spec)
-    """One line saying what a design of ``spec`` certifies, in physical units."""
     q_bound = float(np.max(np.abs(_q_array(spec.uncertainty))))
     if spec.plant.is_ideal:
         return (f"retained poles within {spec.radius:g} and residues left of {spec.gamma:g} "

@@ -152,7 +152,8 @@ def test_airframe_messages() -> None:
     with pytest.raises(AirframeError, match=r"^unknown b convention 'x'; use "
                                             r"'arm_over_inertia' or 'unit_arm'$"):
         ODD.b("x")  # type: ignore[arg-type]
-    known = ("actuator_tau_s, arm_m, ixx_kg_m2, iyy_kg_m2, izz_kg_m2, jr_kg_m2, mass_kg, "
+    known = ("actuator_tau_s, angular_drag_nm_s, arm_m, ixx_kg_m2, iyy_kg_m2, izz_kg_m2, "
+             "jr_kg_m2, mass_kg, "
              "max_torque_pitch_nm, max_torque_roll_nm, max_torque_yaw_nm, name, omega_r_rad_s")
     with pytest.raises(AirframeError, match=rf"^src: unknown airframe key 'zz'; known keys: "
                                             rf"{known}$"):

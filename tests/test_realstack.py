@@ -262,3 +262,67 @@ def test_readme_fleet_example_rolls_a_real_px4_back(px4: object, design_json: Pa
     assert lines[2].startswith("c: upload failed and the old values were restored"), lines
     assert lines[3:5] == ["a: rolled back", "b: rolled back"]
     assert lines[-3:] == [f"{v}: MC_YAW_WEIGHT = 0.4, MC_ROLLRATE_P = 0.15" for v in "abc"]
+
+
+#: The stock vehicle (#27): PX4's own parameters and logging, only the export uploaded.
+STOCK_DESIGN = DESIGN.parent / "design-px4-stock.json"
+SIH_DESIGN = DESIGN.parent / "design-px4-sih-quad.json"
+STOCK_FLIGHTS = {
+    "stack design": (STOCK_DESIGN, []),
+    "stack design, rate P halved": (STOCK_DESIGN, ["--rate-p-scale", "0.5"]),
+    "lumped design, stock yaw filter": (DESIGN, ["--param", "MC_YAW_TQ_CUTOFF=2"]),
+    "SIH's own quad": (SIH_DESIGN, []),
+}
+
+
+@pytest.fixture(scope="module")
+def stock_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
+    """Each stock flight, flown once on first use."""
+
+    class Flown(dict):  # type: ignore[type-arg]
+        def __missing__(self, name: str) -> dict[str, object]:
+            _sitl()
+            design, extra = STOCK_FLIGHTS[name]
+            out = tmp_path_factory.mktemp("stock")
+            run = bridge("autopilot", "--stack", "px4", "--stock", "--design", str(design),
+                         "--out", str(out), *extra, timeout=1500)
+            path = out / "summary.json"
+            assert path.is_file(), run.stdout + run.stderr
+            summary = json.loads(path.read_text())
+            summary["returncode"] = run.returncode
+            summary["stdout"] = run.stdout + run.stderr
+            self[name] = summary
+            return summary
+
+    return Flown()
+
+
+@pytest.mark.realstack
+@pytest.mark.parametrize("name", ["stack design", "SIH's own quad"])
+def test_stock_px4_keeps_the_stack_design_s_promise_within_a_fifth_of_the_radius(
+        stock_flights: dict[str, dict[str, object]], name: str) -> None:
+    s = stock_flights[name]
+    assert (s["verdict"], s["returncode"]) == ("PASS", 0), s["stdout"]
+    assert s["configuration"] == "stock"
+    if name == "SIH's own quad":  # nothing but the export: SIH flies its own quad
+        assert "set 0 parameters" in s["stdout"]
+    design = json.loads(STOCK_FLIGHTS[name][0].read_text())
+    desired = [complex(*p) for p in design["desired_poles"]]
+    for axis in s["axes"]:  # type: ignore[attr-defined]
+        assert axis["model_validity"] == "explained", axis["reasons"]
+        for d in axis["decisions"]:
+            if d["kind"] == "retained":
+                z = complex(*d["identified"])
+                assert min(abs(z - p) for p in desired) < 0.02, (axis["axis"], z)
+
+
+@pytest.mark.realstack
+@pytest.mark.parametrize("name", ["stack design, rate P halved",
+                                  "lumped design, stock yaw filter"])
+def test_stock_px4_fails_a_mistuned_vehicle_and_a_design_that_ignores_its_filters(
+        stock_flights: dict[str, dict[str, object]], name: str) -> None:
+    s = stock_flights[name]
+    assert (s["verdict"], s["returncode"]) == ("FAIL", 1), s["stdout"]
+    yaw = s["axes"][2]  # type: ignore[index]
+    assert yaw["promise"] == "missed"
+    assert yaw["model_validity"] == "explained"

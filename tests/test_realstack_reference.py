@@ -169,7 +169,7 @@ def test_px4_sih_predictions_come_from_the_stack_loop() -> None:
 #: logs/design-px4-stock.json`, 2026-12-24 17:20 UTC: PX4's own parameters and logging
 #: profile, only the export uploaded, the 2 Hz yaw torque filter and 40 Hz gyro filter on),
 #: cut to its four yaw doublets by logs/trim_real_logs.py (98.5-129.5 s).
-STOCK = LOGS / "px4-sih-stock.ulg"
+STOCK = LOGS / "stock" / "px4-sih-stock.ulg"
 STOCK_DESIGN = LOGS / "design-px4-stock.json"
 
 
