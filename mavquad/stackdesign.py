@@ -284,9 +284,11 @@ def run_stack_design(spec: DesignSpec, ret: Retention, *, samples: int, seed: in
     lo_w, hi_w = 0.0, _GROW_CAP
     if not _judged_ok(spec, gains, {}):
         raise InfeasibleDesign("the retuned gains retain the poles in the stack loop, but a "
-                               "corner of the physical set (inertia, lag) with q moves a "
-                               "retained pole out of the radius or a residue across gamma: "
-                               "shrink the uncertainty")
+                               "corner of the physical set (inertia, lag" + (
+                                   ", the filter cutoffs at their tolerance's ends"
+                                   if spec.stack_loop.cutoff_tolerance_rel else "")
+                               + ") with q moves a retained pole out of the radius or a "
+                               "residue across gamma: shrink the uncertainty")
     for _ in range(_BISECT_STEPS):
         mid = 0.5 * (lo_w + hi_w)
         lo_w, hi_w = (mid, hi_w) if _judged_ok(spec, gains, dict.fromkeys(free, mid)) \

@@ -190,3 +190,22 @@ def test_ulog_parameters_are_those_in_force_at_arming():
     assert _flown_parameters(ulog) == {"MC_ROLL_P": 4.8, "MC_PITCH_P": 4.0}
     ulog.data_list = []  # never armed: every change
     assert _flown_parameters(ulog) == {"MC_ROLL_P": 4.8, "MC_PITCH_P": 9.0}
+
+
+def test_filter_tolerance_certifies_every_corner_of_the_cutoffs_and_refuses_too_wide():
+    """--filter-tolerance: the certificate runs at both ends of both cutoffs (four times the
+    vertices); +-5 % of the 2 Hz yaw filter alone moves the yaw pair past the radius."""
+    from mavquad.errors import InfeasibleDesign
+
+    def spec(tol: float):
+        return default_spec(Airframe.paper(), limits=stack_limits("px4"),
+                            stack_loop=stack_loop("px4", cutoff_tolerance_rel=tol))
+
+    doc = design_to_dict(run_design(spec(0.02), samples=2000))
+    assert doc["certificate"]["passed"]
+    assert doc["certificate"]["vertices"] == 4 * 1040
+    assert "cutoffs within +-2%" in doc["certified"] and "both ends" in doc["certified"]
+    assert doc["stack_loop"]["cutoff_tolerance_rel"] == 0.02
+    assert design_from_dict(doc).stack_loop.corners()[0].settings["MC_YAW_TQ_CUTOFF"] == 1.96
+    with pytest.raises(InfeasibleDesign, match="filter cutoffs at their tolerance"):
+        run_design(spec(0.05), samples=2000)
