@@ -204,7 +204,8 @@ def test_filter_tolerance_certifies_every_corner_of_the_cutoffs_and_refuses_too_
     doc = design_to_dict(run_design(spec(0.02), samples=2000))
     assert doc["certificate"]["passed"]
     assert doc["certificate"]["vertices"] == 4 * 1040
-    assert "cutoffs within +-2%" in doc["certified"] and "both ends" in doc["certified"]
+    assert "cutoffs within +-2%" in doc["certified"]
+    assert "both ends" in doc["certified"]
     assert doc["stack_loop"]["cutoff_tolerance_rel"] == 0.02
     assert design_from_dict(doc).stack_loop.corners()[0].settings["MC_YAW_TQ_CUTOFF"] == 1.96
     with pytest.raises(InfeasibleDesign, match="filter cutoffs at their tolerance"):
