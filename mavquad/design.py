@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .airframe import Airframe, airframe_from_mapping
+from .boxgrow import BISECT_STEPS, grow_widths
 from .certify import CertificateResult, certify_box
 from .charpoly import GainStructure, closed_loop_polynomial
 from .errors import DesignFileError, DesignInputError, InfeasibleDesign
@@ -71,9 +72,7 @@ SCHEMA = "mavquad.design/2"
 OLD_SCHEMAS = ("mavquad.design/1",)
 #: Random members of box x q-set in the sampled check (the issue asks for >= 1e5).
 DEFAULT_SAMPLES = 100_000
-#: Largest relative half-width a single gain may grow to.
-_GROW_CAP = 0.5
-_BISECT_STEPS = 14
+_BISECT_STEPS = BISECT_STEPS
 #: The reported box is this fraction of the widest box the vertex judge accepts: a stated
 #: safety margin that also keeps the certificate's boundary refinement short.
 _BACK_OFF = 0.9
@@ -367,18 +366,7 @@ def run_design(spec: DesignSpec, *, samples: int = DEFAULT_SAMPLES, seed: int = 
                                "width could be certified around it")
     say(f"uniform box {'judged' if flown else 'certified'} at +-{w_u:.4%} of each free gain")
     # 2. grow each gain in turn, judged on vertices
-    widths = dict.fromkeys(free, w_u)
-    for name in free:
-        lo_w, hi_w = widths[name], _GROW_CAP
-        if vertex_box_ok(spec, gains, {**widths, name: hi_w}):
-            lo_w = hi_w
-        else:
-            for _ in range(_BISECT_STEPS):
-                mid = 0.5 * (lo_w + hi_w)
-                lo_w, hi_w = ((mid, hi_w) if vertex_box_ok(spec, gains, {**widths, name: mid})
-                              else (lo_w, mid))
-        widths[name] = lo_w
-        say(f"grew {name} to +-{widths[name]:.4%}")
+    widths = grow_widths(free, w_u, lambda w: vertex_box_ok(spec, gains, w), say)
     # 3. back off by a stated safety factor, certify; shrink further until it passes
     widths = {n: _BACK_OFF * w for n, w in widths.items()}
     box = _box_from_widths(spec, gains, widths)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from .boxgrow import BISECT_STEPS, GROW_CAP, grow_widths
 from .certify import CertificateResult
 from .errors import InfeasibleDesign
 from .retention import AXES, DesignSpec, Retention, retention_margins
@@ -33,10 +34,8 @@ from .stacktune import fastest_axis, retune_axis
 __all__ = ["StackDesign", "run_stack_design", "axis_gain_names", "stack_nominal_poles",
            "stack_axis_poles", "stack_statement", "retune"]
 
-_GROW_CAP = 0.5
 #: Steps from the undamped loop to the vehicle's angular damper in a retune.
 _DRAG_STEPS = 8
-_BISECT_STEPS = 14
 _BACK_OFF = 0.9
 _BACK_OFF_TRIES = 66
 
@@ -281,7 +280,7 @@ def run_stack_design(spec: DesignSpec, ret: Retention, *, samples: int, seed: in
     say("retuned: " + ", ".join(f"{n} x{gains[n] / ret.gains[n]:.4f}"
                                 for n in spec.free_names if ret.gains[n]))
     free = spec.free_names
-    lo_w, hi_w = 0.0, _GROW_CAP
+    lo_w, hi_w = 0.0, GROW_CAP
     if not _judged_ok(spec, gains, {}):
         raise InfeasibleDesign("the retuned gains retain the poles in the stack loop, but a "
                                "corner of the physical set (inertia, lag" + (
@@ -289,7 +288,7 @@ def run_stack_design(spec: DesignSpec, ret: Retention, *, samples: int, seed: in
                                    if spec.stack_loop.cutoff_tolerance_rel else "")
                                + ") with q moves a retained pole out of the radius or a "
                                "residue across gamma: shrink the uncertainty")
-    for _ in range(_BISECT_STEPS):
+    for _ in range(BISECT_STEPS):
         mid = 0.5 * (lo_w + hi_w)
         lo_w, hi_w = (mid, hi_w) if _judged_ok(spec, gains, dict.fromkeys(free, mid)) \
             else (lo_w, mid)
@@ -298,18 +297,8 @@ def run_stack_design(spec: DesignSpec, ret: Retention, *, samples: int, seed: in
         raise InfeasibleDesign("no box of positive width around the retuned gains keeps the "
                                "requirement on the stack loop's vertices")
     say(f"stack loop: uniform box judged at +-{w_u:.4%} of each free gain")
-    widths = dict.fromkeys(free, w_u)
-    for name in free:
-        lo_w, hi_w = widths[name], _GROW_CAP
-        if _judged_ok(spec, gains, {**widths, name: hi_w}):
-            lo_w = hi_w
-        else:
-            for _ in range(_BISECT_STEPS):
-                mid = 0.5 * (lo_w + hi_w)
-                lo_w, hi_w = ((mid, hi_w) if _judged_ok(spec, gains, {**widths, name: mid})
-                              else (lo_w, mid))
-        widths[name] = lo_w
-        say(f"stack loop: grew {name} to +-{widths[name]:.4%}")
+    widths = grow_widths(free, w_u, lambda w: _judged_ok(spec, gains, w), say,
+                         "stack loop: ")
     factor = _BACK_OFF
     box = _box(spec, gains, {n: factor * w for n, w in widths.items()})
     cert = _certify(spec, gains, box)
