@@ -25,6 +25,7 @@ The sufficient condition (stated in every certificate):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -271,27 +272,43 @@ def certify_coefficients(verts: ArrayLike, nominal_coeffs: ArrayLike | None, des
     ids, tmid, thalf = _boundary_curves(des, radius, gamma, bound)
     n = verts.shape[1] - 1
     deriv_w = np.arange(n, 0, -1).astype(float)
+
+    def measure(s: NDArray[np.complex128], arc: NDArray[np.float64],
+                _ids: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        vals = np.zeros((s.size, nv), dtype=complex)
+        for k in range(n + 1):
+            vals = vals * s[:, None] + verts[None, :, k]
+        r = np.abs(s) + arc
+        lip = np.zeros_like(r)
+        for k in range(n):  # sum over powers n..1 of power * A * r^(power - 1)
+            lip = lip * r + deriv_w[k] * abs_max[k]
+        return _distance_bounds(vals), arc * lip
+
+    return _refine(ids, tmid, thalf, des, radius, gamma, measure, bound, nv, CONDITION)
+
+
+def _refine(ids: NDArray[np.intp], tmid: NDArray[np.float64], thalf: NDArray[np.float64],
+            des: NDArray[np.complex128], radius: float, gamma: float,
+            measure: Callable[[NDArray[np.complex128], NDArray[np.float64], NDArray[np.intp]],
+                              tuple[NDArray[np.float64], NDArray[np.float64]]],
+            bound: float, nv: int, condition: str) -> CertificateResult:
+    """The boundary refinement both certificates share: ``measure(s, arc, ids)`` gives, per
+    segment, the distance bound of the value set from zero at its midpoint ``s`` and what
+    the family may change by over its ``arc``; a segment is accepted when the first exceeds
+    the second, else split, within :data:`_MAX_SEGMENTS` and down to :data:`_ARC_FLOOR`."""
     checked = 0
     min_margin = np.inf
     while tmid.size:
         if checked + tmid.size > _MAX_SEGMENTS:
             return CertificateResult(False, "inconclusive: boundary refinement budget "
                                      f"({_MAX_SEGMENTS} segments) exhausted", checked,
-                                     float(min_margin), bound, nv)
+                                     float(min_margin), bound, nv, condition)
         s, arc = _points(ids, tmid, thalf, des, radius, gamma)
-        vals = np.zeros((s.size, nv), dtype=complex)
-        for k in range(n + 1):
-            vals = vals * s[:, None] + verts[None, :, k]
-        dist = _distance_bounds(vals)
+        dist, need = measure(s, arc, ids)
         if np.any(dist <= 0):
             bad = s[np.argmax(dist <= 0)]
             return CertificateResult(False, f"zero may lie in the value set at s = {bad:.6g}",
-                                     checked, float(min_margin), bound, nv)
-        r = np.abs(s) + arc
-        lip = np.zeros_like(r)
-        for k in range(n):  # sum over powers n..1 of power * A * r^(power - 1)
-            lip = lip * r + deriv_w[k] * abs_max[k]
-        need = arc * lip
+                                     checked, float(min_margin), bound, nv, condition)
         ok = dist > need
         checked += s.size
         if np.any(ok):
@@ -301,12 +318,12 @@ def certify_coefficients(verts: ArrayLike, nominal_coeffs: ArrayLike | None, des
             bad = s[np.argmax(unresolved)]
             return CertificateResult(False, f"a root lies on or within {_ARC_FLOOR:g} of the "
                                      f"boundary near s = {bad:.6g}", checked, float(min_margin),
-                                     bound, nv)
+                                     bound, nv, condition)
         ids, tm, th = ids[~ok], tmid[~ok], 0.5 * thalf[~ok]
         ids = np.concatenate([ids, ids])
         tmid = np.concatenate([tm - th, tm + th])
         thalf = np.concatenate([th, th])
-    return CertificateResult(True, "", checked, float(min_margin), bound, nv)
+    return CertificateResult(True, "", checked, float(min_margin), bound, nv, condition)
 
 
 def _root_counts_ok(roots: NDArray[np.complex128], desired: NDArray[np.complex128],
@@ -418,39 +435,16 @@ def certify_sampled_coefficients(verts: ArrayLike, nominal_roots: ArrayLike | No
     abs_max = np.abs(verts).max(axis=0)
     ids, tmid, thalf = _boundary_curves(des, radius, gamma, half_strip)
     n = verts.shape[1] - 1
-    checked = 0
-    min_margin = np.inf
-    while tmid.size:
-        if checked + tmid.size > _MAX_SEGMENTS:
-            return CertificateResult(False, "inconclusive: boundary refinement budget "
-                                     f"({_MAX_SEGMENTS} segments) exhausted", checked,
-                                     float(min_margin), half_strip, nv, SAMPLED_CONDITION)
-        s, arc = _points(ids, tmid, thalf, des, radius, gamma)
+
+    def measure(s: NDArray[np.complex128], arc: NDArray[np.float64],
+                seg_ids: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         z = np.exp(s * t)
         x = z if variable == "z" else (z - 1.0) / t
         vals = np.zeros((s.size, nv), dtype=complex)
         for k in range(n + 1):
             vals = vals * x[:, None] + verts[None, :, k]
-        dist = _distance_bounds(vals)
-        if np.any(dist <= 0):
-            bad = s[np.argmax(dist <= 0)]
-            return CertificateResult(False, f"zero may lie in the value set at s = {bad:.6g}",
-                                     checked, float(min_margin), half_strip, nv,
-                                     SAMPLED_CONDITION)
-        need = arc * _sampled_lipschitz(s, arc, ids == des.size, abs_max, gamma, t, variable)
-        ok = dist > need
-        checked += s.size
-        if np.any(ok):
-            min_margin = min(min_margin, float(np.min(dist[ok] / np.maximum(need[ok], 1e-300))))
-        unresolved = ~ok & (arc < _ARC_FLOOR * np.maximum(1.0, np.abs(s)))
-        if np.any(unresolved):
-            bad = s[np.argmax(unresolved)]
-            return CertificateResult(False, f"a root lies on or within {_ARC_FLOOR:g} of the "
-                                     f"boundary near s = {bad:.6g}", checked, float(min_margin),
-                                     half_strip, nv, SAMPLED_CONDITION)
-        ids, tm, th = ids[~ok], tmid[~ok], 0.5 * thalf[~ok]
-        ids = np.concatenate([ids, ids])
-        tmid = np.concatenate([tm - th, tm + th])
-        thalf = np.concatenate([th, th])
-    return CertificateResult(True, "", checked, float(min_margin), half_strip, nv,
-                             SAMPLED_CONDITION)
+        return _distance_bounds(vals), arc * _sampled_lipschitz(
+            s, arc, seg_ids == des.size, abs_max, gamma, t, variable)
+
+    return _refine(ids, tmid, thalf, des, radius, gamma, measure, half_strip, nv,
+                   SAMPLED_CONDITION)
