@@ -210,3 +210,51 @@ def test_filter_tolerance_certifies_every_corner_of_the_cutoffs_and_refuses_too_
     assert design_from_dict(doc).stack_loop.corners()[0].settings["MC_YAW_TQ_CUTOFF"] == 1.96
     with pytest.raises(InfeasibleDesign, match="filter cutoffs at their tolerance"):
         run_design(spec(0.05), samples=2000)
+
+
+def test_the_export_brings_a_vehicle_to_the_loop_and_a_gains_only_file_is_refused(
+        stack_doc, tmp_path):
+    """A vehicle whose gyro filter was moved to 80 Hz: the stack design's export writes it
+    back to 40 (the loop the design was made for), so the guarded upload goes through; the
+    same gains without the loop settings are refused before anything is sent, naming it."""
+    from sitl_procs import free_udp_port, running_sim
+
+    from sitl_bridge.link.client import identify
+    from sitl_bridge.link.transport import open_link
+    from sitl_bridge.params.files import read_params, write_params
+    from sitl_bridge.params.upload import read_param, set_param
+
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(stack_doc))
+    exported = tmp_path / "design.params"
+    assert _bridge("params", "export", str(path), "--flavor", "px4", "-o",
+                   str(exported)).returncode == 0
+    gains_only = read_params(exported)
+    for name in ("IMU_GYRO_CUTOFF", "MC_YAW_TQ_CUTOFF"):
+        del gains_only.values[name]
+    write_params(tmp_path / "gains.params", gains_only)
+    port = free_udp_port()
+    with running_sim(port):
+        url = f"udpout:127.0.0.1:{port}"
+
+        def gyro_cutoff(value: float | None = None) -> float:
+            link = open_link(url)
+            try:
+                info = identify(link, 5.0)
+                if value is not None:
+                    set_param(link, info, "IMU_GYRO_CUTOFF", value,
+                              read_param(link, info, "IMU_GYRO_CUTOFF")[1])
+                return float(read_param(link, info, "IMU_GYRO_CUTOFF")[0])
+            finally:
+                link.close()
+
+        gyro_cutoff(80.0)
+        refused = _bridge("params", "upload", str(tmp_path / "gains.params"), "--connect",
+                          url, "--design", str(path))
+        assert refused.returncode == 5, refused.stdout + refused.stderr
+        assert "IMU_GYRO_CUTOFF is 80 on the vehicle; the design assumed 40" in refused.stdout
+        assert gyro_cutoff() == 80.0  # nothing sent
+        done = _bridge("params", "upload", str(exported), "--connect", url, "--design",
+                       str(path))
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert gyro_cutoff() == 40.0
