@@ -25,7 +25,8 @@ _EXPORTS = {
     "DesignSpec": "retention", "DesignResult": "design", "LoadedDesign": "design",
     "SampledCheck": "design", "Claim": "audit",
     "FlownPlant": "plant", "PhysicalSet": "flown", "UncertaintySet": "model",
-    "closed_loop_poles": "plant",
+    "closed_loop_poles": "plant", "StackLoop": "stockloop", "stack_loop": "stockloop",
+    "stack_limits": "stacks",
     "MavquadError": "errors", "AirframeError": "errors", "DesignInputError": "errors",
     "DesignFileError": "errors", "InfeasibleDesign": "errors",
 }
@@ -49,6 +50,9 @@ __all__ = [
     "PhysicalSet",
     "UncertaintySet",
     "closed_loop_poles",
+    "StackLoop",
+    "stack_loop",
+    "stack_limits",
     "MavquadError",
     "AirframeError",
     "DesignInputError",
@@ -72,6 +76,8 @@ if TYPE_CHECKING:
     from .model import UncertaintySet
     from .plant import FlownPlant, closed_loop_poles
     from .retention import DesignSpec
+    from .stacks import stack_limits
+    from .stockloop import StackLoop, stack_loop
 
 
 def __getattr__(name: str) -> Any:

@@ -65,7 +65,10 @@ def make_design(airframe: Airframe | None = None, *, spec: DesignSpec | None = N
         "ideal"), ``lag_s`` (s), ``rate_hz`` (Hz), ``delay_periods``, ``inertia_rel``,
         ``arm_rel`` (fractions), ``lag_range_s`` ((lo, hi) s), and those of
         :class:`~mavquad.retention.DesignSpec`: ``desired`` (rad/s), ``gamma`` (rad/s),
-        ``radius`` (rad/s), ``fixed`` (gains), ``uncertainty``.
+        ``radius`` (rad/s), ``fixed`` (gains), ``uncertainty``, ``limits`` (a stack's
+        ranges, :func:`~mavquad.stacks.stack_limits`) and ``stack_loop`` (the loop a stack
+        runs, :func:`~mavquad.stockloop.stack_loop`: ``mavquad design --stack px4`` is
+        ``make_design(limits=stack_limits("px4"), stack_loop=stack_loop("px4"))``).
 
     Returns
     -------

@@ -75,6 +75,16 @@ def stack_limits(name: str) -> CascadeLimits:
     ----------
     name : str
         The stack.
+
+    Returns
+    -------
+    CascadeLimits
+        Its documented angle-P and rate-P ranges per axis.
+
+    Raises
+    ------
+    DesignInputError
+        An unknown stack.
     """
     try:
         return STACK_LIMITS[name]

@@ -177,6 +177,13 @@ def stack_loop(stack: str, values: Mapping[str, float] | None = None, *,
         "px4".
     values : mapping of str to float, optional
         Parameters; only the loop settings are read.
+    cutoff_tolerance_rel : float
+        Each filter cutoff within +- this fraction (``--filter-tolerance`` / 100).
+
+    Returns
+    -------
+    StackLoop
+        The loop, its settings filled.
 
     Raises
     ------
