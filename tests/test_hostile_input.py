@@ -94,9 +94,13 @@ def test_streamer_survives_100k_fuzzed_frames_mid_flight(design_json: Path,
     with running_sim(vport, "--lockstep"):
         with running_relay(vport, rport, "--fuzz-down", str(FRAMES), "--fuzz-rate", "20000",
                            "--fuzz-after", "0.2", "--seed", "12") as relay:
-            out = fly(rport, design_json, "--duration", "60", "--record", str(log))
+            # lockstep: 60 s of vehicle time, which a loaded machine stretches past 60 s of
+            # wall time (make test-under-load timed the first run out at 60 s): the bound is
+            # the test's patience, not a claim about speed
+            out = fly(rport, design_json, "--duration", "60", "--record", str(log),
+                      timeout=300.0)
         after = fly(vport, design_json, "--duration", "10", "--record",
-                    str(tmp_path / "after.mcap"))
+                    str(tmp_path / "after.mcap"), timeout=120.0)
     # what the relay managed to inject during the flight: the rate is a promise that a busy
     # machine does not keep, so the checks below count what was really sent
     injected = int(relay.stdout.split(" hostile frames injected")[-2].split()[-1])
