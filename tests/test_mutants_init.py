@@ -41,6 +41,8 @@ def test_each_public_name_is_the_object_its_module_defines() -> None:
     from mavquad.model import UncertaintySet
     from mavquad.plant import FlownPlant, closed_loop_poles
     from mavquad.retention import DesignSpec
+    from mavquad.stacks import stack_limits
+    from mavquad.stockloop import StackLoop, stack_loop
 
     by_hand = {
         "make_design": make_design, "save_design": save_design, "load_design": load_design,
@@ -52,6 +54,7 @@ def test_each_public_name_is_the_object_its_module_defines() -> None:
         "closed_loop_poles": closed_loop_poles, "MavquadError": MavquadError,
         "AirframeError": AirframeError, "DesignInputError": DesignInputError,
         "DesignFileError": DesignFileError, "InfeasibleDesign": InfeasibleDesign,
+        "StackLoop": StackLoop, "stack_loop": stack_loop, "stack_limits": stack_limits,
     }
     assert sorted(by_hand) == sorted(n for n in mavquad.__all__ if n != "__version__")
     for name, obj in by_hand.items():
