@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -178,19 +179,7 @@ def _points(ids: NDArray[np.intp], t: NDArray[np.float64], half: NDArray[np.floa
 
 def _nominal_counts_ok(coeffs: NDArray[np.float64], desired: NDArray[np.complex128],
                        radius: float, gamma: float) -> str:
-    roots = np.roots(coeffs)
-    dist = np.abs(roots[:, None] - desired[None, :])
-    for j, d in enumerate(desired):
-        inside = int(np.sum(dist[:, j] < radius))
-        if inside != 1:
-            return f"nominal member has {inside} roots within {radius} of desired pole {d:.6g}"
-    residues = roots[np.all(dist >= radius, axis=1)]
-    if residues.size != roots.size - desired.size:
-        return "nominal residue roots fall inside a retention disk"
-    if np.any(residues.real >= gamma):
-        worst = residues[np.argmax(residues.real)]
-        return f"nominal residue pole {worst:.6g} is not left of the gamma line {gamma}"
-    return ""
+    return _root_counts_ok(np.roots(coeffs), desired, radius, gamma)
 
 
 def certify_box(poly: ClosedLoopPolynomial, lo: ArrayLike, hi: ArrayLike, *,
@@ -326,10 +315,11 @@ def _refine(ids: NDArray[np.intp], tmid: NDArray[np.float64], thalf: NDArray[np.
     return CertificateResult(True, "", checked, float(min_margin), bound, nv, condition)
 
 
-def _root_counts_ok(roots: NDArray[np.complex128], desired: NDArray[np.complex128],
+def _root_counts_ok(roots: NDArray[np.inexact[Any]], desired: NDArray[np.complex128],
                     radius: float, gamma: float) -> str:
-    """:func:`_nominal_counts_ok` on given roots (rad/s); ``-inf`` (a dead-beat ``z = 0``
-    state of a sampled loop) counts as left of gamma and outside every disk."""
+    """Why the roots (rad/s) lack one root in each retention disk and the rest left of
+    gamma ("" when they have them); ``-inf`` (a dead-beat ``z = 0`` state of a sampled loop)
+    counts as left of gamma and outside every disk."""
     dist = np.abs(roots[:, None] - desired[None, :])
     for j, d in enumerate(desired):
         inside = int(np.sum(dist[:, j] < radius))
