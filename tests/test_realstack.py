@@ -155,6 +155,18 @@ def test_ardupilot_upload_verify_rollback(ardupilot: object, design_json: Path,
 DESIGN = Path(__file__).resolve().parents[1] / "logs" / "design-px4.json"
 
 
+def _fly_autopilot(out: Path, *args: str) -> dict[str, object]:
+    """``sitl-bridge autopilot ARGS --out OUT``: its summary, with the exit code and output."""
+    _sitl()
+    run = bridge("autopilot", *args, "--out", str(out), timeout=1500)
+    path = out / "summary.json"
+    assert path.is_file(), run.stdout + run.stderr
+    summary = json.loads(path.read_text())
+    summary["returncode"] = run.returncode
+    summary["stdout"] = run.stdout + run.stderr
+    return summary
+
+
 class _Flights(dict):  # type: ignore[type-arg]
     """Each (stack, rate-P scale) flown once, on first use: its summary with the exit code."""
 
@@ -163,18 +175,10 @@ class _Flights(dict):  # type: ignore[type-arg]
         self.factory = factory
 
     def __missing__(self, key: tuple[str, float]) -> dict[str, object]:
-        _sitl()
         stack, scale = key
-        out = self.factory.mktemp(f"{stack}-{scale:g}")
-        run = bridge("autopilot", "--stack", stack, "--design", str(DESIGN), "--out",
-                     str(out), "--rate-p-scale", str(scale), timeout=1500)
-        path = out / "summary.json"
-        assert path.is_file(), run.stdout + run.stderr
-        summary = json.loads(path.read_text())
-        summary["returncode"] = run.returncode
-        summary["stdout"] = run.stdout + run.stderr
-        self[key] = summary
-        return summary
+        self[key] = _fly_autopilot(self.factory.mktemp(f"{stack}-{scale:g}"), "--stack", stack,
+                                   "--design", str(DESIGN), "--rate-p-scale", str(scale))
+        return self[key]
 
 
 @pytest.fixture(scope="module")
@@ -281,18 +285,10 @@ def stock_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[st
 
     class Flown(dict):  # type: ignore[type-arg]
         def __missing__(self, name: str) -> dict[str, object]:
-            _sitl()
             design, extra = STOCK_FLIGHTS[name]
-            out = tmp_path_factory.mktemp("stock")
-            run = bridge("autopilot", "--stack", "px4", "--stock", "--design", str(design),
-                         "--out", str(out), *extra, timeout=1500)
-            path = out / "summary.json"
-            assert path.is_file(), run.stdout + run.stderr
-            summary = json.loads(path.read_text())
-            summary["returncode"] = run.returncode
-            summary["stdout"] = run.stdout + run.stderr
-            self[name] = summary
-            return summary
+            self[name] = _fly_autopilot(tmp_path_factory.mktemp("stock"), "--stack", "px4",
+                                        "--stock", "--design", str(design), *extra)
+            return self[name]
 
     return Flown()
 
